@@ -1,0 +1,51 @@
+#!/usr/bin/env bash
+# Install whatever is missing for mani-assembly on a fresh Debian machine; safe to run twice.
+#  1. a Vulkan device (SAPIEN needs one even for physics): Mesa's lavapipe >= 24.3
+#  2. a virtual environment in .venv with the package in editable mode and its dev extras
+# Usage: scripts/bootstrap.sh   (prints nothing much when everything is already there)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+SUDO=""
+[ "$(id -u)" = 0 ] || SUDO="sudo"
+
+have_lavapipe() {
+  ls /usr/share/vulkan/icd.d/lvp_icd*.json >/dev/null 2>&1 || return 1
+  local v
+  v=$(dpkg-query -W -f='${Version}' mesa-vulkan-drivers 2>/dev/null || echo 0)
+  dpkg --compare-versions "$v" ge 24.3
+}
+
+if ! have_lavapipe; then
+  echo "[bootstrap] installing Mesa's Vulkan software driver (lavapipe >= 24.3)"
+  codename=$(. /etc/os-release && echo "${VERSION_CODENAME:-}")
+  target=()
+  if [ "$codename" = bookworm ]; then
+    # Debian 12's own Mesa (22.3) lacks VK_KHR_external_semaphore_fd; bookworm-backports has 25.x.
+    src=/etc/apt/sources.list.d/debian-backports.sources
+    if [ ! -f "$src" ]; then
+      uri=$(awk '/^URIs:/{print $2; exit}' /etc/apt/sources.list.d/debian.sources 2>/dev/null || true)
+      key=$(awk '/^Signed-By:/{print $2; exit}' /etc/apt/sources.list.d/debian.sources 2>/dev/null || true)
+      uri=${uri:-$(grep -m1 -oE 'https?://[^ ]+/debian' /etc/apt/sources.list 2>/dev/null || true)}
+      key=${key:-/usr/share/keyrings/debian-archive-keyring.gpg}
+      printf 'Types: deb\nURIs: %s\nSuites: bookworm-backports\nComponents: main\nSigned-By: %s\n' "$uri" "$key" | $SUDO tee "$src" >/dev/null
+    fi
+    target=(-t bookworm-backports)
+  fi
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${target[@]}" mesa-vulkan-drivers libvulkan1 >/dev/null
+fi
+
+PY=${PYTHON:-python3.11}
+command -v "$PY" >/dev/null || PY=python3
+if [ ! -x .venv/bin/python ]; then
+  echo "[bootstrap] creating .venv with $PY"
+  "$PY" -m venv .venv
+fi
+stamp=.venv/.mani-assembly-installed
+if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
+  echo "[bootstrap] installing mani-assembly (editable, dev extras) into .venv"
+  .venv/bin/python -m pip install -q --upgrade pip
+  .venv/bin/python -m pip install -q -e '.[dev]'
+  touch "$stamp"
+fi
