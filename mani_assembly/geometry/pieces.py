@@ -1,0 +1,61 @@
+"""Convex collision pieces: conversion to meshes and a small, deterministic JSON file format (metres)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import trimesh
+from manifold3d import Manifold, OpType
+
+PIECES_SCHEMA_VERSION = 1
+
+
+def transform_points(points: np.ndarray, matrix: np.ndarray | None) -> np.ndarray:
+    """Apply a 4x4 homogeneous transform to ``(N, 3)`` points (``None`` is the identity)."""
+    points = np.asarray(points, dtype=np.float64)
+    if matrix is None:
+        return points
+    return points @ matrix[:3, :3].T + matrix[:3, 3]
+
+
+def pieces_to_trimesh(pieces: list[np.ndarray]) -> list[trimesh.Trimesh]:
+    """The convex hull of each piece as a watertight triangle mesh."""
+    return [trimesh.convex.convex_hull(np.asarray(p, dtype=np.float64)) for p in pieces]
+
+
+def pieces_to_manifold(pieces: list[np.ndarray]) -> Manifold:
+    """The union of the convex hulls of the pieces as one manifold (for volume and boolean checks)."""
+    hulls = [Manifold.hull_points(np.asarray(p, dtype=np.float64)) for p in pieces]
+    return Manifold.batch_boolean(hulls, OpType.Add)
+
+
+def save_pieces(path: str | Path, groups: dict[str, list[np.ndarray]], meta: dict[str, Any]) -> None:
+    """Write named groups of convex pieces (metres) and metadata as canonical JSON (byte-identical on rebuild).
+
+    Vertices are rounded to 10 nm, far below any clearance we use.
+    """
+    doc = {
+        "schema_version": PIECES_SCHEMA_VERSION,
+        "units": "m",
+        "meta": meta,
+        "groups": {
+            name: [np.round(np.asarray(p, dtype=np.float64), 8).tolist() for p in pieces]
+            for name, pieces in groups.items()
+        },
+    }
+    text = json.dumps(doc, sort_keys=True, separators=(",", ":"))
+    Path(path).write_text(text + "\n")
+
+
+def load_pieces(path: str | Path) -> tuple[dict[str, list[np.ndarray]], dict[str, Any]]:
+    """Read a file written by :func:`save_pieces`: ``(groups, meta)``."""
+    doc = json.loads(Path(path).read_text())
+    if doc.get("schema_version") != PIECES_SCHEMA_VERSION:
+        raise ValueError(
+            f"{path}: collision pieces schema_version {doc.get('schema_version')!r}, expected {PIECES_SCHEMA_VERSION}"
+        )
+    groups = {name: [np.asarray(p, dtype=np.float64) for p in pieces] for name, pieces in doc["groups"].items()}
+    return groups, doc["meta"]

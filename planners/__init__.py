@@ -1,0 +1,1 @@
+"""Offline assembly planning: sequence, grasps, IK, motion, fixtures."""
