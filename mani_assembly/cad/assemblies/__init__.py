@@ -1,0 +1,169 @@
+"""The six benchmark assemblies: procedural CAD (manifold3d), exact collision pieces, the FCL gate, previews.
+
+``build_assembly_assets(name, assets_root)`` writes, for one assembly, into ``assets_root/<name>/``:
+
+- ``parts/<part>.obj``: each part's mesh in the assembled pose, metres (the planner's input);
+- ``collision.json``: the verified exact convex pieces of every part (groups keyed by part name, metres);
+- ``manifest.json``: parts, joints, colours, volumes, and the measured gate numbers;
+- ``preview.png``: the assembled and an exploded view.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import trimesh
+from manifold3d import Manifold
+
+from mani_assembly.cad import DEFAULT_CLEARANCE_M
+from mani_assembly.cad.assemblies._common import Assembly, part_manifold, part_pieces
+from mani_assembly.geometry import GeometryError, check_clearance, check_pieces, save_pieces
+
+ASSEMBLY_NAMES: tuple[str, ...] = ("beams", "stool", "plumber_block", "gamepad", "toy_car", "drone")
+
+OVERLAP_TOLERANCE_M3 = 1e-10
+"""Largest intersection volume allowed between two parts in the assembled pose (0.1 mm^3): touching faces only."""
+
+
+def get_assembly(name: str) -> Assembly:
+    """The assembly spec of one of :data:`ASSEMBLY_NAMES` (mm)."""
+    if name not in ASSEMBLY_NAMES:
+        raise ValueError(f"assembly {name!r} is not one of: {', '.join(ASSEMBLY_NAMES)}")
+    return importlib.import_module(f"mani_assembly.cad.assemblies.{name}").assembly()
+
+
+def manifold_to_trimesh(solid: Manifold, scale: float = 1.0) -> trimesh.Trimesh:
+    mesh = solid.to_mesh()
+    verts = np.asarray(mesh.vert_properties, dtype=np.float64)[:, :3] * scale
+    return trimesh.Trimesh(verts, np.asarray(mesh.tri_verts, dtype=np.int64), process=False)
+
+
+def write_obj(path: Path, mesh: trimesh.Trimesh) -> None:
+    """A plain, deterministic OBJ (vertices to 10 nm): byte-identical on rebuild."""
+    lines = [f"v {x:.8f} {y:.8f} {z:.8f}" for x, y, z in np.asarray(mesh.vertices)]
+    lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in np.asarray(mesh.faces)]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def overlap_report(name_a: str, a: Manifold, name_b: str, b: Manifold) -> tuple[float, float]:
+    """Intersection volume (m^3) of two parts and its depth (smallest extent of the intersection, m)."""
+    inter = a ^ b
+    vol = inter.volume()
+    if vol <= 0:
+        return 0.0, 0.0
+    lo, hi = np.asarray(inter.bounding_box()[:3]), np.asarray(inter.bounding_box()[3:])
+    return float(vol), float((hi - lo).min())
+
+
+def verify_assembly(spec: Assembly) -> tuple[dict[str, trimesh.Trimesh], dict[str, list[np.ndarray]], dict[str, Any]]:
+    """Meshes and pieces (metres) of every part, after the gate: sound pieces, no overlap, every joint clear."""
+    solids_m = {p.name: part_manifold(p).scale([1e-3] * 3) for p in spec.parts}
+    meshes = {name: manifold_to_trimesh(s) for name, s in solids_m.items()}
+    pieces = {p.name: [piece * 1e-3 for piece in part_pieces(p)] for p in spec.parts}
+    report: dict[str, Any] = {"parts": {}, "overlaps_checked": 0, "joints": []}
+    for name, mesh in meshes.items():
+        if not mesh.is_watertight:
+            raise GeometryError(f"{spec.name}/{name}: the generated mesh is not watertight")
+        numbers = check_pieces(f"{spec.name}/{name}", pieces[name], solids_m[name].volume())
+        report["parts"][name] = {
+            "volume_m3": round(solids_m[name].volume(), 12),
+            "pieces": int(numbers["pieces"]),
+            "volume_error": round(numbers["volume_error"], 9),
+        }
+    names = list(solids_m)
+    for i, a in enumerate(names):
+        for b in names[i + 1 :]:
+            vol, depth = overlap_report(a, solids_m[a], b, solids_m[b])
+            if vol > OVERLAP_TOLERANCE_M3:
+                raise GeometryError(
+                    f"{spec.name}: parts {a!r} and {b!r} overlap in the assembled pose by {vol * 1e9:.3f} mm^3 "
+                    f"({depth * 1e3:.3f} mm deep; tolerance {OVERLAP_TOLERANCE_M3 * 1e9:.3f} mm^3)"
+                )
+            report["overlaps_checked"] += 1
+    part_by_name = {p.name: p for p in spec.parts}
+    for joint in spec.joints:
+        section = [piece * 1e-3 for k in joint.section for piece in part_by_name[joint.part].prisms[k].pieces()]
+        d = check_clearance(
+            f"{spec.name}: joint {joint.part}{list(joint.section)} in {joint.other}",
+            section,
+            pieces[joint.other],
+            DEFAULT_CLEARANCE_M,
+        )
+        report["joints"].append({"part": joint.part, "other": joint.other, "gap_m": round(d.distance, 9)})
+    return meshes, pieces, report
+
+
+def render_preview(path: Path, meshes: dict[str, trimesh.Trimesh], colors: dict[str, tuple], title: str) -> None:
+    """Assembled and exploded views side by side (matplotlib, no GPU)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    centre = np.mean([m.bounds.mean(axis=0) for m in meshes.values()], axis=0)
+    size = float(np.ptp(np.concatenate([m.bounds for m in meshes.values()]), axis=0).max())
+    fig = plt.figure(figsize=(10, 5), dpi=80)
+    for k, (label, factor) in enumerate((("assembled", 0.0), ("exploded", 0.8))):
+        ax = fig.add_subplot(1, 2, k + 1, projection="3d")
+        lim = size * (0.6 + factor * 0.8)
+        for name, mesh in meshes.items():
+            offset = (mesh.bounds.mean(axis=0) - centre) * factor * 1.5
+            tris = mesh.vertices[mesh.faces] + offset
+            ax.add_collection3d(
+                Poly3DCollection(tris, facecolor=colors[name], edgecolor=(0, 0, 0, 0.15), linewidths=0.2)
+            )
+        ax.set_xlim(centre[0] - lim, centre[0] + lim)
+        ax.set_ylim(centre[1] - lim, centre[1] + lim)
+        ax.set_zlim(centre[2] - lim, centre[2] + lim)
+        ax.set_box_aspect((1, 1, 1))
+        ax.view_init(elev=25, azim=-60)
+        ax.set_axis_off()
+        ax.set_title(f"{title}: {label}")
+    fig.tight_layout()
+    fig.savefig(path, metadata={"Software": None})
+    plt.close(fig)
+
+
+def build_assembly_assets(name: str, assets_root: Path) -> dict[str, Any]:
+    """Generate, verify and write one assembly's assets under ``assets_root/name``; returns a summary."""
+    spec = get_assembly(name)
+    meshes, pieces, report = verify_assembly(spec)
+    out = Path(assets_root) / name
+    (out / "parts").mkdir(parents=True, exist_ok=True)
+    for old in (out / "parts").glob("*.obj"):
+        if old.stem not in meshes:
+            old.unlink()
+    for part, mesh in meshes.items():
+        write_obj(out / "parts" / f"{part}.obj", mesh)
+    meta = {"assembly": name, "clearance_m": DEFAULT_CLEARANCE_M, "source": "exact (extruded regions)"}
+    save_pieces(out / "collision.json", pieces, meta)
+    colors = {p.name: p.color for p in spec.parts}
+    manifest = {
+        "schema_version": 1,
+        "assembly": name,
+        "description": spec.description,
+        "units": "m",
+        "clearance_m": DEFAULT_CLEARANCE_M,
+        "parts": [{"name": p.name, "mesh": f"parts/{p.name}.obj", "color": list(p.color)} for p in spec.parts],
+        "joints": [{"part": j.part, "section": list(j.section), "other": j.other} for j in spec.joints],
+        "gate": report,
+    }
+    (out / "manifest.json").write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n")
+    render_preview(out / "preview.png", meshes, colors, name)
+    return {
+        "assembly": name,
+        "parts": len(meshes),
+        "pieces": sum(len(v) for v in pieces.values()),
+        "joints_checked": len(report["joints"]),
+        "min_joint_gap_m": min((j["gap_m"] for j in report["joints"]), default=None),
+        "overlaps_checked": report["overlaps_checked"],
+        "out": str(out),
+    }
+
+
+__all__ = ["ASSEMBLY_NAMES", "build_assembly_assets", "get_assembly", "verify_assembly"]
