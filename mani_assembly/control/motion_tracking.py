@@ -1,0 +1,76 @@
+"""Scripted motion tracking of a planned straight-line insertion path (no learning).
+
+The tracker knows what a real controller knows: the planned path of the object and the *nominal* grasp, so it
+believes the object is at ``tool pose * nominal grasp``. It moves a target along the path at a constant speed, never
+more than ``max_lead`` ahead of the believed progress (so a blocked part is pushed with a bounded force, not wound
+up), and commands the object delta that brings the believed pose to the target. Works on any env that exposes
+``path_poses (B, K, 7)``, ``nominal_grasp (B, 7)``, ``agent.tcp.pose`` and object delta actions scaled by
+``action_pos_scale`` / ``action_rot_scale`` (``FMBPegInsert-v1`` does).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from mani_skill.utils.geometry.rotation_conversions import (
+    quaternion_invert,
+    quaternion_multiply,
+    quaternion_to_axis_angle,
+)
+from mani_skill.utils.structs.pose import Pose
+
+
+@dataclass
+class MotionTrackerConfig:
+    speed: float = 0.003
+    """Advance of the target along the path per control step (m)."""
+    max_lead: float = 0.006
+    """Largest distance the target may run ahead of the believed progress along the path (m)."""
+    overshoot: float = 0.005
+    """How far past the path's end the target goes, to keep pressing the part home (m)."""
+
+
+def believed_object_pose(env) -> Pose:
+    """The object pose the controller believes: the tool pose composed with the nominal grasp."""
+    return env.agent.tcp.pose * Pose.create(env.nominal_grasp)
+
+
+def path_progress(path: torch.Tensor, position: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Progress (m from the start) of ``position (B, 3)`` projected on straight paths ``(B, K, 7)``, and length."""
+    start, end = path[:, 0, :3], path[:, -1, :3]
+    length = torch.linalg.norm(end - start, dim=1)
+    direction = (end - start) / length[:, None].clamp(min=1e-9)
+    return ((position - start) * direction).sum(dim=1), length
+
+
+class MotionTracker:
+    """Batched path follower: ``tracker(env) -> action (B, 6)`` in [-1, 1]; call ``reset()`` at episode start."""
+
+    def __init__(self, config: MotionTrackerConfig | None = None):
+        self.config = config or MotionTrackerConfig()
+        self._target_s: torch.Tensor | None = None
+
+    def reset(self, env=None) -> None:
+        self._target_s = None
+
+    def __call__(self, env) -> torch.Tensor:
+        cfg = self.config
+        path = env.path_poses
+        believed = believed_object_pose(env)
+        progress, length = path_progress(path, believed.p)
+        if self._target_s is None or self._target_s.shape[0] != path.shape[0]:
+            self._target_s = progress.clamp(min=0.0)
+        self._target_s = torch.minimum(self._target_s + cfg.speed, progress + cfg.max_lead)
+        self._target_s = torch.minimum(self._target_s, length + cfg.overshoot)
+        start, end = path[:, 0, :3], path[:, -1, :3]
+        direction = (end - start) / length[:, None].clamp(min=1e-9)
+        target_p = start + direction * self._target_s[:, None]
+        target_q = path[:, -1, 3:]
+        dp = (target_p - believed.p) / env.action_pos_scale
+        drot = quaternion_to_axis_angle(quaternion_multiply(target_q, quaternion_invert(believed.q)))
+        # translation and rotation each scaled down uniformly when they saturate, keeping their directions
+        dr = drot / env.action_rot_scale
+        dp = dp / dp.abs().amax(dim=1, keepdim=True).clamp(min=1.0)
+        dr = dr / dr.abs().amax(dim=1, keepdim=True).clamp(min=1.0)
+        return torch.cat([dp, dr], dim=1)

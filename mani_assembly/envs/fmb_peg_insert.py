@@ -1,0 +1,573 @@
+"""FMBPegInsert-v1: insert one of the 8 FMB pegs, held by a robot, into its board placed anywhere in SE(3)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import sapien
+import torch
+from gymnasium import spaces
+from mani_skill.envs.sapien_env import BaseEnv
+from mani_skill.sensors.camera import CameraConfig
+from mani_skill.utils import sapien_utils
+from mani_skill.utils.building.ground import build_ground
+from mani_skill.utils.geometry.rotation_conversions import (
+    axis_angle_to_quaternion,
+    matrix_to_euler_angles,
+    matrix_to_quaternion,
+    quaternion_apply,
+    quaternion_invert,
+    quaternion_multiply,
+    quaternion_to_axis_angle,
+    quaternion_to_matrix,
+)
+from mani_skill.utils.registration import register_env
+from mani_skill.utils.structs.actor import Actor
+from mani_skill.utils.structs.pose import Pose
+
+import mani_assembly.agents  # noqa: F401  (registers the xarm7 agent)
+from mani_assembly.cad import DEFAULT_CLEARANCE_M
+from mani_assembly.cad.fmb import PEG_NAMES
+from mani_assembly.cad.fmb_assets import load_fmb_asset
+from mani_assembly.sim import build_pieces_actor, contact_sim_config
+from mani_assembly.sim.config import CONTROL_FREQ, SIM_FREQ
+
+SUCCESS_DEPTH = 0.01  # m: the paper's "initial alignment", the peg tip 1 cm inside the hole
+SUCCESS_LATERAL = 0.005  # m: the tip must be inside the hole's footprint, not beside the board
+PATH_WAYPOINTS = 16
+ARM_GROUND_CLEARANCE = 0.05  # m, arm link origins above the ground
+ARM_BOARD_CLEARANCE = 0.12  # m, arm link origins from the board centre (the board is 8 cm across)
+JOINT_LIMIT_MARGIN = 0.05  # rad
+MAX_BOARD_DRAWS = 50  # redraws of the board pose (its own random stream) until an arm can reach the path
+GRASP_ROT_STIFFNESS = 1e4  # N m / rad
+GRASP_ROT_DAMPING = 10.0  # N m s / rad
+# Collision filtering: the held peg collides with the board (and ground) but not with the robot holding it.
+_PEG_GROUP = 1 << 1
+_ROBOT_GROUP = 1 << 0
+
+
+def _rng(seed: int, stream: int) -> np.random.Generator:
+    """Independent random streams per episode: board pose (0), grasp (1), in-hand noise (2), path (3)."""
+    return np.random.default_rng([int(seed), stream])
+
+
+def _random_rotation(rng: np.random.Generator, max_angle: float) -> np.ndarray:
+    """Axis uniform on the sphere, angle uniform in [0, max_angle]: an axis-angle vector (rad)."""
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    return axis * rng.uniform(0.0, max_angle)
+
+
+def _random_translation(rng: np.random.Generator, max_norm: float) -> np.ndarray:
+    """Direction uniform on the sphere, norm uniform in [0, max_norm] (m)."""
+    direction = rng.normal(size=3)
+    direction /= np.linalg.norm(direction)
+    return direction * rng.uniform(0.0, max_norm)
+
+
+def _quat_from_matrix_np(m: np.ndarray) -> np.ndarray:
+    return matrix_to_quaternion(torch.as_tensor(m, dtype=torch.float64)).numpy()
+
+
+def _quat_from_axis_angle_np(v: np.ndarray) -> np.ndarray:
+    return axis_angle_to_quaternion(torch.as_tensor(v, dtype=torch.float64)).numpy()
+
+
+def _look_rotation(z_axis: np.ndarray, roll: float) -> np.ndarray:
+    """A rotation matrix whose z axis is ``z_axis``, turned by ``roll`` about it (x from a fixed helper axis)."""
+    z = z_axis / np.linalg.norm(z_axis)
+    helper = np.array([0.0, 0.0, 1.0]) if abs(z[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    x = np.cross(helper, z)
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    base = np.column_stack([x, y, z])
+    c, s = np.cos(roll), np.sin(roll)
+    return base @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+@register_env("FMBPegInsert-v1", max_episode_steps=100)
+class FMBPegInsertEnv(BaseEnv):
+    """
+    **Task Description:**
+    A robot holds one of the 8 FMB pegs (rectangle, round, oval, hexagon, arch, square_circle, double_square,
+    three_prong) and must insert it into the matching blind hole of a board whose pose is randomized in SE(3), so the
+    insertion direction ranges from top-down to sideways. The grasp is rigid (a locked PhysX D6 joint between the
+    tool frame and the peg; the peg does not collide with the robot holding it). The controller knows only the
+    *nominal* grasp; the true in-hand pose of the peg differs from it by a random error. Actions are delta poses of
+    the **object** in the world frame, turned into an end-effector target through the nominal grasp.
+
+    **Randomizations:**
+    - the peg (``peg="all"``): uniform over the 8 pegs at each reconfiguration (CPU, ``reconfiguration_freq=1`` by
+      default), one peg per parallel sub-scene on the GPU;
+    - the board pose (every reset): position uniform in ``board_position_low/high`` (m, robot base frame); hole axis
+      tilted from vertical by ``board_tilt_deg`` (uniform, default 0-90 deg) towards an azimuth uniform in
+      ``board_azimuth_deg`` (default -45..45 deg about +x, so side insertions push away from the robot); rotation
+      about the hole axis uniform in +-``board_roll_deg`` (default 45 deg); for arms on the CPU
+      redrawn from the board's stream until IK reaches both ends of the path. ``options["board_pose"]`` sets it;
+    - the nominal grasp (every reset): rotated about the grasp point by an angle uniform in [0, ``grasp_angle_deg``]
+      (default 30 deg) about a uniformly random axis, from a top-down grasp 15 mm below the peg's top;
+    - the in-hand error (every reset): a translation of norm uniform in [0, ``pose_noise_pos``] (default 4 mm) and a
+      rotation of angle uniform in [0, ``pose_noise_rot_deg``] (default 4 deg), both in random directions;
+    - the pre-insertion distance (every reset): tip uniform in ``pre_insertion_range`` (default 5-10 cm) above the hole
+      opening along its axis. The planned path is the straight line from there to the inserted pose.
+    The board pose is drawn from its own random stream: the same seed gives the same grasp, error and path wherever
+    the board stands.
+
+    **Success Conditions:**
+    - the peg tip is at least 10 mm inside the hole along its axis (``depth >= 0.01``) and within 5 mm of the hole
+      axis (``lateral <= 0.005``), both measured in the board frame from the true peg pose.
+    """
+
+    SUPPORTED_ROBOTS = ["panda", "floating_panda_gripper", "xarm7"]
+    SUPPORTED_REWARD_MODES = ("sparse", "none")
+    agent: Any
+
+    def __init__(
+        self,
+        *args,
+        peg: str = "all",
+        robot_uids: str = "panda",
+        clearance: float = DEFAULT_CLEARANCE_M,
+        grasp_angle_deg: float = 30.0,
+        pose_noise_pos: float = 0.004,
+        pose_noise_rot_deg: float = 4.0,
+        pre_insertion_range: tuple[float, float] = (0.05, 0.10),
+        board_position_low: tuple[float, float, float] = (0.45, -0.15, 0.15),
+        board_position_high: tuple[float, float, float] = (0.60, 0.15, 0.30),
+        board_tilt_deg: tuple[float, float] = (0.0, 90.0),
+        board_azimuth_deg: tuple[float, float] = (-45.0, 45.0),
+        board_roll_deg: float = 45.0,
+        action_pos_scale: float = 0.01,
+        action_rot_scale: float = 0.1,
+        sim_freq: int = SIM_FREQ,
+        control_freq: int = CONTROL_FREQ,
+        reconfiguration_freq: int | None = None,
+        **kwargs,
+    ):
+        if peg != "all" and peg not in PEG_NAMES:
+            raise ValueError(f"peg {peg!r} is not one of: {', '.join(PEG_NAMES)}, or 'all'")
+        if robot_uids not in self.SUPPORTED_ROBOTS:
+            raise ValueError(f"robot_uids {robot_uids!r} is not one of: {', '.join(self.SUPPORTED_ROBOTS)}")
+        if clearance <= 0:
+            raise ValueError(f"clearance must be positive (metres per side), got {clearance}")
+        self.peg_choice = peg
+        self.clearance = float(clearance)
+        self.grasp_angle = np.deg2rad(grasp_angle_deg)
+        self.pose_noise_pos = float(pose_noise_pos)
+        self.pose_noise_rot = np.deg2rad(pose_noise_rot_deg)
+        self.pre_insertion_range = tuple(pre_insertion_range)
+        self.board_position_low = np.asarray(board_position_low, dtype=np.float64)
+        self.board_position_high = np.asarray(board_position_high, dtype=np.float64)
+        self.board_tilt = np.deg2rad(board_tilt_deg)
+        self.board_azimuth = np.deg2rad(board_azimuth_deg)
+        self.board_roll = np.deg2rad(board_roll_deg)
+        self.action_pos_scale = float(action_pos_scale)
+        self.action_rot_scale = float(action_rot_scale)
+        self._sim_freq, self._control_freq = int(sim_freq), int(control_freq)
+        if reconfiguration_freq is None:
+            reconfiguration_freq = 1 if peg == "all" else 0
+        control_mode = "pd_joint_pos" if robot_uids == "floating_panda_gripper" else "pd_ee_pose"
+        kwargs.setdefault("control_mode", control_mode)
+        if kwargs["control_mode"] != control_mode:
+            raise ValueError(
+                f"FMBPegInsert-v1 acts in object space through {control_mode!r} for {robot_uids}; "
+                f"got control_mode={kwargs['control_mode']!r}"
+            )
+        super().__init__(*args, robot_uids=robot_uids, reconfiguration_freq=reconfiguration_freq, **kwargs)
+        # the policy acts on the object: a delta pose (translation, axis-angle) in the world frame, scaled to [-1, 1]
+        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(6,), dtype=np.float32)
+        self.action_space = (
+            self.single_action_space
+            if self.num_envs == 1
+            else spaces.Box(-1.0, 1.0, shape=(self.num_envs, 6), dtype=np.float32)
+        )
+
+    # ------------------------------------------------------------------ configuration
+    @property
+    def _default_sim_config(self):
+        return contact_sim_config(sim_freq=self._sim_freq, control_freq=self._control_freq)
+
+    @property
+    def _default_sensor_configs(self):
+        return []
+
+    @property
+    def _default_human_render_camera_configs(self):
+        pose = sapien_utils.look_at(eye=[1.0, -0.55, 0.55], target=[0.5, 0.0, 0.22])
+        return CameraConfig("render_camera", pose=pose, width=512, height=384, fov=0.9, near=0.01, far=10)
+
+    # ------------------------------------------------------------------ loading
+    def _load_agent(self, options: dict):
+        super()._load_agent(options, sapien.Pose())
+
+    def _load_scene(self, options: dict):
+        build_ground(self.scene, floor_width=4, altitude=0.0)
+        rng = np.random.default_rng(int(self._episode_seed[0]) if self._episode_seed is not None else 0)
+        if self.peg_choice == "all":
+            names = [PEG_NAMES[i] for i in rng.integers(0, len(PEG_NAMES), size=self.num_envs)]
+        else:
+            names = [self.peg_choice] * self.num_envs
+        self.peg_names = names
+        pegs, boards = [], []
+        self._assets = {}
+        for name in sorted(set(names)):
+            asset = load_fmb_asset(name, self.clearance)
+            self._assets[name] = asset
+            idxs = [i for i, n in enumerate(names) if n == name]
+            pegs.append(
+                build_pieces_actor(
+                    self.scene,
+                    f"peg_{name}",
+                    asset.peg_pieces,
+                    density=1000.0,
+                    color=(0.85, 0.45, 0.15),
+                    initial_pose=sapien.Pose(p=[0.5, 0.0, 0.5]),
+                    scene_idxs=idxs,
+                )
+            )
+            boards.append(
+                build_pieces_actor(
+                    self.scene,
+                    f"board_{name}",
+                    asset.board_pieces,
+                    body_type="kinematic",
+                    color=(0.25, 0.45, 0.75),
+                    initial_pose=sapien.Pose(p=[0.5, 0.0, 0.2]),
+                    scene_idxs=idxs,
+                )
+            )
+        # The held part is weightless (the paper assumes light parts in stable grasps); the robot's own weight is
+        # balanced by ManiSkill's passive-force compensation. So gravity does not bias the motion in any direction.
+        for actor in pegs:
+            for obj in actor._objs:
+                obj.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent).disable_gravity = True
+        self.peg = Actor.merge(pegs, "peg") if len(pegs) > 1 else pegs[0]
+        self.board = Actor.merge(boards, "board") if len(boards) > 1 else boards[0]
+        self._set_collision_filters(pegs)
+        # per-env constants of the loaded pegs (metres)
+        meta = [self._assets[n].meta for n in names]
+        self.goal_depth = torch.tensor([m["goal_depth"] for m in meta], device=self.device)
+        self.grasp_height = torch.tensor([m["grasp_height"] for m in meta], device=self.device)
+        self.peg_half_width = torch.tensor([0.5 * m["width_x"] for m in meta], device=self.device)
+        # The rigid grasp: a D6 joint from the tool frame to the peg, re-posed at each reset. Translation is locked;
+        # PhysX leaves the angular axes of SAPIEN's drive free whatever their limits, so a stiff slerp drive holds the
+        # rotation (1e4 N m/rad: 0.05 mrad under a 0.5 N m contact torque).
+        self.grasp_joint = self.scene.create_drive(self.agent.tcp, sapien.Pose(), self.peg, sapien.Pose())
+        for joint in self.grasp_joint._objs:
+            joint.set_limit_x(0, 0)
+            joint.set_limit_y(0, 0)
+            joint.set_limit_z(0, 0)
+            joint.set_drive_property_slerp(GRASP_ROT_STIFFNESS, GRASP_ROT_DAMPING, 1e10, "force")
+            joint.set_drive_target(sapien.Pose())
+
+    def _set_collision_filters(self, pegs: list[Actor]) -> None:
+        """Peg: in group 2, hits only what accepts group 2 (board, ground); the robot accepts group 1 only."""
+        for actor in pegs:
+            for obj in actor._objs:
+                for shape in obj.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent).collision_shapes:
+                    g = shape.get_collision_groups()
+                    shape.set_collision_groups([_PEG_GROUP, _PEG_GROUP, g[2], g[3]])
+        for link in self.agent.robot.get_links():
+            for obj in link._objs:
+                for shape in obj.collision_shapes:
+                    g = shape.get_collision_groups()
+                    shape.set_collision_groups([g[0] | _ROBOT_GROUP, _ROBOT_GROUP, g[2], g[3]])
+        for actor in [self.board, *self.scene.actors.values()]:
+            if actor is self.peg or actor.name.startswith("peg"):
+                continue
+            for obj in actor._objs:
+                comp = obj.find_component_by_type(sapien.physx.PhysxRigidBaseComponent)
+                for shape in comp.collision_shapes if comp is not None else []:
+                    g = shape.get_collision_groups()
+                    shape.set_collision_groups([g[0] | _PEG_GROUP | _ROBOT_GROUP, g[1] | _PEG_GROUP | 1, g[2], g[3]])
+
+    # ------------------------------------------------------------------ episodes
+    def _sample_board_pose(self, rng: np.random.Generator) -> np.ndarray:
+        position = rng.uniform(self.board_position_low, self.board_position_high)
+        tilt = rng.uniform(*self.board_tilt)
+        azimuth = rng.uniform(*self.board_azimuth)
+        roll = rng.uniform(-self.board_roll, self.board_roll)
+        # the hole axis (board +z) leans from vertical towards -azimuth so the insertion pushes away from the robot
+        axis = np.array([-np.sin(tilt) * np.cos(azimuth), -np.sin(tilt) * np.sin(azimuth), np.cos(tilt)])
+        return np.concatenate([position, _quat_from_matrix_np(_look_rotation(axis, roll))])
+
+    def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
+        b = len(env_idx)
+        seeds = [int(self._episode_seed[int(i)]) for i in env_idx.tolist()]
+        grasp_rot = np.stack([_random_rotation(_rng(s, 1), self.grasp_angle) for s in seeds])
+        noise = [_rng(s, 2) for s in seeds]
+        noise_t = np.stack([_random_translation(r, self.pose_noise_pos) for r in noise])
+        noise_r = np.stack([_random_rotation(r, self.pose_noise_rot) for r in noise])
+        pre = np.array([_rng(s, 3).uniform(*self.pre_insertion_range) for s in seeds])
+        if "grasp" in options:  # explicit nominal grasp: the tool frame in the peg frame [x, y, z, qw, qx, qy, qz]
+            grasp_tcp_in_peg = np.broadcast_to(np.asarray(options["grasp"], dtype=np.float64), (b, 7)).copy()
+        else:
+            grasp_tcp_in_peg = self._nominal_grasps(env_idx, grasp_rot)
+        given = options.get("board_pose")
+        if given is not None:
+            board = np.broadcast_to(np.asarray(given, dtype=np.float64).reshape(-1, 7), (b, 7)).copy()
+            board[:, 3:] /= np.linalg.norm(board[:, 3:], axis=1, keepdims=True)
+        else:
+            board = np.stack(
+                [self._sample_reachable_board(_rng(s, 0), g, p) for s, g, p in zip(seeds, grasp_tcp_in_peg, pre)]
+            )
+        self._set_task_instance(env_idx, board, grasp_tcp_in_peg, noise_t, noise_r, pre, options)
+
+    def _sample_reachable_board(self, rng: np.random.Generator, grasp: np.ndarray, pre: float) -> np.ndarray:
+        """Draw board poses from the board's own stream until the arm reaches both ends of the path (CPU arms)."""
+        board = self._sample_board_pose(rng)
+        if self.robot_uids == "floating_panda_gripper" or self.gpu_sim_enabled or self.num_envs != 1:
+            return board
+        for _ in range(MAX_BOARD_DRAWS):
+            if self._path_reachable(board, grasp, pre):
+                return board
+            board = self._sample_board_pose(rng)
+        return board
+
+    def _path_reachable(self, board: np.ndarray, grasp: np.ndarray, pre: float) -> bool:
+        """IK reaches the tool poses at the path's start and end within 1 mm / 1 deg, inside the joint limits."""
+        t = torch.as_tensor(np.stack([board, grasp]), dtype=torch.float32, device=self.device)
+        board_pose, tcp_in_peg = Pose.create(t[:1]), Pose.create(t[1:])
+        up = quaternion_apply(board_pose.q, torch.tensor([[0.0, 0.0, 1.0]], device=self.device))
+        self._ik_seed = None
+        for offset in (-float(self.goal_depth[0]), float(pre)):  # goal first, then the start seeded from it
+            tcp = Pose.create_from_pq(board_pose.p + up * offset, board_pose.q) * tcp_in_peg
+            qpos = self._solve_ik(tcp, self._ik_seed)
+            if qpos is None or not self._arm_clear_of(board_pose.p):
+                return False
+            self._ik_seed = qpos
+        return True
+
+    def _solve_ik(self, tcp: Pose, seed: torch.Tensor | None) -> torch.Tensor | None:
+        """Joint positions putting the tool at ``tcp`` (within 1 mm, 1 deg, joint limits), tried from a few seeds."""
+        arm = self.agent.controller.controllers["arm"]
+        rest = torch.as_tensor(self.agent.keyframes["rest"].qpos, dtype=torch.float32, device=self.device)[None]
+        limits = self.agent.robot.get_qlimits()[0]
+        seeds = [seed] if seed is not None else []
+        base_yaw = torch.atan2(tcp.p[0, 1], tcp.p[0, 0])
+        for turn in (0.0, np.pi / 2, -np.pi / 2, np.pi):
+            q = rest.clone()
+            q[0, 0] = base_yaw
+            q[0, int(arm.kinematics.active_joint_indices[-1])] += turn  # the wrist joint
+            seeds.append(q)
+        for q0 in seeds:
+            q = arm.kinematics.compute_ik(tcp, q0.clone())
+            if q is None:
+                continue
+            n = q.shape[1]
+            if (q[0] < limits[:n, 0] + JOINT_LIMIT_MARGIN).any() or (q[0] > limits[:n, 1] - JOINT_LIMIT_MARGIN).any():
+                continue  # the IK ignores joint limits; PhysX would clamp the joint and throw the arm
+            qpos = q0.clone()
+            qpos[:, :n] = q
+            self.agent.robot.set_qpos(qpos)
+            err = self.agent.tcp.pose.inv() * tcp
+            angle = 2 * torch.acos(err.q[:, 0].abs().clamp(max=1.0))
+            if torch.linalg.norm(err.p) <= 1e-3 and angle <= np.deg2rad(1.0):
+                return qpos
+        return None
+
+    def _arm_clear_of(self, board_position: torch.Tensor) -> bool:
+        """A cheap collision screen: every arm link origin above the ground and away from the board."""
+        for link in self.agent.robot.get_links():
+            if any(k in link.name for k in ("finger", "tcp", "hand", "eef", "link7", "link8")):
+                continue
+            p = link.pose.p
+            if p[0, 2] < ARM_GROUND_CLEARANCE or torch.linalg.norm(p - board_position) < ARM_BOARD_CLEARANCE:
+                return False
+        return True
+
+    def _nominal_grasps(self, env_idx: torch.Tensor, grasp_rot: np.ndarray) -> np.ndarray:
+        """Top-down grasp at the grasp height (tool z along -peg z, fingers closing along peg x), then rotated."""
+        base_q = np.array([0.0, 1.0, 0.0, 0.0])  # rotation of pi about x: tool z = -peg z
+        out = np.zeros((len(env_idx), 7))
+        heights = self.grasp_height[env_idx].cpu().numpy()
+        for k in range(len(env_idx)):
+            q = quaternion_multiply(torch.as_tensor(_quat_from_axis_angle_np(grasp_rot[k])), torch.as_tensor(base_q))
+            out[k] = np.concatenate([[0.0, 0.0, heights[k]], q.numpy()])
+        return out
+
+    def _set_task_instance(self, env_idx, board, grasp_tcp_in_peg, noise_t, noise_r, pre, options) -> None:
+        """Place board, path, robot and peg for the given task instance (all numpy arrays, metres, wxyz)."""
+        dev, f32 = self.device, torch.float32
+        b = len(env_idx)
+        if not hasattr(self, "board_pose") or self.board_pose.shape[0] != self.num_envs:
+            n = self.num_envs
+            self.board_pose = torch.zeros((n, 7), device=dev)
+            self.goal_pose = torch.zeros((n, 7), device=dev)
+            self.insertion_axis = torch.zeros((n, 3), device=dev)
+            self.path_poses = torch.zeros((n, PATH_WAYPOINTS, 7), device=dev)
+            self.nominal_grasp = torch.zeros((n, 7), device=dev)  # peg pose in the tool frame, as planned
+            self.true_grasp = torch.zeros((n, 7), device=dev)  # peg pose in the tool frame, as it really is
+            self._prev_peg_pose = torch.zeros((n, 7), device=dev)
+        board_t = torch.as_tensor(board, dtype=f32, device=dev)
+        board_pose = Pose.create_from_pq(board_t[:, :3], board_t[:, 3:])
+        self.board.set_pose(board_pose)
+        self.board_pose[env_idx] = board_t
+        up = quaternion_apply(board_t[:, 3:], torch.tensor([0.0, 0.0, 1.0], device=dev).expand(b, 3))
+        self.insertion_axis[env_idx] = -up
+        goal_p = board_t[:, :3] - up * self.goal_depth[env_idx, None]
+        self.goal_pose[env_idx] = torch.cat([goal_p, board_t[:, 3:]], dim=1)
+        start_p = board_t[:, :3] + up * torch.as_tensor(pre, dtype=f32, device=dev)[:, None]
+        s = torch.linspace(0.0, 1.0, PATH_WAYPOINTS, device=dev)[None, :, None]
+        path_p = start_p[:, None] * (1 - s) + goal_p[:, None] * s
+        self.path_poses[env_idx] = torch.cat([path_p, board_t[:, None, 3:].expand(b, PATH_WAYPOINTS, 4)], dim=2)
+        # grasps: nominal (what the controller knows) and true (nominal composed with the in-hand error)
+        g = torch.as_tensor(grasp_tcp_in_peg, dtype=f32, device=dev)
+        tcp_in_peg = Pose.create_from_pq(g[:, :3], g[:, 3:])
+        peg_in_tcp = tcp_in_peg.inv()
+        err = Pose.create_from_pq(
+            torch.as_tensor(noise_t, dtype=f32, device=dev),
+            axis_angle_to_quaternion(torch.as_tensor(noise_r, dtype=f32, device=dev)),
+        )
+        true_peg_in_tcp = err * peg_in_tcp
+        self.nominal_grasp[env_idx] = peg_in_tcp.raw_pose
+        self.true_grasp[env_idx] = true_peg_in_tcp.raw_pose
+        # robot at the pre-insertion pose, computed through the nominal grasp
+        start_obj = Pose.create_from_pq(self.path_poses[env_idx, 0, :3], self.path_poses[env_idx, 0, 3:])
+        tcp_target = start_obj * tcp_in_peg
+        self._place_robot(env_idx, tcp_target)
+        for k, i in enumerate(env_idx.tolist()):
+            joint = self.grasp_joint._objs[i] if len(self.grasp_joint._objs) > 1 else self.grasp_joint._objs[0]
+            joint.set_pose_in_parent(Pose.create(true_peg_in_tcp.raw_pose[k : k + 1]).sp)
+            joint.set_pose_in_child(sapien.Pose())
+        tcp_now = tcp_target if self.gpu_sim_enabled else Pose.create(self.agent.tcp.pose.raw_pose[env_idx])
+        peg_pose = tcp_now * true_peg_in_tcp
+        self.peg.set_pose(peg_pose)
+        self.peg.set_linear_velocity(torch.zeros((b, 3), device=dev))
+        self.peg.set_angular_velocity(torch.zeros((b, 3), device=dev))
+        self._prev_peg_pose[env_idx] = peg_pose.raw_pose
+
+    def _place_robot(self, env_idx: torch.Tensor, tcp_target: Pose) -> None:
+        """Put the robot's tool frame at ``tcp_target`` (world), by IK for arms and exactly for the free gripper."""
+        b = len(env_idx)
+        robot = self.agent.robot
+        if self.robot_uids == "floating_panda_gripper":
+            # the free gripper's base is aligned with the start pose, so its Euler joints stay far from gimbal lock
+            base = tcp_target * self._floating_tcp_offset().inv()
+            robot.set_pose(base)
+            self._floating_base = Pose.create(base.raw_pose.clone())
+            qpos = torch.zeros((b, robot.max_dof), device=self.device)
+        else:
+            qpos = self._solve_ik(tcp_target, getattr(self, "_ik_seed", None)) if b == 1 else None
+            if qpos is None:  # unreachable (explicit board pose) or batched: best effort from the rest pose
+                arm = self.agent.controller.controllers["arm"]
+                rest = torch.as_tensor(self.agent.keyframes["rest"].qpos, dtype=torch.float32, device=self.device)
+                qpos = rest.expand(b, -1).clone()
+                arm_q = arm.kinematics.compute_ik(tcp_target, qpos.clone())
+                if arm_q is not None:
+                    qpos[:, : arm_q.shape[1]] = arm_q
+            qpos = qpos.clone()
+        if "gripper" in self.agent.controller.controllers:
+            qpos[:, -2:] = self.peg_half_width[env_idx, None].clamp(max=0.04)
+        robot.set_qpos(qpos)
+        robot.set_qvel(torch.zeros_like(qpos))
+
+    def _floating_tcp_offset(self) -> Pose:
+        """The tool frame in the free gripper's base frame at zero joint positions."""
+        if not hasattr(self, "_tcp_offset"):
+            robot = self.agent.robot
+            qpos = torch.zeros((self.num_envs, robot.max_dof), device=self.device)
+            robot.set_pose(Pose.create_from_pq(torch.zeros((self.num_envs, 3), device=self.device)))
+            robot.set_qpos(qpos)
+            self._tcp_offset = Pose.create(self.agent.tcp.pose.raw_pose.clone())
+        return self._tcp_offset
+
+    # ------------------------------------------------------------------ actions
+    def _step_action(self, action):
+        if action is not None:
+            action = torch.as_tensor(np.asarray(action) if not isinstance(action, torch.Tensor) else action)
+            action = action.to(device=self.device, dtype=torch.float32).reshape(-1, 6)
+            if not torch.isfinite(action).all():
+                bad = (~torch.isfinite(action).all(dim=1)).nonzero().flatten().tolist()
+                raise ValueError(
+                    f"FMBPegInsert-v1: action has NaN or inf entries (envs {bad}); the sim was not stepped"
+                )
+            action = self._object_action_to_agent_action(action.clamp(-1.0, 1.0))
+        return super()._step_action(action)
+
+    def object_target(self, action: torch.Tensor) -> Pose:
+        """The object pose an action asks for: the believed object pose moved by the scaled world-frame delta.
+
+        The believed pose is the tool pose composed with the *nominal* grasp: the controller does not know the
+        in-hand error.
+        """
+        believed = self.agent.tcp.pose * Pose.create(self.nominal_grasp)
+        dp = action[:, :3] * self.action_pos_scale
+        dq = axis_angle_to_quaternion(action[:, 3:] * self.action_rot_scale)
+        return Pose.create_from_pq(believed.p + dp, quaternion_multiply(dq, believed.q))
+
+    def _object_action_to_agent_action(self, action: torch.Tensor) -> torch.Tensor:
+        tcp_world = self.object_target(action) * Pose.create(self.nominal_grasp).inv()
+        return self._tcp_target_to_agent_action(tcp_world)
+
+    def _tcp_target_to_agent_action(self, tcp_world: Pose) -> torch.Tensor:
+        if self.robot_uids == "floating_panda_gripper":
+            # exact inverse of the free gripper's chain: translation x, y, z then rotations about x, y, z
+            local = self._floating_base.inv() * tcp_world * self._floating_tcp_offset().inv()
+            angles = matrix_to_euler_angles(quaternion_to_matrix(local.q), "XYZ")
+            arm = torch.cat([local.p, angles], dim=1)
+        else:
+            local = self.agent.robot.pose.inv() * tcp_world
+            arm = torch.cat([local.p, matrix_to_euler_angles(quaternion_to_matrix(local.q), "XYZ")], dim=1)
+        if "gripper" not in self.agent.controller.controllers:
+            return arm
+        low, high = -0.01, 0.04  # the Panda gripper controller's range (normalized to [-1, 1])
+        width = self.peg_half_width[:, None].clamp(max=high)
+        gripper = 2.0 * (width - low) / (high - low) - 1.0
+        return torch.cat([arm, gripper], dim=1)
+
+    def _before_control_step(self):
+        self._prev_peg_pose = self.peg.pose.raw_pose.clone()
+
+    # ------------------------------------------------------------------ evaluation and observations
+    def peg_tip_in_board(self) -> torch.Tensor:
+        """The peg tip (peg frame origin) in the board frame, ``(num_envs, 3)``."""
+        board = Pose.create(self.board_pose)
+        return (board.inv() * self.peg.pose).p
+
+    def evaluate(self) -> dict:
+        tip = self.peg_tip_in_board()
+        depth = -tip[:, 2]
+        lateral = torch.linalg.norm(tip[:, :2], dim=1)
+        success = (depth >= SUCCESS_DEPTH) & (lateral <= SUCCESS_LATERAL)
+        return dict(success=success, depth=depth, lateral=lateral)
+
+    def peg_velocity(self) -> torch.Tensor:
+        """Linear and angular velocity of the peg (world), from pose differences over the last control step.
+
+        PhysX's reported body velocity is off by ~8 mm/s under joints at rest (docs/physics.md), so we difference
+        poses instead.
+        """
+        now = self.peg.pose.raw_pose
+        prev = self._prev_peg_pose
+        lin = (now[:, :3] - prev[:, :3]) * self._control_freq
+        dq = quaternion_multiply(now[:, 3:], quaternion_invert(prev[:, 3:]))
+        ang = quaternion_to_axis_angle(dq) * self._control_freq
+        return torch.cat([lin, ang], dim=1)
+
+    def _get_obs_extra(self, info: dict):
+        velocity = self.peg_velocity()
+        return dict(
+            tcp_pose=self.agent.tcp.pose.raw_pose,
+            peg_pose=self.peg.pose.raw_pose,
+            peg_vel=velocity,
+            goal_pose=self.goal_pose,
+            insertion_axis=self.insertion_axis,
+            nominal_grasp=self.nominal_grasp,
+        )
+
+    def compute_sparse_reward(self, obs: Any, action: torch.Tensor, info: dict):
+        return info["success"].float()
+
+    # ------------------------------------------------------------------ reset info
+    def reset(self, seed=None, options=None):
+        obs, info = super().reset(seed=seed, options=options)
+        info.update(
+            board_pose=self.board_pose.clone(),
+            insertion_axis=self.insertion_axis.clone(),
+            goal_pose=self.goal_pose.clone(),
+            path=self.path_poses.clone(),
+            peg=list(self.peg_names),
+        )
+        return obs, info
