@@ -1,0 +1,76 @@
+"""``mani-assembly bench``: control steps/s of FMBPegInsert-v1 against ManiSkill's PegInsertionSide-v1.
+
+Both envs run in the same process, ``obs_mode="state"``, sparse reward, one CPU env each, with end-effector pose
+control on both sides (ManiSkill: ``pd_ee_delta_pose``; ours: object delta poses through ``pd_ee_pose`` for the
+Panda, exact joint targets for the free gripper), random actions, reset on episode end. Rounds are interleaved so
+that machine noise hits every env alike; we report medians and the ratio ours/theirs.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+
+import gymnasium as gym
+import mani_skill.envs  # noqa: F401
+import numpy as np
+
+import mani_assembly  # noqa: F401
+
+REFERENCE = "PegInsertionSide-v1 (panda, pd_ee_delta_pose)"
+OURS_PANDA = "FMBPegInsert-v1 (panda)"
+OURS_FLOATING = "FMBPegInsert-v1 (floating_panda_gripper)"
+
+
+def _make_envs() -> dict[str, gym.Env]:
+    return {
+        REFERENCE: gym.make(
+            "PegInsertionSide-v1", obs_mode="state", reward_mode="sparse", control_mode="pd_ee_delta_pose"
+        ),
+        OURS_PANDA: gym.make(
+            "FMBPegInsert-v1", peg="hexagon", robot_uids="panda", obs_mode="state", reward_mode="sparse"
+        ),
+        OURS_FLOATING: gym.make(
+            "FMBPegInsert-v1",
+            peg="hexagon",
+            robot_uids="floating_panda_gripper",
+            obs_mode="state",
+            reward_mode="sparse",
+        ),
+    }
+
+
+def _time_steps(env: gym.Env, steps: int, rng: np.random.Generator) -> float:
+    space = env.action_space
+    start = time.perf_counter()
+    for _ in range(steps):
+        action = rng.uniform(space.low, space.high).astype(np.float32)
+        _, _, terminated, truncated, _ = env.step(action)
+        if bool(np.asarray(terminated).any()) or bool(np.asarray(truncated).any()):
+            env.reset()
+    return steps / (time.perf_counter() - start)
+
+
+def run_speed_benchmark(steps: int = 300, warmup: int = 30, rounds: int = 3, seed: int = 0) -> dict:
+    """Interleaved timing of the three envs; returns medians, every round, and the ratios."""
+    envs = _make_envs()
+    rng = np.random.default_rng(seed)
+    for name, env in envs.items():
+        env.reset(seed=seed)
+        _time_steps(env, warmup, rng)
+    samples: dict[str, list[float]] = {name: [] for name in envs}
+    for _ in range(rounds):
+        for name, env in envs.items():
+            samples[name].append(_time_steps(env, steps, rng))
+    for env in envs.values():
+        env.close()
+    medians = {name: statistics.median(v) for name, v in samples.items()}
+    return {
+        "benchmark": "control steps/s, single CPU env, obs_mode=state, sparse reward, random actions",
+        "steps_per_round": steps,
+        "rounds": rounds,
+        "envs": {name: {"steps_per_s": medians[name], "rounds": samples[name]} for name in envs},
+        "reference": REFERENCE,
+        "ratio": medians[OURS_PANDA] / medians[REFERENCE],
+        "ratio_floating": medians[OURS_FLOATING] / medians[REFERENCE],
+    }

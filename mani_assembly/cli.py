@@ -1,0 +1,126 @@
+"""The ``mani-assembly`` command: build assets, run the demo, benchmark, measure physics, plan assemblies."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+
+def _cmd_assets_build(args: argparse.Namespace) -> int:
+    from mani_assembly.cad.fmb_assets import build_fmb_assets
+
+    sets = [args.set] if args.set != "all" else ["fmb", *_assembly_names()]
+    for name in sets:
+        start = time.perf_counter()
+        if name == "fmb":
+            reports = build_fmb_assets()
+            worst = min(r["min_gap_mm"] / r["clearance_mm"] for r in reports)
+            print(
+                f"fmb: {len(reports)} peg/board assets verified and written to assets/fmb "
+                f"(worst gap {worst:.3f} x clearance) in {time.perf_counter() - start:.1f} s"
+            )
+        else:
+            from mani_assembly.cad.assemblies import build_assembly_assets
+            from mani_assembly.paths import assets_dir
+
+            summary = build_assembly_assets(name, assets_dir())
+            print(f"{name}: {json.dumps(summary, default=str)} ({time.perf_counter() - start:.1f} s)")
+    return 0
+
+
+def _assembly_names() -> list[str]:
+    try:
+        from mani_assembly.cad.assemblies import ASSEMBLY_NAMES
+    except ImportError:
+        return []
+    return list(ASSEMBLY_NAMES)
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from mani_assembly.demo import run_demo
+
+    summary = run_demo(
+        peg=args.peg,
+        robot=args.robot,
+        seed=args.seed,
+        noise=args.noise,
+        out_dir=Path(args.out),
+        video=not args.no_video,
+    )
+    outcome = "SUCCESS" if summary["success"] else "FAILURE"
+    print(
+        f"{outcome}: {summary['peg']} peg with {summary['robot']}, depth {1000 * summary['depth']:.1f} mm after "
+        f"{summary['steps']} steps; video {summary.get('video')}, summary {summary['summary']}"
+    )
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from mani_assembly.bench.speed import run_speed_benchmark
+
+    result = run_speed_benchmark(steps=args.steps, warmup=args.warmup, rounds=args.rounds)
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        for name, row in result["envs"].items():
+            print(f"{name:>40}: {row['steps_per_s']:.1f} control steps/s")
+        print(f"ratio ours(panda)/theirs = {result['ratio']:.2f}, floating gripper = {result['ratio_floating']:.2f}")
+    return 0
+
+
+def _forward(module: str, argv: list[str]) -> int:
+    import importlib
+
+    return int(importlib.import_module(module).main(argv) or 0)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="mani-assembly", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    assets = sub.add_parser("assets", help="asset generation")
+    assets_sub = assets.add_subparsers(dest="assets_command", required=True)
+    build = assets_sub.add_parser("build", help="build and verify collision assets into assets/")
+    build.add_argument("--set", default="fmb", help="fmb, one assembly name, or all (default: fmb)")
+    build.set_defaults(func=_cmd_assets_build)
+
+    demo = sub.add_parser("demo", help="run FMBPegInsert-v1 with the scripted motion tracker; write mp4 + JSON")
+    demo.add_argument("--peg", default="hexagon", help="one of the 8 FMB pegs (default: hexagon)")
+    demo.add_argument("--robot", default="panda", help="panda, floating_panda_gripper or xarm7 (default: panda)")
+    demo.add_argument("--seed", type=int, default=0)
+    demo.add_argument(
+        "--noise", type=float, default=0.0, help="in-hand pose error as a fraction of 4 mm / 4 deg (default 0)"
+    )
+    demo.add_argument("--out", default="runs/demo", help="output folder (default: runs/demo)")
+    demo.add_argument("--no-video", action="store_true", help="skip rendering (no Vulkan renderer needed)")
+    demo.set_defaults(func=_cmd_demo)
+
+    bench = sub.add_parser("bench", help="control steps/s of FMBPegInsert-v1 vs ManiSkill's PegInsertionSide-v1")
+    bench.add_argument("--json", action="store_true", help="print the result as JSON")
+    bench.add_argument("--steps", type=int, default=300, help="timed control steps per env and round")
+    bench.add_argument("--warmup", type=int, default=30, help="untimed steps per env before timing")
+    bench.add_argument("--rounds", type=int, default=3, help="interleaved rounds; medians are reported")
+    bench.set_defaults(func=_cmd_bench)
+
+    for name, module, text in (
+        ("ladder", "mani_assembly.bench.ladder", "clearance ladder: insertion rate vs clearance (docs/physics.md)"),
+        ("plan", "planners.cli", "offline assembly planning (sequence, grasps, IK, motion, fixtures)"),
+    ):
+        p = sub.add_parser(name, help=text, add_help=False)
+        p.add_argument("rest", nargs=argparse.REMAINDER)
+        p.set_defaults(func=lambda a, module=module: _forward(module, a.rest))
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,82 @@
+"""The main demo: one FMBPegInsert-v1 episode with the scripted motion tracker, saved as mp4 + JSON."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+import mani_assembly  # noqa: F401  (registers the task)
+from mani_assembly.control.motion_tracking import MotionTracker
+
+
+def run_demo(
+    peg: str = "hexagon",
+    robot: str = "panda",
+    seed: int = 0,
+    noise: float = 0.0,
+    out_dir: Path = Path("runs/demo"),
+    video: bool = True,
+    max_steps: int = 100,
+) -> dict:
+    """Run one tracked insertion; returns (and writes) a JSON summary with the outcome."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    env = gym.make(
+        "FMBPegInsert-v1",
+        peg=peg,
+        robot_uids=robot,
+        pose_noise_pos=0.004 * noise,
+        pose_noise_rot_deg=4.0 * noise,
+        render_mode="rgb_array" if video else None,
+    )
+    base = env.unwrapped
+    tracker = MotionTracker()
+    start = time.perf_counter()
+    _, info = env.reset(seed=seed)
+    tracker.reset()
+    frames = [_frame(env)] if video else []
+    steps, success, depth = 0, False, float("nan")
+    for steps in range(1, max_steps + 1):
+        _, _, terminated, truncated, info = env.step(tracker(base))
+        if video:
+            frames.append(_frame(env))
+        success, depth = bool(info["success"][0]), float(info["depth"][0])
+        if bool(terminated[0]) or bool(truncated[0]):
+            break
+    if video:  # hold the last frame for half a second
+        frames += [frames[-1]] * 12
+    stem = f"fmb_{peg}_{robot}_seed{seed}"
+    summary = {
+        "task": "FMBPegInsert-v1",
+        "peg": peg,
+        "robot": robot,
+        "seed": seed,
+        "noise_fraction": noise,
+        "success": success,
+        "depth": depth,
+        "steps": steps,
+        "board_pose": info["board_pose"][0].tolist() if "board_pose" in info else base.board_pose[0].tolist(),
+        "insertion_axis": base.insertion_axis[0].tolist(),
+        "wall_time_s": round(time.perf_counter() - start, 2),
+    }
+    if video:
+        import imageio.v2 as imageio
+
+        video_path = out_dir / f"{stem}.mp4"
+        imageio.mimsave(video_path, frames, fps=25, macro_block_size=16)
+        summary["video"] = str(video_path)
+    summary_path = out_dir / f"{stem}.json"
+    summary["summary"] = str(summary_path)
+    summary_path.write_text(json.dumps(summary, indent=2) + "\n")
+    env.close()
+    return summary
+
+
+def _frame(env) -> np.ndarray:
+    image = env.render()
+    image = image.cpu().numpy() if hasattr(image, "cpu") else np.asarray(image)
+    return image[0] if image.ndim == 4 else image

@@ -1,0 +1,32 @@
+"""Shared fixtures: seeded envs, built lazily and closed after use."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import mani_assembly  # noqa: F401
+
+
+@pytest.fixture(autouse=True)
+def _seed_everything():
+    np.random.seed(0)
+    torch.manual_seed(0)
+
+
+@pytest.fixture
+def make_env():
+    made = []
+
+    def _make(**kwargs):
+        kwargs.setdefault("peg", "hexagon")
+        kwargs.setdefault("robot_uids", "floating_panda_gripper")
+        env = gym.make("FMBPegInsert-v1", **kwargs)
+        made.append(env)
+        return env
+
+    yield _make
+    for env in made:
+        env.close()

@@ -1,0 +1,169 @@
+"""FMBPegInsert-v1: spaces, errors, determinism, seed semantics, success, and real insertions."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from mani_assembly.cad.fmb import PEG_NAMES
+from mani_assembly.control.motion_tracking import MotionTracker
+
+
+def test_spaces_and_shapes(make_env):
+    env = make_env()
+    obs, info = env.reset(seed=1)
+    assert env.action_space.shape == (6,)
+    assert np.all(env.action_space.low == -1) and np.all(env.action_space.high == 1)
+    assert obs.shape == (1, env.observation_space.shape[-1])
+    for key, shape in (("board_pose", (1, 7)), ("insertion_axis", (1, 3)), ("goal_pose", (1, 7))):
+        assert tuple(info[key].shape) == shape
+    assert info["path"].shape[0] == 1 and info["path"].shape[2] == 7
+    axis = info["insertion_axis"][0]
+    assert torch.linalg.norm(axis).item() == pytest.approx(1.0, abs=1e-5)
+    # the path is a straight line along the insertion axis ending at the goal
+    path = info["path"][0]
+    steps = path[1:, :3] - path[:-1, :3]
+    assert torch.allclose(steps / steps.norm(dim=1, keepdim=True), axis.expand_as(steps), atol=1e-4)
+    assert torch.allclose(path[-1, :3], info["goal_pose"][0, :3], atol=1e-6)
+    obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+    assert reward.shape == (1,) and terminated.shape == (1,) and "depth" in info
+
+
+def test_state_dict_observation(make_env):
+    env = make_env(obs_mode="state_dict")
+    obs, _ = env.reset(seed=0)
+    extra = obs["extra"]
+    for key, dim in (("peg_pose", 7), ("peg_vel", 6), ("goal_pose", 7), ("insertion_axis", 3)):
+        assert extra[key].shape == (1, dim)
+    assert "qpos" in obs["agent"]
+
+
+def test_unknown_names_raise_clear_errors():
+    with pytest.raises(ValueError, match="peg 'hex' is not one of: rectangle, round, oval, hexagon"):
+        gym.make("FMBPegInsert-v1", peg="hex")
+    with pytest.raises(ValueError, match="robot_uids 'ur5' is not one of: panda, floating_panda_gripper, xarm7"):
+        gym.make("FMBPegInsert-v1", robot_uids="ur5")
+
+
+def test_nan_action_is_rejected_and_the_state_is_untouched(make_env):
+    env = make_env()
+    env.reset(seed=0)
+    before = env.unwrapped.get_state().clone()
+    for bad in (np.array([np.nan, 0, 0, 0, 0, 0]), np.array([0, 0, np.inf, 0, 0, 0])):
+        with pytest.raises(ValueError, match="NaN or inf"):
+            env.step(bad)
+    assert torch.equal(env.unwrapped.get_state(), before)
+    env.step(np.zeros(6))  # and the env still works
+
+
+def test_seeded_determinism_over_50_steps(make_env):
+    runs = []
+    for _ in range(2):
+        env = make_env(peg="three_prong")
+        obs, _ = env.reset(seed=123)
+        rng = np.random.default_rng(7)
+        trace = [obs.clone()]
+        for _ in range(50):
+            obs, *_ = env.step(rng.uniform(-1, 1, 6).astype(np.float32))
+            trace.append(obs.clone())
+        runs.append(torch.stack(trace))
+    assert torch.equal(runs[0], runs[1])
+
+
+def test_same_seed_same_instance_wherever_the_board_stands(make_env):
+    env = make_env()
+    u = env.unwrapped
+    _, info_a = env.reset(seed=5)
+    grasp_a, true_a = u.nominal_grasp.clone(), u.true_grasp.clone()
+    depth_a = info_a["path"][0, 0, :3] - info_a["goal_pose"][0, :3]
+    pose = [0.5, 0.1, 0.3, 0.7071068, 0.7071068, 0.0, 0.0]  # a side insertion
+    _, info_b = env.reset(seed=5, options={"board_pose": pose})
+    assert torch.allclose(info_b["board_pose"][0], torch.tensor(pose), atol=1e-6)
+    assert torch.allclose(u.nominal_grasp, grasp_a) and torch.allclose(u.true_grasp, true_a)
+    depth_b = info_b["path"][0, 0, :3] - info_b["goal_pose"][0, :3]
+    assert depth_b.norm().item() == pytest.approx(depth_a.norm().item(), abs=1e-6)
+    # the insertion axis is the board's -z: here world +y
+    assert torch.allclose(info_b["insertion_axis"][0], torch.tensor([0.0, 1.0, 0.0]), atol=1e-5)
+    _, info_c = env.reset(seed=6)
+    assert not torch.allclose(u.nominal_grasp, grasp_a)
+
+
+def test_grasp_and_noise_stay_within_their_bounds(make_env):
+    env = make_env(grasp_angle_deg=30.0, pose_noise_pos=0.004, pose_noise_rot_deg=4.0)
+    u = env.unwrapped
+    top_down = torch.tensor([0.0, 1.0, 0.0, 0.0])
+    for seed in range(20):
+        env.reset(seed=seed)
+        q = u.nominal_grasp[0, 3:]
+        angle = 2 * torch.acos(torch.abs(torch.dot(q, top_down)).clamp(max=1.0))
+        assert angle.item() <= np.deg2rad(30.0) + 1e-4
+        diff = u.true_grasp[0, :3] - u.nominal_grasp[0, :3]
+        assert diff.norm().item() <= 0.004 + 0.045 * np.deg2rad(4.0) + 1e-5
+
+
+def test_success_is_depth_and_lateral_in_the_board_frame(make_env):
+    env = make_env()
+    u = env.unwrapped
+    env.reset(seed=0)
+    goal = u.goal_pose.clone()
+    from mani_skill.utils.structs.pose import Pose
+
+    u.peg.set_pose(Pose.create(goal))
+    info = u.evaluate()
+    assert bool(info["success"][0]) and info["depth"][0].item() == pytest.approx(0.025, abs=1e-5)
+    beside = goal.clone()
+    lateral = torch.cross(u.insertion_axis[0], torch.tensor([0.0, 0.0, 1.0]), dim=0)
+    beside[0, :3] += 0.06 * lateral / lateral.norm().clamp(min=1e-6)  # as deep, but beside the hole
+    u.peg.set_pose(Pose.create(beside))
+    assert not bool(u.evaluate()["success"][0])
+
+
+def _track(env, seed: int | None, steps: int = 100) -> dict:
+    tracker = MotionTracker()
+    if seed is not None:
+        env.reset(seed=seed)
+    tracker.reset()
+    for _ in range(steps):
+        _, _, terminated, truncated, info = env.step(tracker(env.unwrapped))
+        if bool(terminated[0]) or bool(truncated[0]):
+            break
+    return info
+
+
+@pytest.mark.parametrize("peg", ["hexagon", "three_prong", "round"])
+def test_motion_tracker_inserts_without_noise(make_env, peg):
+    env = make_env(peg=peg, pose_noise_pos=0.0, pose_noise_rot_deg=0.0)
+    for seed in range(3):
+        info = _track(env, seed)
+        assert bool(info["success"][0]), (peg, seed, float(info["depth"][0]))
+
+
+def test_panda_inserts_a_peg(make_env):
+    env = make_env(peg="rectangle", robot_uids="panda", pose_noise_pos=0.0, pose_noise_rot_deg=0.0)
+    info = _track(env, seed=2)
+    assert bool(info["success"][0]), float(info["depth"][0])
+
+
+def test_large_in_hand_error_blocks_blind_tracking(make_env):
+    """A 4 mm lateral error is 8x the clearance: the tracker, blind to it, must not pass through the board."""
+    from mani_skill.utils.structs.pose import Pose
+
+    env = make_env(peg="hexagon", pose_noise_pos=0.0, pose_noise_rot_deg=0.0)
+    u = env.unwrapped
+    env.reset(seed=0)
+    u.true_grasp[:, 0] += 0.004  # slide the peg 4 mm sideways in the hand (tool x is across the peg axis)
+    u.grasp_joint._objs[0].set_pose_in_parent(Pose.create(u.true_grasp).sp)
+    u.peg.set_pose(u.agent.tcp.pose * Pose.create(u.true_grasp))
+    info = _track(env, seed=None, steps=60)
+    assert 0.0 > info["depth"][0].item() > -0.003  # resting on the board surface, not through it
+    assert not bool(info["success"][0])
+
+
+@pytest.mark.parametrize("peg", PEG_NAMES)
+def test_every_peg_loads_and_steps(make_env, peg):
+    env = make_env(peg=peg)
+    env.reset(seed=0)
+    env.step(np.zeros(6))
+    assert env.unwrapped.peg_names == [peg]
