@@ -46,7 +46,7 @@ def _arm(name: str, dx: int, dy: int) -> Part:
         (
             Prism(rect(0.0, Z_AXIS, ARM, ARM), axis, *inner),
             Prism(rect(0.0, Z_AXIS, ARM, ARM), axis, *outer),
-            Prism(disk(*pin_xy, 3.0), "z", Z_AXIS + ARM / 2, Z_AXIS + ARM / 2 + 10.0),
+            Prism(disk(*pin_xy, 3.0), "z", Z_AXIS + ARM / 2, Z_AXIS + ARM / 2 + 12.0),
         ),
         (0.25, 0.25, 0.3),
     )
@@ -59,8 +59,8 @@ def _propeller(name: str, dx: int, dy: int) -> Part:
     return Part(
         name,
         (
-            Prism(disk(x, y, 7.0) - bore(x, y, 3.0), "z", z0, z0 + 8.0),
-            Prism((blade + disk(x, y, 7.0)) - bore(x, y, 3.0), "z", z0 + 8.0, z0 + 10.0),
+            Prism(disk(x, y, 7.0) - bore(x, y, 3.0), "z", z0, z0 + 7.0),
+            Prism((blade + disk(x, y, 7.0)) - bore(x, y, 3.0), "z", z0 + 7.0, z0 + 12.0),
         ),
         (0.85, 0.5, 0.15),
     )

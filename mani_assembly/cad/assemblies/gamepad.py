@@ -50,7 +50,7 @@ def assembly() -> Assembly:
     sticks = [
         Part(
             name,
-            (Prism(disk(x, y, 3.0), "z", Z_STAND + 2.0, Z_TOP), Prism(disk(x, y, 9.0), "z", Z_TOP, 31.0)),
+            (Prism(disk(x, y, 3.0), "z", Z_STAND + 2.0, Z_TOP), Prism(disk(x, y, 9.0), "z", Z_TOP, 36.0)),
             (0.15, 0.15, 0.15),
         )
         for name, (x, y) in STICKS.items()

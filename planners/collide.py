@@ -1,0 +1,145 @@
+"""FCL collision for the planner: convex pieces shrunk by a touching tolerance, straight-line path checks.
+
+Touching is allowed, overlapping is not: every convex piece is shrunk by :data:`TOUCH_TOLERANCE_M` (its faces
+moved inward, exactly, by halfspace intersection), so two parts whose faces touch are 2 x that apart and anything
+that really penetrates deeper than that collides.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import fcl
+import numpy as np
+import trimesh
+from scipy.spatial import HalfspaceIntersection
+
+TOUCH_TOLERANCE_M = 1e-5
+"""Each piece is shrunk by this much (m): penetration up to twice this is treated as touching."""
+
+
+def shrink_convex(points: np.ndarray, offset: float) -> np.ndarray:
+    """The vertices of a convex hull with every face moved inward by ``offset`` (same units)."""
+    hull = trimesh.convex.convex_hull(np.asarray(points, dtype=np.float64))
+    normals = np.asarray(hull.face_normals)
+    offsets = np.einsum("ij,ij->i", normals, hull.vertices[hull.faces[:, 0]])
+    halfspaces = np.column_stack([normals, -(offsets - offset)])
+    interior = np.asarray(hull.vertices).mean(axis=0)
+    if np.any(halfspaces[:, :3] @ interior + halfspaces[:, 3] >= 0):
+        raise ValueError(f"shrink_convex: piece is thinner than 2 x {offset:g}")
+    return np.asarray(HalfspaceIntersection(halfspaces, interior).intersections)
+
+
+def fcl_convex(points: np.ndarray) -> fcl.Convex:
+    hull = trimesh.convex.convex_hull(np.asarray(points, dtype=np.float64))
+    faces = np.column_stack([np.full(len(hull.faces), 3), hull.faces]).ravel()
+    return fcl.Convex(np.asarray(hull.vertices, dtype=np.float64), len(hull.faces), faces)
+
+
+def fcl_transform(matrix: np.ndarray | None) -> fcl.Transform:
+    if matrix is None:
+        return fcl.Transform()
+    return fcl.Transform(np.asarray(matrix[:3, :3], dtype=np.float64), np.asarray(matrix[:3, 3], dtype=np.float64))
+
+
+class Body:
+    """A rigid set of FCL geometries with one pose (4x4, world); geometries are given in the body frame."""
+
+    def __init__(self, geoms: Sequence[fcl.CollisionGeometry], locals_: Sequence[np.ndarray] | None = None):
+        self.geoms = list(geoms)
+        self.locals = [np.eye(4) for _ in self.geoms] if locals_ is None else [np.asarray(m) for m in locals_]
+        self.objects = [fcl.CollisionObject(g, fcl_transform(m)) for g, m in zip(self.geoms, self.locals, strict=True)]
+        self.manager = fcl.DynamicAABBTreeCollisionManager()
+        self.manager.registerObjects(self.objects)
+        self.manager.setup()
+        self.pose = np.eye(4)
+
+    def set_pose(self, pose: np.ndarray) -> Body:
+        self.pose = np.asarray(pose, dtype=np.float64)
+        for obj, local in zip(self.objects, self.locals, strict=True):
+            obj.setTransform(fcl_transform(self.pose @ local))
+        self.manager.update()
+        return self
+
+
+def pieces_body(pieces: Sequence[np.ndarray], tolerance: float = TOUCH_TOLERANCE_M) -> Body:
+    """A body of shrunk convex pieces (metres, body frame)."""
+    return Body([fcl_convex(shrink_convex(p, tolerance)) for p in pieces])
+
+
+def group_manager(bodies: Sequence[Body]) -> fcl.DynamicAABBTreeCollisionManager:
+    """One broadphase manager over the objects of several bodies (at their current poses)."""
+    manager = fcl.DynamicAABBTreeCollisionManager()
+    manager.registerObjects([o for b in bodies for o in b.objects])
+    manager.setup()
+    return manager
+
+
+def collides(a: fcl.DynamicAABBTreeCollisionManager, b: fcl.DynamicAABBTreeCollisionManager) -> bool:
+    data = fcl.CollisionData()
+    a.collide(b, data, fcl.defaultCollisionCallback)
+    return bool(data.result.is_collision)
+
+
+def distance(a: fcl.DynamicAABBTreeCollisionManager, b: fcl.DynamicAABBTreeCollisionManager) -> float:
+    """Smallest distance between two managers (-1 or <= 0 when they overlap)."""
+    data = fcl.DistanceData()
+    a.distance(b, data, fcl.defaultDistanceCallback)
+    return float(data.result.min_distance)
+
+
+def translation(offset: np.ndarray) -> np.ndarray:
+    matrix = np.eye(4)
+    matrix[:3, 3] = offset
+    return matrix
+
+
+def removal_length(moving_vertices: np.ndarray, fixed_pieces: Sequence[np.ndarray], direction: np.ndarray) -> float:
+    """How far ``moving`` must travel along ``direction`` until nothing of ``fixed`` lies ahead of it (then it is free).
+
+    A fixed piece whose projection (bounding box in the plane normal to ``direction``) misses the moving part's can
+    never be hit by this translation and is ignored.
+    """
+    d = np.asarray(direction, dtype=np.float64)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(d[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    u = np.cross(d, helper)
+    u /= np.linalg.norm(u)
+    v = np.cross(d, u)
+    plane = np.column_stack([u, v])
+    m2 = moving_vertices @ plane
+    lo, hi = m2.min(axis=0), m2.max(axis=0)
+    ahead = -np.inf
+    for piece in fixed_pieces:
+        p2 = piece @ plane
+        if np.all(p2.max(axis=0) > lo - 1e-9) and np.all(p2.min(axis=0) < hi + 1e-9):
+            ahead = max(ahead, float((piece @ d).max()))
+    if not np.isfinite(ahead):
+        return 0.0
+    return max(0.0, ahead - float((moving_vertices @ d).min()))
+
+
+def sweep_clear(
+    moving: Body,
+    fixed: fcl.DynamicAABBTreeCollisionManager,
+    start_pose: np.ndarray,
+    direction: np.ndarray,
+    length: float,
+    min_step: float,
+) -> tuple[bool, float, int]:
+    """Translate ``moving`` from ``start_pose`` along ``direction`` by ``length``; is it collision-free?
+
+    Conservative advancement: from a configuration at distance ``d`` the body can move ``d`` without collision, so the
+    step is ``max(d, min_step)``; ``min_step`` is below half the joint clearance, so no sliver of a wall is skipped.
+    Returns ``(clear, travelled, queries)``: where it was blocked and how many distance queries were made.
+    """
+    direction = np.asarray(direction, dtype=np.float64)
+    t, queries = 0.0, 0
+    while True:
+        moving.set_pose(translation(direction * t) @ start_pose)
+        d = distance(moving.manager, fixed)
+        queries += 1
+        if d <= 0.0:
+            return False, t, queries
+        if t >= length:
+            return True, t, queries
+        t = min(length, t + max(0.95 * d, min_step))

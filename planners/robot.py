@@ -1,0 +1,147 @@
+"""One Panda arm: pinocchio kinematics on mani-skill's ``panda_v2.urdf``, damped-least-squares IK, FCL link bodies.
+
+Poses are 4x4 matrices in the world frame (metres); an arm's base pose comes from the workcell. The TCP is the URDF
+frame ``panda_hand_tcp`` (z: approach, from the palm to the fingertips; y: the fingers' closing axis).
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+
+import fcl
+import numpy as np
+import pinocchio as pin
+import trimesh
+
+from planners.collide import fcl_convex, fcl_transform
+
+ARM_DOF = 7
+TCP_FRAME = "panda_hand_tcp"
+FINGER_MAX = 0.04
+IK_TOL = 1e-5
+HAND_LINKS = ("panda_hand", "panda_leftfinger", "panda_rightfinger")
+
+
+def panda_urdf() -> Path:
+    import mani_skill
+
+    return Path(mani_skill.__file__).parent / "assets" / "robots" / "panda" / "panda_v2.urdf"
+
+
+@lru_cache(maxsize=1)
+def _model() -> tuple[pin.Model, pin.GeometryModel, list[fcl.CollisionGeometry]]:
+    urdf = panda_urdf()
+    model = pin.buildModelFromUrdf(str(urdf))
+    geom = pin.buildGeomFromUrdf(model, str(urdf), pin.GeometryType.COLLISION, package_dirs=[str(urdf.parent)])
+    shapes = []
+    for obj in geom.geometryObjects:
+        if obj.meshPath and obj.meshPath.lower().endswith(".stl"):
+            shapes.append(fcl_convex(trimesh.load(obj.meshPath, force="mesh").vertices))  # convex hull of the link
+        else:
+            box = obj.geometry
+            shapes.append(fcl.Box(*(2.0 * np.asarray(box.halfSide))))
+    return model, geom, shapes
+
+
+def _se3(matrix: np.ndarray) -> pin.SE3:
+    return pin.SE3(np.asarray(matrix[:3, :3]), np.asarray(matrix[:3, 3]))
+
+
+def _mat(se3: pin.SE3) -> np.ndarray:
+    return np.asarray(se3.homogeneous)
+
+
+class PandaArm:
+    """A Panda at ``base_pose`` (4x4, world): FK, IK, and FCL objects of its links (posed by FK)."""
+
+    def __init__(self, name: str, base_pose: np.ndarray):
+        self.name = name
+        self.base = np.asarray(base_pose, dtype=np.float64)
+        self.base_inv = np.linalg.inv(self.base)
+        self.model, self.geom, shapes = _model()
+        self.data = self.model.createData()
+        self.geom_data = pin.GeometryData(self.geom)
+        self.tcp_id = self.model.getFrameId(TCP_FRAME)
+        self.lower = self.model.lowerPositionLimit[:ARM_DOF].copy()
+        self.upper = self.model.upperPositionLimit[:ARM_DOF].copy()
+        names = [o.name for o in self.geom.geometryObjects]
+        # link0 never moves and stands on the table: it is left out of collision checks
+        self.link_index = [i for i, n in enumerate(names) if not n.startswith("panda_link0")]
+        self.hand_index = {i for i in self.link_index if names[i].startswith(HAND_LINKS)}
+        self.objects = [fcl.CollisionObject(shapes[i]) for i in self.link_index]
+        self.manager = fcl.DynamicAABBTreeCollisionManager()
+        self.manager.registerObjects(self.objects)
+        self.manager.setup()
+
+    def full_q(self, q: np.ndarray, finger: float = FINGER_MAX) -> np.ndarray:
+        return np.concatenate([np.asarray(q, dtype=np.float64)[:ARM_DOF], [finger, finger]])
+
+    def fk(self, q: np.ndarray) -> np.ndarray:
+        """World pose of the TCP."""
+        pin.framesForwardKinematics(self.model, self.data, self.full_q(q))
+        return self.base @ _mat(self.data.oMf[self.tcp_id])
+
+    def set_config(self, q: np.ndarray, finger: float = FINGER_MAX) -> PandaArm:
+        """Pose the FCL link objects by FK at ``q`` with each finger opened ``finger`` (m)."""
+        qf = self.full_q(q, finger)
+        pin.forwardKinematics(self.model, self.data, qf)
+        pin.updateGeometryPlacements(self.model, self.data, self.geom, self.geom_data, qf)
+        for obj, i in zip(self.objects, self.link_index, strict=True):
+            obj.setTransform(fcl_transform(self.base @ _mat(self.geom_data.oMg[i])))
+        self.manager.update()
+        return self
+
+    def within_limits(self, q: np.ndarray) -> bool:
+        return bool(np.all(q >= self.lower - 1e-9) and np.all(q <= self.upper + 1e-9))
+
+    def ik(
+        self,
+        target: np.ndarray,
+        seeds: list[np.ndarray],
+        max_iters: int = 150,
+        damping: float = 1e-4,
+    ) -> np.ndarray | None:
+        """Joint angles putting the TCP at ``target`` (world), from the first seed that converges; else None."""
+        goal = _se3(self.base_inv @ target)
+        for seed in seeds:
+            q = np.clip(np.asarray(seed, dtype=np.float64)[:ARM_DOF], self.lower, self.upper)
+            for _ in range(max_iters):
+                qf = self.full_q(q)
+                pin.framesForwardKinematics(self.model, self.data, qf)
+                err = pin.log6(self.data.oMf[self.tcp_id].actInv(goal)).vector
+                if np.linalg.norm(err) < IK_TOL:
+                    return q
+                jac = pin.computeFrameJacobian(self.model, self.data, qf, self.tcp_id, pin.ReferenceFrame.LOCAL)
+                jac = jac[:, :ARM_DOF]
+                dq = jac.T @ np.linalg.solve(jac @ jac.T + damping * np.eye(6), err)
+                step = np.linalg.norm(dq)
+                if step > 0.5:
+                    dq *= 0.5 / step
+                q = np.clip(q + dq, self.lower, self.upper)
+        return None
+
+
+NEUTRAL_Q = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785])
+
+
+def seed_list(rng: np.random.Generator, arm: PandaArm, first: list[np.ndarray], n_random: int = 4) -> list:
+    """IK seeds: the given ones, the neutral pose, then seeded random configurations within the limits."""
+    return [*first, NEUTRAL_Q, *(rng.uniform(arm.lower, arm.upper) for _ in range(n_random))]
+
+
+def gripper_body_in_tcp(finger: float) -> tuple[list[fcl.CollisionGeometry], list[np.ndarray]]:
+    """The hand and finger collision shapes with their poses in the TCP frame, fingers opened ``finger`` (m) each."""
+    model, geom, shapes = _model()
+    data = model.createData()
+    gdata = pin.GeometryData(geom)
+    q = np.concatenate([NEUTRAL_Q, [finger, finger]])
+    pin.framesForwardKinematics(model, data, q)
+    pin.updateGeometryPlacements(model, data, geom, gdata, q)
+    tcp_inv = np.linalg.inv(_mat(data.oMf[model.getFrameId(TCP_FRAME)]))
+    out_shapes, out_poses = [], []
+    for i, obj in enumerate(geom.geometryObjects):
+        if obj.name.startswith(HAND_LINKS):
+            out_shapes.append(shapes[i])
+            out_poses.append(tcp_inv @ _mat(gdata.oMg[i]))
+    return out_shapes, out_poses

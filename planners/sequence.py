@@ -1,0 +1,354 @@
+"""Assembly by disassembly (ASAP-style tree search) with path, stability and dual-arm checks.
+
+From the assembled state, a node is the set of parts still assembled. An action removes one part along a straight
+line; it is kept when (1) the **path check** passes (FCL sweep of the part's shrunk pieces, conservative advancement
+with steps below half the joint clearance, touching allowed within the tolerance of :mod:`planners.collide`);
+(2) the **stability check** passes (the remaining parts, held by the holding arm's grasp on one of them, stay put in
+SAPIEN); (3) the **dual-arm check** passes (a grasp pair: the inserting gripper clear of the rest along the whole
+straight-line path and off the section that goes in, the holding gripper clear of everything, both arms reachable by
+IK at the pre-insertion and inserted poses and collision-free against parts, table and each other). Depth-first
+search with an evaluation budget; the reversed action list is the assembly sequence.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import fcl
+import numpy as np
+
+from planners.collide import (
+    Body,
+    collides,
+    group_manager,
+    pieces_body,
+    removal_length,
+    sweep_clear,
+    translation,
+)
+from planners.grasps import Grasp, collision_free_grasps, flipped, gripper_body
+from planners.parts import PartGeom
+from planners.robot import PandaArm, seed_list
+from planners.stability import simulate_held
+from planners.workcell import Workcell
+
+APPROACH_M = 0.02
+"""The pre-insertion pose is this far beyond the point where the part is wholly clear of the subassembly."""
+PATH_STEP_M = 0.0002
+"""Largest blind step of the path check: below half the 0.5 mm joint clearance."""
+CONTACT_MARGIN_M = 0.003
+"""The inserting gripper's contacts stay this far from every other part (it does not touch the section going in)."""
+WAYPOINT_M = 0.005
+MAX_JOINT_JUMP = 0.25
+N_GRASPS = 64
+CHECK_ORDER = ("path", "stability", "dual_arm", "budget")
+MAX_HOLDERS = 4
+
+
+@dataclass
+class SearchStats:
+    evaluations: int = 0  # (part, direction) candidates tried
+    path_checks: int = 0
+    path_queries: int = 0
+    stability_sims: int = 0
+    dual_arm_checks: int = 0
+    deepest: int = 0
+    deepest_failure: dict = field(default_factory=dict)
+    seconds: float = 0.0
+
+
+@dataclass
+class Step:
+    """One assembly step (the inverse of one disassembly action), all poses in the world frame."""
+
+    part: str
+    direction: np.ndarray  # insertion direction (unit, world): the part moves along it onto its assembled pose
+    length: float  # removal length + approach, m
+    into: frozenset  # the parts already assembled when this part goes in
+    held: str
+    grasp_m: Grasp
+    grasp_m_pose: np.ndarray  # TCP pose (world) at the inserted pose
+    q_insert: list[np.ndarray]  # inserter joint path, pre-insertion -> inserted
+    grasp_h: Grasp
+    grasp_h_pose: np.ndarray  # TCP pose (world)
+    q_hold: np.ndarray
+    stability: dict
+
+
+class AssemblyProblem:
+    """Parts posed in the world (at the assembly area, in one orientation), with the workcell and grasp sets."""
+
+    def __init__(self, parts: list[PartGeom], workcell: Workcell, orientation: np.ndarray, seed: int = 0):
+        self.parts = {p.name: p for p in parts}
+        self.names = [p.name for p in parts]
+        self.workcell = workcell
+        self.orientation = np.asarray(orientation, dtype=np.float64)  # 3x3 rotation applied to the CAD frame
+        self.T = workcell.assembly_pose.copy()
+        self.T[:3, :3] = workcell.assembly_pose[:3, :3] @ self.orientation
+        # keep the assembly's lowest point where it would be unrotated, so the table stays out of the way
+        cad_v = np.concatenate([p.vertices for p in parts])
+        centre = 0.5 * (cad_v.min(axis=0) + cad_v.max(axis=0))
+        self.T[:3, 3] = workcell.assembly_pose[:3, 3] - self.T[:3, :3] @ centre
+        self.world_pieces = {n: [p @ self.T[:3, :3].T + self.T[:3, 3] for p in g.pieces] for n, g in self.parts.items()}
+        self.world_verts = {n: np.concatenate(v) for n, v in self.world_pieces.items()}
+        self.bodies = {n: pieces_body(self.world_pieces[n]) for n in self.names}
+        self.cad_bodies = {n: pieces_body(self.parts[n].pieces) for n in self.names}
+        self.volume = {n: float(self.parts[n].mesh.volume) for n in self.names}
+        self.com = {n: self.T[:3, :3] @ self.parts[n].mesh.center_mass + self.T[:3, 3] for n in self.names}
+        self.pcm = any(p.pieces_source == "coacd" for p in parts)
+        self.rng = np.random.default_rng(seed)
+        self.grasps = {
+            n: collision_free_grasps(self.parts[n].mesh, self.cad_bodies[n], np.random.default_rng(seed + k), N_GRASPS)
+            for k, n in enumerate(self.names)
+        }
+        self.table = workcell.table_body()
+        self.inserter: PandaArm = workcell.arms["inserter"]
+        self.holder: PandaArm = workcell.arms["holder"]
+        self.stats = SearchStats()
+        self._path_cache: dict = {}
+        self._stab_cache: dict = {}
+        self._hold_ik: dict = {}
+        self._insert_ik: dict = {}
+
+    # --- geometry helpers -----------------------------------------------------------------------------------
+    def manager(self, names) -> fcl.DynamicAABBTreeCollisionManager:
+        for n in names:
+            self.bodies[n].set_pose(np.eye(4))
+        return group_manager([self.bodies[n] for n in names] + [self.table])
+
+    def directions(self, part: str, rest: frozenset) -> list[np.ndarray]:
+        """±x, ±y, ±z (world) first, then contact normals of the part against the rest (from FCL nearest points)."""
+        dirs = [np.array(v, dtype=np.float64) for v in ([0, 0, 1], [1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0])]
+        dirs.append(np.array([0.0, 0.0, -1.0]))
+        request = fcl.DistanceRequest(enable_nearest_points=True)
+        body = self.bodies[part].set_pose(np.eye(4))
+        for other in sorted(rest):
+            ob = self.bodies[other].set_pose(np.eye(4))
+            for oa in body.objects:
+                for obb in ob.objects:
+                    res = fcl.DistanceResult()
+                    d = fcl.distance(oa, obb, request, res)
+                    if 0 < d < 1e-4:
+                        n = np.asarray(res.nearest_points[0]) - np.asarray(res.nearest_points[1])
+                        if np.linalg.norm(n) > 1e-9:
+                            n = n / np.linalg.norm(n)
+                            if all(n @ e < 0.996 for e in dirs):
+                                dirs.append(n)
+        return dirs
+
+    def path_clear(self, part: str, rest: frozenset, direction: np.ndarray) -> tuple[bool, float]:
+        key = (part, rest, tuple(np.round(direction, 6)))
+        if key not in self._path_cache:
+            self.stats.path_checks += 1
+            length = removal_length(self.world_verts[part], [q for n in rest for q in self.world_pieces[n]], direction)
+            length += 0.001
+            fixed = self.manager(rest)
+            ok, _, queries = sweep_clear(self.bodies[part], fixed, np.eye(4), direction, length, PATH_STEP_M)
+            self.bodies[part].set_pose(np.eye(4))
+            self.stats.path_queries += queries
+            self._path_cache[key] = (ok, length)
+        return self._path_cache[key]
+
+    def stable(self, parts: frozenset, held: str) -> tuple[bool, dict]:
+        key = (parts, held)
+        if key not in self._stab_cache:
+            if len(parts) == 1:
+                self._stab_cache[key] = (True, {})
+            else:
+                self.stats.stability_sims += 1
+                res = simulate_held({n: self.world_pieces[n] for n in sorted(parts)}, held, pcm=self.pcm)
+                info = {"held": held, "max_settle_m": round(max(res.displacement_m.values()), 6)}
+                if not res.stable:
+                    info["falls"] = res.worst
+                self._stab_cache[key] = (res.stable, info)
+        return self._stab_cache[key]
+
+    # --- dual-arm check --------------------------------------------------------------------------------------
+    def arm_clear(self, arm: PandaArm, q: np.ndarray, opening: float, obstacles, others=()) -> bool:
+        arm.set_config(q, opening)
+        if collides(arm.manager, obstacles):
+            return False
+        return not any(collides(arm.manager, o) for o in others)
+
+    def hold_config(self, held: str, k: int, obstacles) -> tuple[np.ndarray, np.ndarray] | None:
+        """IK (cached) and collision check of the holding arm for grasp ``k`` on ``held`` (either finger order)."""
+        g = self.grasps[held][k]
+        key = (held, k)
+        if key not in self._hold_ik:
+            sols = []
+            for pose in (g.pose, flipped(g.pose)):
+                target = self.T @ pose
+                q = self.holder.ik(target, seed_list(self.rng, self.holder, [], n_random=3))
+                if q is not None:
+                    sols.append((q, target))
+            self._hold_ik[key] = sols
+        for q, target in self._hold_ik[key]:
+            if self.arm_clear(self.holder, q, g.finger_opening(), obstacles):
+                return q, target
+        return None
+
+    def insert_path(self, part: str, k: int, direction: np.ndarray, length: float) -> list:
+        """IK along the straight insertion path (pre-insertion -> inserted) for grasp ``k``, both finger orders."""
+        key = (part, k, tuple(np.round(direction, 6)), round(length, 6))
+        if key not in self._insert_ik:
+            g = self.grasps[part][k]
+            sols = []
+            n = max(2, int(np.ceil(length / WAYPOINT_M)) + 1)
+            for pose in (g.pose, flipped(g.pose)):
+                target = self.T @ pose
+                waypoints = [translation(direction * (-length * (1 - s))) @ target for s in np.linspace(0, 1, n)]
+                # direction is the insertion direction: the pre-insertion pose is back along it
+                q = self.inserter.ik(waypoints[0], seed_list(self.rng, self.inserter, [], n_random=3))
+                path = [q] if q is not None else None
+                for w in waypoints[1:]:
+                    if path is None:
+                        break
+                    qn = self.inserter.ik(w, [path[-1]], max_iters=50)
+                    if qn is None or np.abs(qn - path[-1]).max() > MAX_JOINT_JUMP:
+                        path = None
+                        break
+                    path.append(qn)
+                if path is not None:
+                    sols.append((path, waypoints, target))
+            self._insert_ik[key] = sols
+        return self._insert_ik[key]
+
+    def dual_arm(self, part: str, direction: np.ndarray, length: float, rest: frozenset, held: str, prefer):
+        """Find a grasp pair and both arms' configurations for inserting ``part`` along ``direction`` into ``rest``."""
+        self.stats.dual_arm_checks += 1
+        rest_mgr = self.manager(rest)  # includes the table
+        part_body = self.bodies[part]
+        removal = -direction  # the disassembly direction
+        # inserting grasps: contacts off the other parts, gripper clear of the rest along the whole path
+        probe = fcl.Sphere(CONTACT_MARGIN_M)
+        good_m = []
+        for k, g in enumerate(self.grasps[part]):
+            contacts = g.contacts @ self.T[:3, :3].T + self.T[:3, 3]
+            if any(collides(Body([probe]).set_pose(translation(c)).manager, rest_mgr) for c in contacts):
+                continue
+            gb = gripper_body(self.T @ g.pose, g.finger_opening())
+            ok, _, _ = sweep_clear(gb, rest_mgr, self.T @ g.pose, removal, length, 0.002)
+            if ok:
+                good_m.append(k)
+        if not good_m:
+            return None, "no inserting grasp clears the subassembly along the path"
+        holder_order = list(range(len(self.grasps[held])))
+        if prefer is not None and prefer[0] == held:
+            holder_order.remove(prefer[1])
+            holder_order.insert(0, prefer[1])
+        reason = "no holding grasp reachable and collision-free"
+        for kh in holder_order[:24]:
+            gh = self.grasps[held][kh]
+            ghb = gripper_body(self.T @ gh.pose, gh.finger_opening())
+            if collides(ghb.manager, group_manager([self.bodies[n] for n in rest if n != held])):
+                continue
+            ok, _, _ = sweep_clear(part_body, ghb.manager, np.eye(4), removal, length, 0.002)
+            part_body.set_pose(np.eye(4))
+            if not ok:
+                continue
+            hold = self.hold_config(held, kh, self.manager([n for n in rest if n != held]))
+            if hold is None:
+                continue
+            q_h, target_h = hold
+            ok, _, _ = sweep_clear(part_body, self.holder.set_config(q_h, gh.finger_opening()).manager, np.eye(4),
+                                   removal, length, 0.002)
+            part_body.set_pose(np.eye(4))
+            if not ok:
+                reason = "the moving part hits the holding arm on its path"
+                continue
+            holder_mgr = self.holder.manager
+            for km in good_m[:24]:
+                gm = self.grasps[part][km]
+                for path, waypoints, target_m in self.insert_path(part, km, direction, length):
+                    ok = True
+                    for q, w in zip(path[:: max(1, len(path) // 6)] + [path[-1]],
+                                    waypoints[:: max(1, len(path) // 6)] + [waypoints[-1]], strict=True):
+                        self.inserter.set_config(q, gm.finger_opening())
+                        tcp_to_part = w @ np.linalg.inv(target_m)
+                        part_body.set_pose(tcp_to_part)
+                        gbm = gripper_body(w, gm.finger_opening())
+                        if (collides(self.inserter.manager, rest_mgr) or collides(self.inserter.manager, holder_mgr)
+                                or collides(part_body.manager, holder_mgr) or collides(gbm.manager, holder_mgr)):
+                            ok = False
+                            break
+                    part_body.set_pose(np.eye(4))
+                    self.holder.set_config(q_h, gh.finger_opening())
+                    if ok:
+                        return (km, path, target_m, kh, q_h, target_h), ""
+                    reason = "the inserting arm collides with the subassembly or the holding arm"
+        return None, reason
+
+    # --- search ------------------------------------------------------------------------------------------------
+    def holder_candidates(self, rest: frozenset, prev_held: str | None) -> list[str]:
+        """The previous holder first (no regrasp), then the lowest parts (holding the bottom is usually stable)."""
+        order = sorted(rest, key=lambda n: (round(float(self.world_verts[n][:, 2].min()), 4), -self.volume[n], n))
+        if prev_held in rest:
+            order.remove(prev_held)
+            order.insert(0, prev_held)
+        return order[:MAX_HOLDERS]
+
+    def removal_order(self, state: frozenset) -> list[str]:
+        """Top parts first (they go in last), then the smaller ones."""
+        return sorted(state, key=lambda n: (-round(float(self.com[n][2]), 4), self.volume[n], n))
+
+    def search(self, budget: int = 400, time_limit: float = 120.0) -> list[Step] | None:
+        t0 = time.time()
+        self._deadline = t0 + time_limit
+        self._budget = budget
+        result = self._dfs(frozenset(self.names), None, 0)
+        self.stats.seconds = time.time() - t0
+        return None if result is None else list(reversed(result))
+
+    def _fail(self, depth: int, part: str, check: str, detail: str) -> None:
+        """Remember the deepest node reached and the furthest check that failed there."""
+        level = CHECK_ORDER.index(check)
+        known = self.stats.deepest_failure
+        if depth > self.stats.deepest or not known or (
+            depth == self.stats.deepest and level >= CHECK_ORDER.index(known["check"])
+        ):
+            self.stats.deepest = depth
+            self.stats.deepest_failure = {"depth": depth, "part": part, "check": check, "detail": detail}
+
+    def _dfs(self, state: frozenset, prev: Step | None, depth: int) -> list[Step] | None:
+        if len(state) == 1:
+            return []
+        for part in self.removal_order(state):
+            rest = state - {part}
+            for removal in self.directions(part, rest):
+                if self.stats.evaluations >= self._budget or time.time() > self._deadline:
+                    self._fail(depth, part, "budget", f"{self.stats.evaluations} evaluations")
+                    return None
+                self.stats.evaluations += 1
+                ok, length = self.path_clear(part, rest, removal)
+                if not ok:
+                    self._fail(depth, part, "path", f"blocked along {np.round(removal, 3).tolist()}")
+                    continue
+                length += APPROACH_M
+                for held in self.holder_candidates(rest, prev.held if prev else None):
+                    stable, info = self.stable(rest, held)
+                    if not stable:
+                        self._fail(depth, part, "stability", f"held by {held}, {info.get('falls')} falls")
+                        continue
+                    prefer = (prev.held, self.grasps[prev.held].index(prev.grasp_h)) if prev else None
+                    found, reason = self.dual_arm(part, -removal, length, rest, held, prefer)
+                    if found is None:
+                        self._fail(depth, part, "dual_arm", f"held by {held}: {reason}")
+                        continue
+                    km, path, target_m, kh, q_h, target_h = found
+                    step = Step(part, -removal, length, rest, held, self.grasps[part][km], target_m, path,
+                                self.grasps[held][kh], target_h, q_h, info)
+                    if prev is not None and (prev.held != held or prev.grasp_h is not step.grasp_h):
+                        # between this step and the next (prev), the holding arm regrasps while the inserting arm
+                        # keeps this part: the subassembly must stay put held by it
+                        s_ok, s_info = self.stable(state, part)
+                        if not s_ok:
+                            self._fail(depth, part, "stability", f"regrasp held by {part}: {s_info.get('falls')} falls")
+                            continue
+                    rest_plan = self._dfs(rest, step, depth + 1)
+                    if rest_plan is not None:
+                        return [step, *rest_plan]
+                    if self.stats.evaluations >= self._budget or time.time() > self._deadline:
+                        return None
+                    break  # this removal worked here; a different holder will not fix the subtree
+        return None

@@ -1,0 +1,106 @@
+"""Stability check: does a subassembly stay put under gravity when one of its parts is held? (SAPIEN PhysX)
+
+The held part is kinematic (the gripper's grasp is taken as rigid), every other part is a dynamic body of its exact
+convex pieces, cooked at 100x so PhysX does not move their vertices. Parts settle within their joint play; a part
+that is not held by geometry and friction falls. "Stays put" means: every vertex moved at most
+:data:`MAX_SETTLE_M` in total and at most :data:`MAX_LATE_MOTION_M` over the last part of the simulation.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import sapien
+import sapien.physx as physx
+
+from mani_assembly.sim.config import CONTACT_OFFSET, FRICTION
+
+SIM_FREQ = 250
+
+COOK_SCALE = 100.0
+MAX_SETTLE_M = 0.01
+MAX_LATE_MOTION_M = 0.0005
+SIM_SECONDS = 0.4
+LATE_SECONDS = 0.15
+
+
+@dataclass(frozen=True)
+class StabilityResult:
+    stable: bool
+    displacement_m: dict[str, float]  # largest vertex displacement per free part over the whole simulation
+    late_motion_m: dict[str, float]  # and over the last LATE_SECONDS
+
+    @property
+    def worst(self) -> str | None:
+        bad = [k for k in self.displacement_m if not self._ok(k)]
+        return max(bad, key=lambda k: self.displacement_m[k]) if bad else None
+
+    def _ok(self, name: str) -> bool:
+        return self.displacement_m[name] <= MAX_SETTLE_M and self.late_motion_m[name] <= MAX_LATE_MOTION_M
+
+
+
+def _configure(pcm: bool) -> None:
+    """PCM off for exact prisms (with PCM on, 5-part stacks of 80-piece bodies explode at 250-2000 Hz: measured on
+    the plumber's block and the drone); PCM on for CoACD hulls, which otherwise can miss contact (docs/physics.md)."""
+    physx.set_shape_config(contact_offset=CONTACT_OFFSET, rest_offset=0.0)
+    physx.set_scene_config(enable_tgs=True, enable_pcm=pcm)
+    physx.set_default_material(FRICTION, FRICTION, 0.0)
+
+
+def _pose_matrix(pose: sapien.Pose) -> np.ndarray:
+    return pose.to_transformation_matrix()
+
+
+def build_body(scene: sapien.Scene, pieces: Sequence[np.ndarray], kinematic: bool, density: float) -> sapien.Entity:
+    """A rigid body of convex pieces (metres, world frame at identity pose), cooked at 100x."""
+    entity = sapien.Entity()
+    body = physx.PhysxRigidDynamicComponent()
+    material = physx.get_default_material()
+    for piece in pieces:
+        shape = physx.PhysxCollisionShapeConvexMesh(
+            np.asarray(piece, dtype=np.float32) * COOK_SCALE, np.full(3, 1.0 / COOK_SCALE, dtype=np.float32), material
+        )
+        shape.set_density(density)
+        body.attach(shape)
+    body.kinematic = kinematic
+    entity.add_component(body)
+    entity.set_pose(sapien.Pose())
+    scene.add_entity(entity)
+    return entity
+
+
+def simulate_held(
+    pieces: Mapping[str, Sequence[np.ndarray]],
+    held: str | None,
+    density: float = 1200.0,
+    seconds: float = SIM_SECONDS,
+    extra_static: Sequence[Sequence[np.ndarray]] = (),
+    pcm: bool = False,
+) -> StabilityResult:
+    """Simulate the parts (world frame, gravity -z) with ``held`` kinematic; measure how far each free part moved."""
+    _configure(pcm)
+    scene = sapien.Scene()
+    scene.set_timestep(1.0 / SIM_FREQ)
+    for static in extra_static:
+        build_body(scene, static, kinematic=True, density=density)
+    entities = {name: build_body(scene, p, kinematic=(name == held), density=density) for name, p in pieces.items()}
+    corners = {name: np.concatenate(p) for name, p in pieces.items() if name != held}
+    steps = int(round(seconds * SIM_FREQ))
+    late = steps - int(round(LATE_SECONDS * SIM_FREQ))
+    mid_pose: dict[str, np.ndarray] = {}
+    for k in range(steps):
+        scene.step()
+        if k == max(0, late - 1):
+            mid_pose = {n: _pose_matrix(entities[n].pose) for n in corners}
+    disp, late_motion = {}, {}
+    for name, verts in corners.items():
+        end = _pose_matrix(entities[name].pose)
+        moved = verts @ end[:3, :3].T + end[:3, 3]
+        mid = verts @ mid_pose[name][:3, :3].T + mid_pose[name][:3, 3]
+        disp[name] = float(np.linalg.norm(moved - verts, axis=1).max())
+        late_motion[name] = float(np.linalg.norm(moved - mid, axis=1).max())
+    result = StabilityResult(True, disp, late_motion)
+    return StabilityResult(result.worst is None, disp, late_motion)
