@@ -74,7 +74,14 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 def _forward(module: str, argv: list[str]) -> int:
     import importlib
 
-    return int(importlib.import_module(module).main(argv) or 0)
+    try:
+        target = importlib.import_module(module)
+    except ModuleNotFoundError as error:
+        if error.name != module:
+            raise
+        print(f"mani-assembly: {module} is not part of this installation", file=sys.stderr)
+        return 2
+    return int(target.main(argv) or 0)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -117,6 +124,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    forwarded = {"ladder": "mani_assembly.bench.ladder", "plan": "planners.cli"}
+    if argv and argv[0] in forwarded:  # these parse their own arguments, --help included
+        return _forward(forwarded[argv[0]], argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     return int(args.func(args) or 0)
