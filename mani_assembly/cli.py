@@ -115,6 +115,7 @@ def build_parser() -> argparse.ArgumentParser:
     for name, module, text in (
         ("ladder", "mani_assembly.bench.ladder", "clearance ladder: insertion rate vs clearance (docs/physics.md)"),
         ("plan", "planners.cli", "offline assembly planning (sequence, grasps, IK, motion, fixtures)"),
+        ("evaluate", "mani_assembly.evaluation.evaluate", "success rates per task with Wilson intervals (JSON)"),
     ):
         p = sub.add_parser(name, help=text, add_help=False)
         p.add_argument("rest", nargs=argparse.REMAINDER)
@@ -124,7 +125,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    forwarded = {"ladder": "mani_assembly.bench.ladder", "plan": "planners.cli"}
+    forwarded = {
+        "ladder": "mani_assembly.bench.ladder",
+        "plan": "planners.cli",
+        "evaluate": "mani_assembly.evaluation.evaluate",
+    }
     if argv and argv[0] in forwarded:  # these parse their own arguments, --help included
         return _forward(forwarded[argv[0]], argv[1:])
     parser = build_parser()

@@ -1,0 +1,162 @@
+"""``mani-assembly evaluate``: success rates per task with Wilson 95 % intervals, ManiSkill's protocol.
+
+Protocol: one CPU env per task, reconfigured at every reset (``reconfiguration_freq=1``), no partial resets,
+episodes seeded ``0 .. episodes-1`` and run to the time limit (terminations ignored), reporting ``success_once``
+(success at any step: the rate we rank by) and ``success_at_end``. The JSON written here is the results format
+the leaderboard will consume (``schema_version`` 1).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from datetime import datetime, timezone
+from pathlib import Path
+
+from mani_assembly.cad.fmb import PEG_NAMES
+from mani_assembly.evaluation.stats import wilson_interval
+
+RESULTS_SCHEMA_VERSION = 1
+SUITES = {"fmb": PEG_NAMES}
+POLICY_KINDS = ("motion_tracking",)
+PAPER_MOTION_TRACKING = {  # Table 1 of the paper, for the printed comparison
+    "rectangle": 0.72,
+    "round": 0.62,
+    "oval": 0.72,
+    "hexagon": 0.54,
+    "arch": 0.7,
+    "square_circle": 0.56,
+    "double_square": 0.72,
+    "three_prong": 0.54,
+}
+
+
+def _make_controller(policy: str):
+    kind = policy.split(":", 1)[0]
+    if kind == "motion_tracking":
+        from mani_assembly.control.motion_tracking import MotionTracker
+
+        return MotionTracker()
+    raise ValueError(f"policy {policy!r}: kind {kind!r} is not one of: {', '.join(POLICY_KINDS)}")
+
+
+def evaluate_task(peg: str, policy: str, episodes: int, robot: str, noise: float, max_steps: int | None) -> dict:
+    """Run ``episodes`` seeded episodes of one peg; returns counts (picklable, for worker processes)."""
+    import gymnasium as gym
+
+    import mani_assembly  # noqa: F401
+
+    env = gym.make(
+        "FMBPegInsert-v1",
+        peg=peg,
+        robot_uids=robot,
+        pose_noise_pos=0.004 * noise,
+        pose_noise_rot_deg=4.0 * noise,
+        reconfiguration_freq=1,
+    )
+    base = env.unwrapped
+    horizon = max_steps or env.spec.max_episode_steps
+    controller = _make_controller(policy)
+    once = at_end = 0
+    start = time.perf_counter()
+    for seed in range(episodes):
+        env.reset(seed=seed)
+        controller.reset()
+        hit = False
+        for _ in range(horizon):
+            _, _, _, _, info = env.step(controller(base))
+            hit = hit or bool(info["success"][0])
+        once += int(hit)
+        at_end += int(bool(info["success"][0]))
+    env.close()
+    return {"peg": peg, "once": once, "at_end": at_end, "episodes": episodes, "wall_s": time.perf_counter() - start}
+
+
+def evaluate(
+    policy: str = "motion_tracking",
+    suite: str = "fmb",
+    episodes: int = 100,
+    robot: str = "panda",
+    noise: float = 1.0,
+    workers: int = 2,
+    max_steps: int | None = None,
+) -> dict:
+    """Evaluate ``policy`` on every task of ``suite``; returns the results document."""
+    if suite not in SUITES:
+        raise ValueError(f"suite {suite!r} is not one of: {', '.join(SUITES)}")
+    _make_controller(policy)  # fail early on an unknown policy
+    tasks = SUITES[suite]
+    start = time.perf_counter()
+    args = [(t, policy, episodes, robot, noise, max_steps) for t in tasks]
+    if workers > 1:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            rows = list(pool.map(evaluate_task, *zip(*args)))
+    else:
+        rows = [evaluate_task(*a) for a in args]
+    results = {}
+    for row in rows:
+        rate = row["once"] / row["episodes"]
+        results[row["peg"]] = {
+            "success_rate": rate,
+            "episodes": row["episodes"],
+            "successes": row["once"],
+            "ci95": list(wilson_interval(row["once"], row["episodes"])),
+            "success_once": rate,
+            "success_at_end": row["at_end"] / row["episodes"],
+            "wall_time_s": round(row["wall_s"], 1),
+        }
+    mean = sum(r["success_rate"] for r in results.values()) / len(results)
+    return {
+        "schema_version": RESULTS_SCHEMA_VERSION,
+        "suite": suite,
+        "policy": policy,
+        "robot": robot,
+        "pose_noise": {"position_m": 0.004 * noise, "rotation_deg": 4.0 * noise},
+        "protocol": "reconfigure every reset, no partial resets, seeds 0..episodes-1, full horizon",
+        "mean_success": mean,
+        "tasks": results,
+        "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "wall_time_s": round(time.perf_counter() - start, 1),
+    }
+
+
+def format_row(results: dict) -> str:
+    """A Table-1-style markdown header and row: per-task success with its interval, and the mean."""
+    names = list(results["tasks"])
+    cells = [f"{t['success_rate']:.2f} [{t['ci95'][0]:.2f}, {t['ci95'][1]:.2f}]" for t in results["tasks"].values()]
+    header = "| policy | " + " | ".join(names) + " | mean |"
+    rule = "|---" * (len(names) + 2) + "|"
+    row = f"| {results['policy']} ({results['robot']}) | " + " | ".join(cells) + f" | {results['mean_success']:.2f} |"
+    return "\n".join([header, rule, row])
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="mani-assembly evaluate", description=__doc__)
+    parser.add_argument("--policy", default="motion_tracking", help=f"one of: {', '.join(POLICY_KINDS)}")
+    parser.add_argument("--suite", default="fmb", help=f"one of: {', '.join(SUITES)}")
+    parser.add_argument("--episodes", type=int, default=100, help="episodes per task (seeds 0..N-1)")
+    parser.add_argument("--robot", default="panda", help="panda, floating_panda_gripper or xarm7")
+    parser.add_argument("--noise", type=float, default=1.0, help="fraction of the 4 mm / 4 deg in-hand error")
+    parser.add_argument("--workers", type=int, default=2, help="worker processes (one env each)")
+    parser.add_argument("--max-steps", type=int, default=None, help="episode horizon (default: the env's limit)")
+    parser.add_argument("--out", default=None, help="write the results JSON here")
+    args = parser.parse_args(argv)
+    try:
+        results = evaluate(args.policy, args.suite, args.episodes, args.robot, args.noise, args.workers, args.max_steps)
+    except ValueError as error:
+        print(f"mani-assembly evaluate: {error}", file=sys.stderr)
+        return 2
+    results["command"] = "mani-assembly evaluate " + " ".join(argv if argv is not None else sys.argv[1:])
+    print(format_row(results))
+    if args.policy == "motion_tracking" and args.suite == "fmb":
+        paper = sum(PAPER_MOTION_TRACKING.values()) / len(PAPER_MOTION_TRACKING)
+        print(f"paper's motion-tracking row: mean {paper:.2f} (0.54-0.72)")
+    if args.out:
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(results, indent=2) + "\n")
+        print(f"wrote {out}")
+    return 0
