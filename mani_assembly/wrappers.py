@@ -28,6 +28,7 @@ from gymnasium import spaces
 from mani_assembly.frames import (
     frame_delta_to_world_delta,
     insertion_frame,
+    invert_pose,
     rotation_6d,
     world_to_frame_pose,
     world_to_frame_twist,
@@ -81,6 +82,11 @@ class _InsertionWrapper(gym.Wrapper):
         raise NotImplementedError
 
     def to_world_action(self, action: torch.Tensor) -> torch.Tensor:
+        """A wrapper action (this wrapper's axes) as the env's world-frame object delta."""
+        raise NotImplementedError
+
+    def to_wrapper_action(self, world_action: torch.Tensor) -> torch.Tensor:
+        """The inverse of :meth:`to_world_action`."""
         raise NotImplementedError
 
 
@@ -102,6 +108,9 @@ class EquivariantWrapper(_InsertionWrapper):
     def to_world_action(self, action: torch.Tensor) -> torch.Tensor:
         return frame_delta_to_world_delta(self.frame, action)
 
+    def to_wrapper_action(self, world_action: torch.Tensor) -> torch.Tensor:
+        return frame_delta_to_world_delta(invert_pose(self.frame), world_action)
+
 
 class GlobalWrapper(_InsertionWrapper):
     """World-frame observations with the goal, world-frame actions: the ablation of :class:`EquivariantWrapper`."""
@@ -115,3 +124,6 @@ class GlobalWrapper(_InsertionWrapper):
 
     def to_world_action(self, action: torch.Tensor) -> torch.Tensor:
         return action
+
+    def to_wrapper_action(self, world_action: torch.Tensor) -> torch.Tensor:
+        return world_action

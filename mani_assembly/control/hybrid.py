@@ -21,7 +21,7 @@ TRACKING, POLICY = 0, 1
 
 
 class HybridController:
-    """``controller(wrapped_env, obs) -> world-frame object action (B, 6)``; ``reset()`` at each episode start.
+    """``controller(wrapped_env, obs) -> action (B, 6)`` for ``wrapped_env.step``; ``reset()`` at episode start.
 
     ``mode`` (B,) holds ``TRACKING`` or ``POLICY`` per env; ``switches`` counts hand-overs, for evaluation reports.
     """
@@ -63,6 +63,6 @@ class HybridController:
             self.detector.reset(to_policy | to_tracking)
             if bool(to_tracking.any()):
                 self.tracker.reset()
-        tracking_action = self.tracker(base)
-        policy_action = env.to_world_action(clip_to_unit_balls(self.policy(obs).reshape(n, 6).to(base.device)))
+        tracking_action = env.to_wrapper_action(self.tracker(base))
+        policy_action = clip_to_unit_balls(self.policy(obs).reshape(n, 6).to(base.device))
         return torch.where((self.mode == POLICY)[:, None], policy_action, tracking_action)
