@@ -8,6 +8,7 @@ import numpy as np
 import sapien
 import torch
 from gymnasium import spaces
+from mani_skill import logger
 from mani_skill.envs.sapien_env import BaseEnv
 from mani_skill.sensors.camera import CameraConfig
 from mani_skill.utils import sapien_utils
@@ -27,7 +28,7 @@ from mani_skill.utils.structs.actor import Actor
 from mani_skill.utils.structs.pose import Pose
 
 import mani_assembly.agents  # noqa: F401  (registers the xarm7 agent)
-from mani_assembly.cad import DEFAULT_CLEARANCE_M
+from mani_assembly.cad import DEFAULT_CLEARANCE_M, fmb
 from mani_assembly.cad.fmb import PEG_NAMES
 from mani_assembly.cad.fmb_assets import load_fmb_asset
 from mani_assembly.sim import build_pieces_actor, contact_sim_config
@@ -36,10 +37,13 @@ from mani_assembly.sim.config import CONTROL_FREQ, SIM_FREQ
 SUCCESS_DEPTH = 0.01  # m: the paper's "initial alignment", the peg tip 1 cm inside the hole
 SUCCESS_LATERAL = 0.005  # m: the tip must be inside the hole's footprint, not beside the board
 PATH_WAYPOINTS = 16
-ARM_GROUND_CLEARANCE = 0.05  # m, arm link origins above the ground
-ARM_BOARD_CLEARANCE = 0.12  # m, arm link origins from the board centre (the board is 8 cm across)
+ARM_GROUND_CLEARANCE = 0.05  # m, the arm's skeleton (segments between link origins) above the ground
+ARM_BOARD_CLEARANCE = 0.07  # m, the arm's skeleton from the board's box (Panda links are ~6 cm in radius)
+BOARD_HALF_EXTENT = torch.tensor([0.5 * fmb.BOARD_SIZE, 0.5 * fmb.BOARD_SIZE, 0.5 * fmb.BOARD_THICKNESS]) * 1e-3
 JOINT_LIMIT_MARGIN = 0.05  # rad
-MAX_BOARD_DRAWS = 50  # redraws of the board pose (its own random stream) until an arm can reach the path
+IK_LIMIT_RETRIES = 4  # re-solves of an IK solution clamped back inside the joint limits
+REACH_WAYPOINTS = 6  # path poses, start to goal, that IK must reach chained as the controller does
+MAX_BOARD_DRAWS = 50  # redraws of the board pose (its own random stream) until an arm can follow the path
 GRASP_ROT_STIFFNESS = 1e4  # N m / rad
 GRASP_ROT_DAMPING = 10.0  # N m s / rad
 # Collision filtering: the held peg collides with the board (and ground) but not with the robot holding it.
@@ -103,8 +107,11 @@ class FMBPegInsertEnv(BaseEnv):
     - the board pose (every reset): position uniform in ``board_position_low/high`` (m, robot base frame); hole axis
       tilted from vertical by ``board_tilt_deg`` (uniform, default 0-90 deg) towards an azimuth uniform in
       ``board_azimuth_deg`` (default -45..45 deg about +x, so side insertions push away from the robot); rotation
-      about the hole axis uniform in +-``board_roll_deg`` (default 45 deg); for arms on the CPU
-      redrawn from the board's stream until IK reaches both ends of the path. ``options["board_pose"]`` sets it;
+      about the hole axis uniform in +-``board_roll_deg`` (default 45 deg). For arms on the CPU the pose is redrawn
+      from the board's stream until the arm can follow the whole path: IK chained along it from the start, as the
+      ``pd_ee_pose`` controller does, within 1 mm / 1 deg, 0.05 rad inside the joint limits, the arm clear of ground
+      and board; if none of 50 draws is, reset raises ``RuntimeError``. ``options["board_pose"]`` sets it (an
+      unreachable explicit pose is used as given, with a warning);
     - the nominal grasp (every reset): rotated about the grasp point by an angle uniform in [0, ``grasp_angle_deg``]
       (default 30 deg) about a uniformly random axis, from a top-down grasp 15 mm below the peg's top;
     - the in-hand error (every reset): a translation of norm uniform in [0, ``pose_noise_pos``] (default 4 mm) and a
@@ -308,74 +315,143 @@ class FMBPegInsertEnv(BaseEnv):
         if given is not None:
             board = np.broadcast_to(np.asarray(given, dtype=np.float64).reshape(-1, 7), (b, 7)).copy()
             board[:, 3:] /= np.linalg.norm(board[:, 3:], axis=1, keepdims=True)
+            self._planned_start_qpos = None
         else:
-            board = np.stack(
-                [self._sample_reachable_board(_rng(s, 0), g, p) for s, g, p in zip(seeds, grasp_tcp_in_peg, pre)]
-            )
+            draws = [self._sample_reachable_board(s, _rng(s, 0), g, p) for s, g, p in zip(seeds, grasp_tcp_in_peg, pre)]
+            board = np.stack([d[0] for d in draws])
+            self._planned_start_qpos = draws[0][1] if b == 1 else None
         self._set_task_instance(env_idx, board, grasp_tcp_in_peg, noise_t, noise_r, pre, options)
 
-    def _sample_reachable_board(self, rng: np.random.Generator, grasp: np.ndarray, pre: float) -> np.ndarray:
-        """Draw board poses from the board's own stream until the arm reaches both ends of the path (CPU arms)."""
-        board = self._sample_board_pose(rng)
-        if self.robot_uids == "floating_panda_gripper" or self.gpu_sim_enabled or self.num_envs != 1:
-            return board
-        for _ in range(MAX_BOARD_DRAWS):
-            if self._path_reachable(board, grasp, pre):
-                return board
-            board = self._sample_board_pose(rng)
-        return board
+    def _sample_reachable_board(
+        self, seed: int, rng: np.random.Generator, grasp: np.ndarray, pre: float
+    ) -> tuple[np.ndarray, torch.Tensor | None]:
+        """Draw board poses from the board's own stream until the arm can follow the whole path (CPU arms).
 
-    def _path_reachable(self, board: np.ndarray, grasp: np.ndarray, pre: float) -> bool:
-        """IK reaches the tool poses at the path's start and end within 1 mm / 1 deg, inside the joint limits."""
+        Returns the board pose and the arm's joint positions at the path's start (``None`` for the free gripper and
+        batched envs, which take the first draw). Raises if no draw is reachable: an unreachable pose would throw the
+        arm against its joint limits or into the board, which is a broken task instance, not a hard one.
+        """
+        if self.robot_uids == "floating_panda_gripper" or self.gpu_sim_enabled or self.num_envs != 1:
+            return self._sample_board_pose(rng), None
+        reasons: dict[str, int] = {}
+        for _ in range(MAX_BOARD_DRAWS):
+            board = self._sample_board_pose(rng)
+            qpos, why = self._plan_arm_path(board, grasp, pre)
+            if qpos is not None:
+                return board, qpos
+            reasons[why] = reasons.get(why, 0) + 1
+        raise RuntimeError(
+            f"FMBPegInsert-v1: no reachable board pose for {self.robot_uids} in {MAX_BOARD_DRAWS} draws "
+            f"(seed {seed}, rejections {reasons}); narrow board_position_low/high or board_tilt_deg"
+        )
+
+    def _plan_arm_path(self, board: np.ndarray, grasp: np.ndarray, pre: float) -> tuple[torch.Tensor | None, str]:
+        """Check that the arm can track the straight path from ``pre`` above the hole to the inserted pose.
+
+        The start is solved from a few seeds; then IK is chained along the path from the previous solution, as
+        ManiSkill's ``pd_ee_pose`` controller does at each control step. Every waypoint must be reached within
+        1 mm / 1 deg, ``JOINT_LIMIT_MARGIN`` inside the joint limits, with the arm clear of ground and board.
+        Returns (start joint positions or None, the reason for a rejection).
+        """
         t = torch.as_tensor(np.stack([board, grasp]), dtype=torch.float32, device=self.device)
         board_pose, tcp_in_peg = Pose.create(t[:1]), Pose.create(t[1:])
         up = quaternion_apply(board_pose.q, torch.tensor([[0.0, 0.0, 1.0]], device=self.device))
-        self._ik_seed = None
-        for offset in (-float(self.goal_depth[0]), float(pre)):  # goal first, then the start seeded from it
-            tcp = Pose.create_from_pq(board_pose.p + up * offset, board_pose.q) * tcp_in_peg
-            qpos = self._solve_ik(tcp, self._ik_seed)
-            if qpos is None or not self._arm_clear_of(board_pose.p):
-                return False
-            self._ik_seed = qpos
-        return True
+        offsets = np.linspace(float(pre), -float(self.goal_depth[0]), REACH_WAYPOINTS)
+        tcps = [Pose.create_from_pq(board_pose.p + up * float(o), board_pose.q) * tcp_in_peg for o in offsets]
+        why = "ik"
+        for q_start in self._ik_candidates(tcps[0]):
+            ok, why = self._arm_clear_of(board_pose)
+            q = q_start
+            for tcp in tcps[1:]:
+                if not ok:
+                    break
+                q = self._solve_ik(tcp, [q])
+                if q is None:
+                    ok, why = False, "ik along path"
+                else:
+                    ok, why = self._arm_clear_of(board_pose)
+            if ok:
+                return q_start, ""
+        return None, why
 
-    def _solve_ik(self, tcp: Pose, seed: torch.Tensor | None) -> torch.Tensor | None:
-        """Joint positions putting the tool at ``tcp`` (within 1 mm, 1 deg, joint limits), tried from a few seeds."""
+    def _ik_seeds(self, tcp: Pose) -> list[torch.Tensor]:
+        """Deterministic IK seeds: the rest pose turned towards the target, the wrist turned by 0, +-90, 180 deg."""
         arm = self.agent.controller.controllers["arm"]
         rest = torch.as_tensor(self.agent.keyframes["rest"].qpos, dtype=torch.float32, device=self.device)[None]
         limits = self.agent.robot.get_qlimits()[0]
-        seeds = [seed] if seed is not None else []
-        base_yaw = torch.atan2(tcp.p[0, 1], tcp.p[0, 0])
-        for turn in (0.0, np.pi / 2, -np.pi / 2, np.pi):
+        wrist = int(arm.kinematics.active_joint_indices[-1])
+        seeds = []
+        for turn in (0.0, np.pi / 2, -np.pi / 2, np.pi, -np.pi):
             q = rest.clone()
-            q[0, 0] = base_yaw
-            q[0, int(arm.kinematics.active_joint_indices[-1])] += turn  # the wrist joint
-            seeds.append(q)
+            q[0, 0] = torch.atan2(tcp.p[0, 1], tcp.p[0, 0])
+            q[0, wrist] += turn
+            if limits[wrist, 0] <= q[0, wrist] <= limits[wrist, 1]:
+                seeds.append(q)
+        return seeds
+
+    def _ik_candidates(self, tcp: Pose):
+        """Distinct joint-limit-respecting IK solutions for ``tcp``, one per seed that yields one (a generator)."""
+        for seed in self._ik_seeds(tcp):
+            q = self._solve_ik(tcp, [seed])
+            if q is not None:
+                yield q
+
+    def _solve_ik(self, tcp: Pose, seeds: list[torch.Tensor]) -> torch.Tensor | None:
+        """Joint positions putting the tool at ``tcp`` within 1 mm / 1 deg and ``JOINT_LIMIT_MARGIN`` inside the limits.
+
+        ManiSkill's CPU IK (pinocchio) ignores joint limits; a solution outside them is clamped to the margin and
+        re-solved from there (a few times), which walks it back along the arm's null space when the target allows.
+        Leaves the robot at the returned joint positions.
+        """
+        arm = self.agent.controller.controllers["arm"]
+        limits = self.agent.robot.get_qlimits()[0]
         for q0 in seeds:
-            q = arm.kinematics.compute_ik(tcp, q0.clone())
-            if q is None:
-                continue
-            n = q.shape[1]
-            if (q[0] < limits[:n, 0] + JOINT_LIMIT_MARGIN).any() or (q[0] > limits[:n, 1] - JOINT_LIMIT_MARGIN).any():
-                continue  # the IK ignores joint limits; PhysX would clamp the joint and throw the arm
             qpos = q0.clone()
-            qpos[:, :n] = q
-            self.agent.robot.set_qpos(qpos)
-            err = self.agent.tcp.pose.inv() * tcp
-            angle = 2 * torch.acos(err.q[:, 0].abs().clamp(max=1.0))
-            if torch.linalg.norm(err.p) <= 1e-3 and angle <= np.deg2rad(1.0):
-                return qpos
+            for _ in range(IK_LIMIT_RETRIES):
+                q = arm.kinematics.compute_ik(tcp, qpos.clone())
+                if q is None:
+                    break
+                n = q.shape[1]
+                low, high = limits[:n, 0] + JOINT_LIMIT_MARGIN, limits[:n, 1] - JOINT_LIMIT_MARGIN
+                inside = bool(((q[0] >= low) & (q[0] <= high)).all())
+                qpos[:, :n] = torch.minimum(torch.maximum(q, low), high)
+                if not inside:
+                    continue
+                self.agent.robot.set_qpos(qpos)
+                err = self.agent.tcp.pose.inv() * tcp
+                angle = 2 * torch.acos(err.q[:, 0].abs().clamp(max=1.0))
+                if torch.linalg.norm(err.p) <= 1e-3 and angle <= np.deg2rad(1.0):
+                    return qpos
+                break
         return None
 
-    def _arm_clear_of(self, board_position: torch.Tensor) -> bool:
-        """A cheap collision screen: every arm link origin above the ground and away from the board."""
-        for link in self.agent.robot.get_links():
-            if any(k in link.name for k in ("finger", "tcp", "hand", "eef", "link7", "link8")):
-                continue
-            p = link.pose.p
-            if p[0, 2] < ARM_GROUND_CLEARANCE or torch.linalg.norm(p - board_position) < ARM_BOARD_CLEARANCE:
-                return False
-        return True
+    def _arm_clear_of(self, board_pose: Pose) -> tuple[bool, str]:
+        """A cheap collision screen of the robot's current configuration against ground and board.
+
+        Points along the arm's skeleton (segments between consecutive link origins from the first moving link up to
+        the wrist; the hand and fingers sit next to the board by design) must stay ``ARM_GROUND_CLEARANCE`` above the
+        ground and ``ARM_BOARD_CLEARANCE`` away from the board's box.
+        """
+        links = self.agent.robot.get_links()
+        names = [link.name for link in links]
+        root = self.agent.robot.root.name
+        keep = [
+            links[i].pose.p[0]
+            for i, n in enumerate(names)
+            if n != root and not any(k in n for k in ("finger", "tcp", "hand", "eef", "link7", "link8"))
+        ]
+        pts = torch.stack(keep)
+        s = torch.linspace(0.0, 1.0, 5, device=pts.device)[:, None, None]
+        pts = (pts[:-1][None] * (1 - s) + pts[1:][None] * s).reshape(-1, 3)
+        if (pts[:, 2] < ARM_GROUND_CLEARANCE).any():
+            return False, "ground"
+        local = quaternion_apply(quaternion_invert(board_pose.q).expand(len(pts), 4), pts - board_pose.p)
+        half = BOARD_HALF_EXTENT.to(pts.device)
+        centre = torch.tensor([0.0, 0.0, -half[2]], device=pts.device)
+        outside = ((local - centre).abs() - half).clamp(min=0.0)
+        if (torch.linalg.norm(outside, dim=1) < ARM_BOARD_CLEARANCE).any():
+            return False, "board"
+        return True, ""
 
     def _nominal_grasps(self, env_idx: torch.Tensor, grasp_rot: np.ndarray) -> np.ndarray:
         """Top-down grasp at the grasp height (tool z along -peg z, fingers closing along peg x), then rotated."""
@@ -449,14 +525,22 @@ class FMBPegInsertEnv(BaseEnv):
             self._floating_base = Pose.create(base.raw_pose.clone())
             qpos = torch.zeros((b, robot.max_dof), device=self.device)
         else:
-            qpos = self._solve_ik(tcp_target, getattr(self, "_ik_seed", None)) if b == 1 else None
-            if qpos is None:  # unreachable (explicit board pose) or batched: best effort from the rest pose
+            qpos = getattr(self, "_planned_start_qpos", None) if b == 1 else None
+            self._planned_start_qpos = None
+            if qpos is None and b == 1:  # an explicit board pose: plan here, and say so if the arm cannot follow
+                board, grasp = self.board_pose[env_idx], Pose.create(self.nominal_grasp[env_idx]).inv().raw_pose
+                pre = float(torch.linalg.norm(self.path_poses[env_idx, 0, :3] - board[:, :3]))
+                qpos, why = self._plan_arm_path(board[0].cpu().numpy(), grasp[0].cpu().numpy(), pre)
+                if qpos is None:
+                    logger.warning(f"FMBPegInsert-v1: the {self.robot_uids} cannot follow the path ({why})")
+            if qpos is None:  # unreachable (explicit board pose) or batched: best effort, inside the joint limits
                 arm = self.agent.controller.controllers["arm"]
                 rest = torch.as_tensor(self.agent.keyframes["rest"].qpos, dtype=torch.float32, device=self.device)
                 qpos = rest.expand(b, -1).clone()
                 arm_q = arm.kinematics.compute_ik(tcp_target, qpos.clone())
                 if arm_q is not None:
-                    qpos[:, : arm_q.shape[1]] = arm_q
+                    limits = self.agent.robot.get_qlimits()[0, : arm_q.shape[1]]
+                    qpos[:, : arm_q.shape[1]] = torch.minimum(torch.maximum(arm_q, limits[:, 0]), limits[:, 1])
             qpos = qpos.clone()
         if "gripper" in self.agent.controller.controllers:
             qpos[:, -2:] = self.peg_half_width[env_idx, None].clamp(max=0.04)
