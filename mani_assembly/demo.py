@@ -40,8 +40,9 @@ def run_demo(
     tracker.reset()
     frames = [_frame(env)] if video else []
     steps, success, depth = 0, False, float("nan")
-    for steps in range(1, max_steps + 1):
+    for step in range(1, max_steps + 1):
         _, _, terminated, truncated, info = env.step(tracker(base))
+        steps = step
         if video:
             frames.append(_frame(env))
         success, depth = bool(info["success"][0]), float(info["depth"][0])

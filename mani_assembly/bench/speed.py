@@ -55,7 +55,7 @@ def run_speed_benchmark(steps: int = 300, warmup: int = 30, rounds: int = 3, see
     """Interleaved timing of the three envs; returns medians, every round, and the ratios."""
     envs = _make_envs()
     rng = np.random.default_rng(seed)
-    for name, env in envs.items():
+    for env in envs.values():
         env.reset(seed=seed)
         _time_steps(env, warmup, rng)
     samples: dict[str, list[float]] = {name: [] for name in envs}

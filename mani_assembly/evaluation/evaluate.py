@@ -21,7 +21,7 @@ from mani_assembly.evaluation.stats import wilson_interval
 
 RESULTS_SCHEMA_VERSION = 1
 SUITES = {"fmb": PEG_NAMES}
-POLICY_KINDS = ("motion_tracking",)
+POLICY_KINDS = ("motion_tracking", "ppo:<checkpoint>", "hybrid:<checkpoint>")
 PAPER_MOTION_TRACKING = {  # Table 1 of the paper, for the printed comparison
     "rectangle": 0.72,
     "round": 0.62,
@@ -34,13 +34,42 @@ PAPER_MOTION_TRACKING = {  # Table 1 of the paper, for the printed comparison
 }
 
 
-def _make_controller(policy: str):
-    kind = policy.split(":", 1)[0]
-    if kind == "motion_tracking":
+class _Runner:
+    """One way of acting in a task: ``reset(env) -> obs``, ``act(obs) -> action``, ``step(action) -> info``."""
+
+    def __init__(self, policy: str):
+        kind, _, path = policy.partition(":")
+        if kind not in ("motion_tracking", "ppo", "hybrid") or (kind != "motion_tracking" and not path):
+            raise ValueError(f"policy {policy!r} is not one of: {', '.join(POLICY_KINDS)}")
+        self.kind = kind
+        self.model, self.config = (None, {})
+        if kind != "motion_tracking":
+            from mani_assembly.policies import load_policy
+
+            self.model, self.config = load_policy(path)
+
+    def wrap(self, env):
+        if self.kind == "motion_tracking":
+            return env
+        from mani_assembly.wrappers import EquivariantWrapper, GlobalWrapper
+
+        return (GlobalWrapper if self.config.get("variant") == "global" else EquivariantWrapper)(env)
+
+    def controller(self):
+        from mani_assembly.control.hybrid import HybridController
         from mani_assembly.control.motion_tracking import MotionTracker
 
-        return MotionTracker()
-    raise ValueError(f"policy {policy!r}: kind {kind!r} is not one of: {', '.join(POLICY_KINDS)}")
+        if self.kind == "motion_tracking":
+            tracker = MotionTracker()
+            return tracker, lambda env, obs: tracker(env.unwrapped)
+        if self.kind == "ppo":
+            return None, lambda env, obs: self.model.act(obs)
+        hybrid = HybridController(self.model.act)
+        return hybrid, hybrid
+
+
+def _make_controller(policy: str) -> _Runner:
+    return _Runner(policy)
 
 
 def evaluate_task(peg: str, policy: str, episodes: int, robot: str, noise: float, max_steps: int | None) -> dict:
@@ -49,25 +78,28 @@ def evaluate_task(peg: str, policy: str, episodes: int, robot: str, noise: float
 
     import mani_assembly  # noqa: F401
 
-    env = gym.make(
-        "FMBPegInsert-v1",
-        peg=peg,
-        robot_uids=robot,
-        pose_noise_pos=0.004 * noise,
-        pose_noise_rot_deg=4.0 * noise,
-        reconfiguration_freq=1,
+    runner = _Runner(policy)
+    env = runner.wrap(
+        gym.make(
+            "FMBPegInsert-v1",
+            peg=peg,
+            robot_uids=robot,
+            pose_noise_pos=0.004 * noise,
+            pose_noise_rot_deg=4.0 * noise,
+            reconfiguration_freq=1,
+        )
     )
-    base = env.unwrapped
     horizon = max_steps or env.spec.max_episode_steps
-    controller = _make_controller(policy)
+    state, act = runner.controller()
     once = at_end = 0
     start = time.perf_counter()
     for seed in range(episodes):
-        env.reset(seed=seed)
-        controller.reset()
+        obs, _ = env.reset(seed=seed)
+        if state is not None:
+            state.reset()
         hit = False
         for _ in range(horizon):
-            _, _, _, _, info = env.step(controller(base))
+            obs, _, _, _, info = env.step(act(env, obs))
             hit = hit or bool(info["success"][0])
         once += int(hit)
         at_end += int(bool(info["success"][0]))

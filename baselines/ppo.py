@@ -1,0 +1,281 @@
+"""PPO for generalist insertion policies (CleanRL style, one file): Global, Equiv and Equiv+Guided.
+
+    python baselines/ppo.py --variant equiv_guided --total-timesteps 2000000
+    python baselines/ppo.py --variant equiv_guided --run-name <name> --resume   # continue from the last checkpoint
+
+One generalist over all 8 FMB pegs (a random peg per reconfiguration), grasps within 30 deg, 4 mm / 4 deg in-hand
+error, sparse success reward. Variants (paper, Table 1):
+- ``global``: world-frame observations with the goal, world-frame delta actions (:class:`GlobalWrapper`);
+- ``equiv``: observations and actions in the insertion frame (:class:`EquivariantWrapper`);
+- ``equiv_guided``: ``equiv`` plus path-guided resets with a success-triggered reverse curriculum.
+On the CPU each env runs in its own process (``--num-envs`` processes); TensorBoard logs go to ``runs/<run-name>``,
+checkpoints (tensors only, written atomically) to ``runs/<run-name>/checkpoints``.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+import tyro
+from torch import nn, optim
+from torch.utils.tensorboard import SummaryWriter
+from tqdm import tqdm
+
+from mani_assembly.curriculum import SuccessCurriculum
+from mani_assembly.policies import MLPActorCritic
+
+
+@dataclass
+class Args:
+    variant: str = "equiv_guided"
+    """one of: global, equiv, equiv_guided"""
+    robot: str = "floating_panda_gripper"
+    """embodiment used for training (the policy acts in object space, so it transfers to other arms)"""
+    peg: str = "all"
+    """an FMB peg name, or all for the generalist"""
+    seed: int = 1
+    """seed of the run (torch, numpy, env seeds)"""
+    total_timesteps: int = 1_000_000
+    """environment steps to train for, over all envs"""
+    num_envs: int = 2
+    """parallel envs, one process each on the CPU"""
+    num_steps: int = 256
+    """steps per env per rollout"""
+    max_episode_steps: int = 60
+    """episode horizon during training"""
+    reconfiguration_freq: int = 10
+    """resets between reconfigurations (a new random peg); 1 is ManiSkill's evaluation protocol, slower"""
+    learning_rate: float = 3e-4
+    """Adam learning rate, linearly annealed to 0"""
+    gamma: float = 0.97
+    """discount factor"""
+    gae_lambda: float = 0.95
+    """GAE lambda"""
+    num_minibatches: int = 8
+    """minibatches per update epoch"""
+    update_epochs: int = 8
+    """epochs per update"""
+    clip_coef: float = 0.2
+    """PPO clip coefficient"""
+    ent_coef: float = 0.0
+    """entropy bonus"""
+    vf_coef: float = 0.5
+    """value loss weight"""
+    max_grad_norm: float = 0.5
+    """gradient clipping"""
+    target_kl: float | None = 0.1
+    """stop an update early beyond this approximate KL"""
+    curriculum_step: float = 0.1
+    """equiv_guided: raise of the reset lower bound per curriculum level"""
+    curriculum_threshold: float = 0.8
+    """equiv_guided: success rate over the last 100 training episodes that raises the level"""
+    checkpoint_every: int = 10
+    """updates between checkpoints"""
+    run_name: str | None = None
+    """run folder name under runs/ (default: env, variant, seed and time)"""
+    runs_dir: str = "runs"
+    """where run folders go"""
+    resume: bool = False
+    """continue the run named --run-name from its last checkpoint"""
+
+
+class NumpyEnv(gym.Wrapper):
+    """One single-env ManiSkill task as a plain numpy env for gymnasium's vector envs (runs in a worker process).
+
+    Holds the curriculum's reset lower bound (``set_lower_bound`` through ``VectorEnv.call``) and passes it at every
+    reset, auto-resets included.
+    """
+
+    def __init__(self, env: gym.Env, guided: bool, max_episode_steps: int):
+        super().__init__(env)
+        self.observation_space = env.single_observation_space
+        self.action_space = env.single_action_space
+        self.guided, self.lower_bound, self.max_episode_steps, self.t = guided, 0.0, max_episode_steps, 0
+
+    def set_lower_bound(self, value: float) -> None:
+        self.lower_bound = float(value)
+
+    def reset(self, *, seed=None, options=None):
+        options = dict(options or {})
+        if self.guided:
+            options.setdefault("guided_lower_bound", self.lower_bound)
+        obs, _ = self.env.reset(seed=seed, options=options)
+        self.t = 0
+        return obs[0].cpu().numpy(), {}
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.t += 1
+        success = bool(info["success"][0])
+        truncated = bool(truncated[0]) or self.t >= self.max_episode_steps
+        return obs[0].cpu().numpy(), float(reward[0]), bool(terminated[0]), truncated, {"success": success}
+
+
+def make_env(args: Args, rank: int):
+    def thunk():
+        import mani_assembly  # noqa: F401  (registers the task in the worker)
+        from mani_assembly.wrappers import EquivariantWrapper, GlobalWrapper
+
+        guided = args.variant == "equiv_guided"
+        env = gym.make(
+            "FMBPegInsert-v1",
+            peg=args.peg,
+            robot_uids=args.robot,
+            reconfiguration_freq=args.reconfiguration_freq,
+            reset_mode="guided" if guided else "nominal",
+        )
+        env = (GlobalWrapper if args.variant == "global" else EquivariantWrapper)(env)
+        env = NumpyEnv(env, guided, args.max_episode_steps)
+        env.action_space.seed(args.seed + rank)
+        return env
+
+    return thunk
+
+
+def save_checkpoint(path: Path, agent: nn.Module, optimizer: optim.Optimizer, state: dict) -> None:
+    """Tensors and plain values only (loadable with ``weights_only=True``), written atomically."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    torch.save({"model": agent.state_dict(), "optimizer": optimizer.state_dict(), **state}, tmp)
+    os.replace(tmp, path)
+
+
+def main(args: Args) -> Path:
+    if args.variant not in ("global", "equiv", "equiv_guided"):
+        raise ValueError(f"--variant {args.variant!r} is not one of: global, equiv, equiv_guided")
+    if args.resume and args.run_name is None:
+        raise ValueError("--resume needs --run-name of the run to continue")
+    run_name = args.run_name or f"FMBPegInsert-v1__{args.variant}__{args.seed}__{int(time.time())}"
+    run_dir = Path(args.runs_dir) / run_name
+    ckpt_path = run_dir / "checkpoints" / "last.pt"
+    batch_size = args.num_envs * args.num_steps
+    minibatch_size = batch_size // args.num_minibatches
+    num_updates = args.total_timesteps // batch_size
+
+    random.seed(args.seed)
+    np.random.seed(args.seed)
+    torch.manual_seed(args.seed)
+    envs = gym.vector.AsyncVectorEnv(
+        [make_env(args, i) for i in range(args.num_envs)],
+        autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
+        context="spawn",
+    )
+    obs_dim, act_dim = envs.single_observation_space.shape[0], envs.single_action_space.shape[0]
+    agent = MLPActorCritic(obs_dim, act_dim)
+    optimizer = optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5)
+    curriculum = SuccessCurriculum(step=args.curriculum_step, threshold=args.curriculum_threshold)
+    start_update, global_step = 1, 0
+    if args.resume:
+        checkpoint = torch.load(ckpt_path, map_location="cpu", weights_only=True)
+        agent.load_state_dict(checkpoint["model"])
+        optimizer.load_state_dict(checkpoint["optimizer"])
+        curriculum.load_state_dict(checkpoint["curriculum"])
+        start_update, global_step = int(checkpoint["update"]) + 1, int(checkpoint["global_step"])
+    config = {**asdict(args), "obs_dim": obs_dim, "act_dim": act_dim, "run_name": run_name}
+    writer = SummaryWriter(str(run_dir))
+    if not args.resume:
+        writer.add_text(
+            "hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in config.items())
+        )
+
+    obs_buf = torch.zeros((args.num_steps, args.num_envs, obs_dim))
+    act_buf = torch.zeros((args.num_steps, args.num_envs, act_dim))
+    logp_buf, rew_buf, done_buf, val_buf = (torch.zeros((args.num_steps, args.num_envs)) for _ in range(4))
+    envs.call("set_lower_bound", curriculum.lower_bound)
+    next_obs = torch.as_tensor(envs.reset(seed=args.seed + 1000 * start_update)[0], dtype=torch.float32)
+    next_done = torch.zeros(args.num_envs)
+    episode_successes: list[float] = []
+    progress = tqdm(range(start_update, num_updates + 1), initial=start_update - 1, total=num_updates, desc=run_name)
+    start_time, start_step = time.time(), global_step
+
+    for update in progress:
+        optimizer.param_groups[0]["lr"] = args.learning_rate * (1.0 - (update - 1.0) / num_updates)
+        finished: list[float] = []
+        for step in range(args.num_steps):
+            global_step += args.num_envs
+            obs_buf[step], done_buf[step] = next_obs, next_done
+            agent.obs_norm.update(next_obs)
+            with torch.no_grad():
+                action, logprob, _, value = agent.get_action_and_value(next_obs)
+            val_buf[step], act_buf[step], logp_buf[step] = value.flatten(), action, logprob
+            obs, reward, terminations, truncations, infos = envs.step(action.clamp(-1, 1).numpy())
+            rew_buf[step] = torch.as_tensor(reward, dtype=torch.float32)
+            next_obs = torch.as_tensor(obs, dtype=torch.float32)
+            next_done = torch.as_tensor(np.logical_or(terminations, truncations), dtype=torch.float32)
+            for i in np.flatnonzero(next_done.numpy()):
+                finished.append(float(infos["success"][i]))
+            # bootstrap truncated episodes from the value of their final observation
+            if truncations.any() and "final_obs" in infos:
+                for i in np.flatnonzero(truncations & ~terminations):
+                    with torch.no_grad():
+                        final = torch.as_tensor(infos["final_obs"][i], dtype=torch.float32)[None]
+                        rew_buf[step, i] += args.gamma * agent.get_value(final).item()
+
+        with torch.no_grad():  # generalized advantage estimation
+            next_value = agent.get_value(next_obs).flatten()
+            advantages = torch.zeros_like(rew_buf)
+            lastgaelam = 0
+            for t in reversed(range(args.num_steps)):
+                nonterminal = 1.0 - (next_done if t == args.num_steps - 1 else done_buf[t + 1])
+                next_val = next_value if t == args.num_steps - 1 else val_buf[t + 1]
+                delta = rew_buf[t] + args.gamma * next_val * nonterminal - val_buf[t]
+                advantages[t] = lastgaelam = delta + args.gamma * args.gae_lambda * nonterminal * lastgaelam
+            returns = advantages + val_buf
+
+        b_obs, b_act = obs_buf.reshape(-1, obs_dim), act_buf.reshape(-1, act_dim)
+        b_logp, b_adv, b_ret = logp_buf.reshape(-1), advantages.reshape(-1), returns.reshape(-1)
+        indices = np.arange(batch_size)
+        for _ in range(args.update_epochs):
+            np.random.shuffle(indices)
+            for start in range(0, batch_size, minibatch_size):
+                mb = indices[start : start + minibatch_size]
+                _, newlogp, entropy, newvalue = agent.get_action_and_value(b_obs[mb], b_act[mb])
+                logratio = newlogp - b_logp[mb]
+                ratio = logratio.exp()
+                with torch.no_grad():
+                    approx_kl = ((ratio - 1) - logratio).mean()
+                adv = b_adv[mb]
+                adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+                pg_loss = torch.max(-adv * ratio, -adv * ratio.clamp(1 - args.clip_coef, 1 + args.clip_coef)).mean()
+                v_loss = 0.5 * ((newvalue.flatten() - b_ret[mb]) ** 2).mean()
+                loss = pg_loss - args.ent_coef * entropy.mean() + args.vf_coef * v_loss
+                optimizer.zero_grad()
+                loss.backward()
+                nn.utils.clip_grad_norm_(agent.parameters(), args.max_grad_norm)
+                optimizer.step()
+            if args.target_kl is not None and approx_kl > args.target_kl:
+                break
+
+        episode_successes = (episode_successes + finished)[-100:]
+        if args.variant == "equiv_guided" and finished:
+            level = curriculum.lower_bound
+            if curriculum.update(finished) != level:
+                envs.call("set_lower_bound", curriculum.lower_bound)
+        sps = (global_step - start_step) / (time.time() - start_time)
+        success = float(np.mean(episode_successes)) if episode_successes else 0.0
+        writer.add_scalar("charts/success_once", success, global_step)
+        writer.add_scalar("charts/success_at_end", success, global_step)  # episodes end on success
+        writer.add_scalar("charts/episodic_return", success, global_step)  # the sparse return is the success
+        writer.add_scalar("charts/curriculum_lower_bound", curriculum.lower_bound, global_step)
+        writer.add_scalar("charts/SPS", sps, global_step)
+        writer.add_scalar("losses/value_loss", v_loss.item(), global_step)
+        writer.add_scalar("losses/policy_loss", pg_loss.item(), global_step)
+        writer.add_scalar("losses/approx_kl", approx_kl.item(), global_step)
+        progress.set_postfix(success=f"{success:.2f}", level=f"{curriculum.lower_bound:.1f}", sps=f"{sps:.0f}")
+        if update % args.checkpoint_every == 0 or update == num_updates:
+            state = {"update": update, "global_step": global_step, "config": config}
+            save_checkpoint(ckpt_path, agent, optimizer, {**state, "curriculum": curriculum.state_dict()})
+    envs.close()
+    writer.close()
+    return ckpt_path
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))
