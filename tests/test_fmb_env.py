@@ -167,3 +167,33 @@ def test_every_peg_loads_and_steps(make_env, peg):
     env.reset(seed=0)
     env.step(np.zeros(6))
     assert env.unwrapped.peg_names == [peg]
+
+
+def test_guided_reset_starts_along_the_path_between_the_bound_and_the_pre_insertion_pose(make_env):
+    env = make_env(reset_mode="guided", pose_noise_pos=0.0, pose_noise_rot_deg=0.0)
+    u = env.unwrapped
+    heights = {}
+    for lower in (0.0, 0.5, 1.0):
+        hs, pres = [], []
+        for seed in range(12):
+            _, info = env.reset(seed=seed, options={"guided_lower_bound": lower})
+            tip = u.peg_tip_in_board()[0]
+            pre = float(torch.linalg.norm(info["path"][0, 0, :3] - info["board_pose"][0, :3]))
+            assert abs(float(tip[0])) < 1e-3 and abs(float(tip[1])) < 1e-3  # on the path
+            hs.append(float(u.start_height[0]) / pre)
+            pres.append(pre)
+        heights[lower] = hs
+        assert min(hs) >= lower - 1e-5 and max(hs) <= 1.0 + 1e-5
+    assert min(heights[0.0]) < 0.5 and all(h == pytest.approx(1.0) for h in heights[1.0])
+    with pytest.raises(ValueError, match="guided_lower_bound must be in"):
+        env.reset(seed=0, options={"guided_lower_bound": 1.5})
+    with pytest.raises(ValueError, match="reset_mode 'random' is not one of: nominal, guided"):
+        gym.make("FMBPegInsert-v1", reset_mode="random")
+
+
+def test_nominal_reset_starts_at_the_pre_insertion_pose(make_env):
+    env = make_env()
+    _, info = env.reset(seed=3)
+    u = env.unwrapped
+    pre = float(torch.linalg.norm(info["path"][0, 0, :3] - info["board_pose"][0, :3]))
+    assert float(u.start_height[0]) == pytest.approx(pre, abs=1e-6)

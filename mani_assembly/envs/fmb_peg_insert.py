@@ -117,7 +117,10 @@ class FMBPegInsertEnv(BaseEnv):
     - the in-hand error (every reset): a translation of norm uniform in [0, ``pose_noise_pos``] (default 4 mm) and a
       rotation of angle uniform in [0, ``pose_noise_rot_deg``] (default 4 deg), both in random directions;
     - the pre-insertion distance (every reset): tip uniform in ``pre_insertion_range`` (default 5-10 cm) above the hole
-      opening along its axis. The planned path is the straight line from there to the inserted pose.
+      opening along its axis. The planned path is the straight line from there to the inserted pose;
+    - the start on the path (every reset, ``reset_mode="guided"`` only): tip height uniform in
+      ``[guided_lower_bound * pre, pre]`` above the opening, ``options["guided_lower_bound"]`` overriding the knob
+      (the reverse curriculum of ``mani_assembly.curriculum``); ``reset_mode="nominal"`` always starts at ``pre``.
     The board pose is drawn from its own random stream: the same seed gives the same grasp, error and path wherever
     the board stands.
 
@@ -147,6 +150,8 @@ class FMBPegInsertEnv(BaseEnv):
         board_roll_deg: float = 45.0,
         action_pos_scale: float = 0.01,
         action_rot_scale: float = 0.1,
+        reset_mode: str = "nominal",
+        guided_lower_bound: float = 0.0,
         sim_freq: int = SIM_FREQ,
         control_freq: int = CONTROL_FREQ,
         reconfiguration_freq: int | None = None,
@@ -158,6 +163,10 @@ class FMBPegInsertEnv(BaseEnv):
             raise ValueError(f"robot_uids {robot_uids!r} is not one of: {', '.join(self.SUPPORTED_ROBOTS)}")
         if clearance <= 0:
             raise ValueError(f"clearance must be positive (metres per side), got {clearance}")
+        if reset_mode not in ("nominal", "guided"):
+            raise ValueError(f"reset_mode {reset_mode!r} is not one of: nominal, guided")
+        self.reset_mode = reset_mode
+        self.guided_lower_bound = float(guided_lower_bound)
         self.peg_choice = peg
         self.clearance = float(clearance)
         self.grasp_angle = np.deg2rad(grasp_angle_deg)
@@ -307,6 +316,14 @@ class FMBPegInsertEnv(BaseEnv):
         noise_t = np.stack([_random_translation(r, self.pose_noise_pos) for r in noise])
         noise_r = np.stack([_random_rotation(r, self.pose_noise_rot) for r in noise])
         pre = np.array([_rng(s, 3).uniform(*self.pre_insertion_range) for s in seeds])
+        # path-guided reset: the tip starts at a height uniform in [lower_bound * pre, pre] above the opening
+        lower = float(options.get("guided_lower_bound", self.guided_lower_bound))
+        if not 0.0 <= lower <= 1.0:
+            raise ValueError(f"guided_lower_bound must be in [0, 1], got {lower}")
+        if self.reset_mode == "guided":
+            start_height = np.array([_rng(s, 4).uniform(lower, 1.0) for s in seeds]) * pre
+        else:
+            start_height = pre.copy()
         if "grasp" in options:  # explicit nominal grasp: the tool frame in the peg frame [x, y, z, qw, qx, qy, qz]
             grasp_tcp_in_peg = np.broadcast_to(np.asarray(options["grasp"], dtype=np.float64), (b, 7)).copy()
         else:
@@ -320,7 +337,7 @@ class FMBPegInsertEnv(BaseEnv):
             draws = [self._sample_reachable_board(s, _rng(s, 0), g, p) for s, g, p in zip(seeds, grasp_tcp_in_peg, pre)]
             board = np.stack([d[0] for d in draws])
             self._planned_start_qpos = draws[0][1] if b == 1 else None
-        self._set_task_instance(env_idx, board, grasp_tcp_in_peg, noise_t, noise_r, pre, options)
+        self._set_task_instance(env_idx, board, grasp_tcp_in_peg, noise_t, noise_r, pre, start_height)
 
     def _sample_reachable_board(
         self, seed: int, rng: np.random.Generator, grasp: np.ndarray, pre: float
@@ -463,8 +480,12 @@ class FMBPegInsertEnv(BaseEnv):
             out[k] = np.concatenate([[0.0, 0.0, heights[k]], q.numpy()])
         return out
 
-    def _set_task_instance(self, env_idx, board, grasp_tcp_in_peg, noise_t, noise_r, pre, options) -> None:
-        """Place board, path, robot and peg for the given task instance (all numpy arrays, metres, wxyz)."""
+    def _set_task_instance(self, env_idx, board, grasp_tcp_in_peg, noise_t, noise_r, pre, start_height) -> None:
+        """Place board, path, robot and peg for the given task instance (all numpy arrays, metres, wxyz).
+
+        The planned path always runs from ``pre`` above the opening to the goal; the part starts on it at
+        ``start_height`` above the opening (``pre`` for nominal resets, lower for path-guided ones).
+        """
         dev, f32 = self.device, torch.float32
         b = len(env_idx)
         if not hasattr(self, "board_pose") or self.board_pose.shape[0] != self.num_envs:
@@ -476,6 +497,7 @@ class FMBPegInsertEnv(BaseEnv):
             self.nominal_grasp = torch.zeros((n, 7), device=dev)  # peg pose in the tool frame, as planned
             self.true_grasp = torch.zeros((n, 7), device=dev)  # peg pose in the tool frame, as it really is
             self._prev_peg_pose = torch.zeros((n, 7), device=dev)
+            self.start_height = torch.zeros(n, device=dev)  # tip height above the opening at reset (m)
         board_t = torch.as_tensor(board, dtype=f32, device=dev)
         board_pose = Pose.create_from_pq(board_t[:, :3], board_t[:, 3:])
         self.board.set_pose(board_pose)
@@ -499,8 +521,10 @@ class FMBPegInsertEnv(BaseEnv):
         true_peg_in_tcp = err * peg_in_tcp
         self.nominal_grasp[env_idx] = peg_in_tcp.raw_pose
         self.true_grasp[env_idx] = true_peg_in_tcp.raw_pose
-        # robot at the pre-insertion pose, computed through the nominal grasp
-        start_obj = Pose.create_from_pq(self.path_poses[env_idx, 0, :3], self.path_poses[env_idx, 0, 3:])
+        # robot at the start pose on the path, computed through the nominal grasp
+        height = torch.as_tensor(start_height, dtype=f32, device=dev)[:, None]
+        self.start_height[env_idx] = height[:, 0]
+        start_obj = Pose.create_from_pq(board_t[:, :3] + up * height, board_t[:, 3:])
         tcp_target = start_obj * tcp_in_peg
         self._place_robot(env_idx, tcp_target)
         for k, i in enumerate(env_idx.tolist()):
@@ -527,6 +551,8 @@ class FMBPegInsertEnv(BaseEnv):
         else:
             qpos = getattr(self, "_planned_start_qpos", None) if b == 1 else None
             self._planned_start_qpos = None
+            if qpos is not None:  # a guided start lies further along the planned path: chain IK from its start
+                qpos = self._solve_ik(tcp_target, [qpos])
             if qpos is None and b == 1:  # an explicit board pose: plan here, and say so if the arm cannot follow
                 board, grasp = self.board_pose[env_idx], Pose.create(self.nominal_grasp[env_idx]).inv().raw_pose
                 pre = float(torch.linalg.norm(self.path_poses[env_idx, 0, :3] - board[:, :3]))
