@@ -59,19 +59,24 @@ def antipodal_candidates(
     cos_cone = np.cos(np.arctan(mu))
     grasps = []
     for loc, r, t in zip(locs, ray_idx, tri_idx, strict=True):
-        p, n_p = points[r], normals[r]
-        axis = loc - p
-        width = float(np.linalg.norm(axis))
-        if not MIN_WIDTH_M <= width <= MAX_WIDTH_M:
+        p, n_p, n_q = points[r], normals[r], mesh.face_normals[t]
+        chord = loc - p
+        if np.linalg.norm(chord) < 1e-9:
             continue
-        axis /= width
-        if -n_p @ axis < cos_cone or mesh.face_normals[t] @ axis < cos_cone:
+        chord_dir = chord / np.linalg.norm(chord)
+        if -n_p @ chord_dir < cos_cone or n_q @ chord_dir < cos_cone:
+            continue
+        # closing axis along the contact normals (exact for parallel faces), not the chord
+        axis = n_q - n_p
+        axis /= np.linalg.norm(axis)
+        width = float(chord @ axis)
+        if not MIN_WIDTH_M <= width <= MAX_WIDTH_M:
             continue
         helper = np.array([1.0, 0.0, 0.0]) if abs(axis[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
         u = np.cross(axis, helper)
         u /= np.linalg.norm(u)
         v = np.cross(axis, u)
-        phase = rng.uniform(0, 2 * np.pi)
+        phase = 0.0  # axis-aligned approaches first: a boxy part then stands on a face in its fixture
         for k in range(n_angles):
             a = phase + 2 * np.pi * k / n_angles
             approach = np.cos(a) * u + np.sin(a) * v

@@ -27,6 +27,7 @@ from planners.collide import (
     sweep_clear,
     translation,
 )
+from planners.fixtures import Fixture, FixtureError, build_fixture, fixture_depth
 from planners.grasps import Grasp, collision_free_grasps, flipped, gripper_body
 from planners.parts import PartGeom
 from planners.robot import PandaArm, seed_list
@@ -110,6 +111,18 @@ class AssemblyProblem:
         self._stab_cache: dict = {}
         self._hold_ik: dict = {}
         self._insert_ik: dict = {}
+        self._fixtures: dict = {}
+
+    def fixture(self, part: str, k: int) -> Fixture | None:
+        """The verified fixture for grasp ``k`` on ``part`` (cached), or None if none holds it stably."""
+        key = (part, k)
+        if key not in self._fixtures:
+            g = self.grasps[part][k]
+            try:
+                self._fixtures[key] = build_fixture(part, self.parts[part].mesh, self.parts[part].pieces, g)
+            except FixtureError:
+                self._fixtures[key] = None
+        return self._fixtures[key]
 
     # --- geometry helpers -----------------------------------------------------------------------------------
     def manager(self, names) -> fcl.DynamicAABBTreeCollisionManager:
@@ -224,6 +237,8 @@ class AssemblyProblem:
         probe = fcl.Sphere(CONTACT_MARGIN_M)
         good_m = []
         for k, g in enumerate(self.grasps[part]):
+            if fixture_depth(self.parts[part].mesh, g) is None:
+                continue
             contacts = g.contacts @ self.T[:3, :3].T + self.T[:3, 3]
             if any(collides(Body([probe]).set_pose(translation(c)).manager, rest_mgr) for c in contacts):
                 continue
@@ -238,8 +253,11 @@ class AssemblyProblem:
             holder_order.remove(prefer[1])
             holder_order.insert(0, prefer[1])
         reason = "no holding grasp reachable and collision-free"
+        root = len(rest) == 1  # the holding arm picks the first part from its fixture with this grasp
         for kh in holder_order[:24]:
             gh = self.grasps[held][kh]
+            if root and fixture_depth(self.parts[held].mesh, gh) is None:
+                continue
             ghb = gripper_body(self.T @ gh.pose, gh.finger_opening())
             if collides(ghb.manager, group_manager([self.bodies[n] for n in rest if n != held])):
                 continue
@@ -258,7 +276,7 @@ class AssemblyProblem:
                 reason = "the moving part hits the holding arm on its path"
                 continue
             holder_mgr = self.holder.manager
-            for km in good_m[:24]:
+            for km in good_m:
                 gm = self.grasps[part][km]
                 for path, waypoints, target_m in self.insert_path(part, km, direction, length):
                     ok = True
@@ -274,6 +292,10 @@ class AssemblyProblem:
                             break
                     part_body.set_pose(np.eye(4))
                     self.holder.set_config(q_h, gh.finger_opening())
+                    if ok and self.fixture(part, km) is None:
+                        ok, reason = False, "no fixture holds the part stably for a reachable inserting grasp"
+                    if ok and root and self.fixture(held, kh) is None:
+                        ok, reason = False, "no fixture holds the first part stably for the holding grasp"
                     if ok:
                         return (km, path, target_m, kh, q_h, target_h), ""
                     reason = "the inserting arm collides with the subassembly or the holding arm"

@@ -1,0 +1,135 @@
+"""Grasp-oriented fixtures (paper section 3.3): a block with a convex-walled pocket that holds a part so that its
+planned grasp faces straight up and it lifts straight out.
+
+Per part: turn it so the grasp's approach axis points down (the gripper comes from above and lifts straight up);
+make the pocket as deep as the part's centre of mass sits above its lowest point (so the centre of mass is at the
+opening), but shallow enough that the fingers stay above the block; project the turned part along the lift
+direction to a 2D polygon (manifold3d), offset it by a clearance and cut-extrude it from a block. Verified by a
+SAPIEN drop test (the part settles in its pocket) and an FCL sweep (it lifts straight out).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+from manifold3d import CrossSection, JoinType, Manifold, Mesh
+
+from mani_assembly.geometry import extrude_region
+from planners.collide import group_manager, pieces_body, sweep_clear
+from planners.grasps import Grasp
+from planners.stability import simulate_held
+
+FIXTURE_CLEARANCE_M = 0.001
+WALL_M = 0.008
+FLOOR_M = 0.005
+FINGER_BELOW_TCP_M = 0.0095
+FINGER_GAP_M = 0.003
+MIN_DEPTH_M = 0.003
+MAX_DROP_SETTLE_M = 0.004
+PICK_TCP_ROTATION = np.diag([1.0, -1.0, -1.0])
+"""TCP orientation at every pick (world): approach straight down, fingers closing along world y."""
+
+
+class FixtureError(ValueError):
+    pass
+
+
+@dataclass
+class Fixture:
+    part: str
+    part_in_fixture: np.ndarray  # 4x4: part (CAD frame) -> fixture frame
+    depth: float  # pocket depth, m
+    size: np.ndarray  # block footprint (x, y) and height, m
+    mesh: trimesh.Trimesh  # fixture frame, m
+    pieces: list[np.ndarray]  # fixture frame, m
+    drop_settle_m: float = 0.0
+    lift_clear: bool = False
+
+
+def fixture_orientation(grasp: Grasp) -> np.ndarray:
+    """Rotation taking the part's CAD frame to the fixture frame so the grasp's TCP points straight down."""
+    return PICK_TCP_ROTATION @ grasp.pose[:3, :3].T
+
+
+def fixture_depth(mesh: trimesh.Trimesh, grasp: Grasp) -> float | None:
+    """Pocket depth for this grasp (centre of mass at the opening, fingers above the block); None if too shallow."""
+    rot = fixture_orientation(grasp)
+    z = np.asarray(mesh.vertices) @ rot[2]
+    z_low = float(z.min())
+    com = float(rot[2] @ mesh.center_mass) - z_low
+    tcp = float(rot[2] @ grasp.pose[:3, 3]) - z_low
+    depth = min(com, tcp - FINGER_BELOW_TCP_M - FINGER_GAP_M)
+    return depth if depth >= MIN_DEPTH_M else None
+
+
+def build_fixture(part: str, mesh: trimesh.Trimesh, pieces: list[np.ndarray], grasp: Grasp) -> Fixture:
+    """Design and verify the fixture for one part and its planned (inserting or first holding) grasp."""
+    depth = fixture_depth(mesh, grasp)
+    if depth is None:
+        raise FixtureError(f"{part}: the planned grasp is too close to the part's bottom for a fixture pocket")
+    rot = fixture_orientation(grasp)
+    verts = np.asarray(mesh.vertices) @ rot.T
+    lo, hi = verts.min(axis=0), verts.max(axis=0)
+    offset = np.array([-(lo[0] + hi[0]) / 2, -(lo[1] + hi[1]) / 2, FLOOR_M - lo[2]])
+    place = np.eye(4)
+    place[:3, :3], place[:3, 3] = rot, offset
+    turned = Manifold(
+        Mesh(np.asarray((verts + offset) * 1000.0, dtype=np.float32), np.asarray(mesh.faces, dtype=np.uint32))
+    )
+    hole = turned.project().offset(FIXTURE_CLEARANCE_M * 1000.0, JoinType.Round, circular_segments=32)
+    hole = hole.simplify(0.01)
+    (x0, y0, x1, y1) = hole.bounds()
+    wall = WALL_M * 1000.0
+    block = CrossSection.square([x1 - x0 + 2 * wall, y1 - y0 + 2 * wall]).translate([x0 - wall, y0 - wall])
+    top = (FLOOR_M + depth) * 1000.0
+    floor = FLOOR_M * 1000.0
+    pieces_mm = extrude_region(block, 0.0, floor) + extrude_region(block - hole, floor, top)
+    fixture_pieces = [p * 1e-3 for p in pieces_mm]
+    solid = Manifold.extrude(block, top) - Manifold.extrude(hole, top - floor + 1.0).translate([0, 0, floor])
+    out = solid.scale([1e-3] * 3).to_mesh()
+    fmesh = trimesh.Trimesh(np.asarray(out.vert_properties)[:, :3], np.asarray(out.tri_verts), process=False)
+    size = np.array([(x1 - x0 + 2 * wall) * 1e-3, (y1 - y0 + 2 * wall) * 1e-3, top * 1e-3])
+    fixture = Fixture(part, place, depth, size, fmesh, fixture_pieces)
+    verify_fixture(fixture, pieces)
+    return fixture
+
+
+def verify_fixture(fixture: Fixture, part_pieces: list[np.ndarray]) -> None:
+    """Drop test (SAPIEN) and straight-up lift (FCL) of the part in its fixture; raises FixtureError on failure."""
+    placed = [p @ fixture.part_in_fixture[:3, :3].T + fixture.part_in_fixture[:3, 3] for p in part_pieces]
+    result = simulate_held({"fixture": fixture.pieces, "part": placed}, "fixture", seconds=0.5)
+    fixture.drop_settle_m = result.displacement_m["part"]
+    if fixture.drop_settle_m > MAX_DROP_SETTLE_M or result.late_motion_m["part"] > 0.0005:
+        raise FixtureError(
+            f"{fixture.part}: part moves {fixture.drop_settle_m * 1e3:.1f} mm in its fixture (drop test, limit "
+            f"{MAX_DROP_SETTLE_M * 1e3:.1f} mm)"
+        )
+    height = float(np.concatenate(placed)[:, 2].max() - np.concatenate(placed)[:, 2].min())
+    ok, where, _ = sweep_clear(
+        pieces_body(placed), group_manager([pieces_body(fixture.pieces)]), np.eye(4), np.array([0, 0, 1.0]),
+        height + 0.005, 0.0002,
+    )
+    fixture.lift_clear = ok
+    if not ok:
+        raise FixtureError(f"{fixture.part}: the part cannot lift straight out of its fixture (blocked at {where:.4f} m)")
+
+
+def layout(fixtures: list[Fixture], centre: np.ndarray, size: np.ndarray, gap: float = 0.01) -> list[np.ndarray]:
+    """Shelf-pack fixture footprints in the pick area (rows along +y, rows stacked along +x); fixture origins."""
+    x0, y0 = centre[0] - size[0] / 2, centre[1] - size[1] / 2
+    origins, x, y, row = [], x0, y0, 0.0
+    for f in fixtures:
+        w, d = f.size[0], f.size[1]
+        if y + d > y0 + size[1] + 1e-9:
+            x, y, row = x + row + gap, y0, 0.0
+        if x + w > x0 + size[0] + 1e-9:
+            raise FixtureError(f"fixtures do not fit in the pick area {size.tolist()} m (at {f.part})")
+        m = np.eye(4)
+        # the fixture frame's origin is its pocket centre; its footprint spans the block
+        m[:3, 3] = [x + w / 2, y + d / 2, centre[2]]
+        origins.append(m)
+        y += d + gap
+        row = max(row, w)
+    return origins

@@ -1,0 +1,490 @@
+"""Plan one assembly end to end: sequence + grasps + IK (search), fixtures and their layout, RRT-connect motions,
+and the plan file. ``plan_assembly`` is what ``mani-assembly plan`` runs.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from mani_assembly.geometry import save_pieces
+from planners.collide import collides, group_manager, pieces_body, translation
+from planners.fixtures import Fixture, layout
+from planners.motion import rrt_connect, seed_ompl
+from planners.parts import PartGeom, load_parts
+from planners.robot import FINGER_MAX, PandaArm
+from planners.sequence import AssemblyProblem, Step
+from planners.workcell import Workcell, load_workcell, matrix_to_pose
+
+PLAN_SCHEMA_VERSION = 1
+ENV_NAMES = ("table", "fixtures", "assembled parts", "parts in fixtures")
+PREGRASP_M = 0.08
+RETREAT_M = 0.06
+LIFT_EXTRA_M = 0.03
+CART_STEP_M = 0.01
+RRT_SECONDS = 3.0
+FIXTURE_GAP_M = 0.03
+
+
+def _rot(axis: str, degrees: float) -> np.ndarray:
+    a = np.deg2rad(degrees)
+    c, s = np.cos(a), np.sin(a)
+    return {
+        "x": np.array([[1, 0, 0], [0, c, -s], [0, s, c]]),
+        "y": np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]),
+        "z": np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]),
+    }[axis].round(12)
+
+
+ORIENTATIONS = (
+    ("as_modelled", np.eye(3)),
+    ("upside_down", _rot("x", 180)),
+    ("on_side_x+", _rot("y", 90)),
+    ("on_side_x-", _rot("y", -90)),
+    ("on_side_y+", _rot("x", -90)),
+    ("on_side_y-", _rot("x", 90)),
+)
+"""Orientations tried for the subassembly at the assembly area, in this order (the first that plans is kept)."""
+
+
+class PlanningError(RuntimeError):
+    """The assembly could not be planned; the message names the deepest node and the check that failed there."""
+
+
+def _r(a: np.ndarray, digits: int = 9) -> list:
+    return (np.round(np.asarray(a, dtype=np.float64), digits) + 0.0).tolist()
+
+
+class MotionPlanner:
+    """Environment bookkeeping for the RRT-connect motions between steps."""
+
+    def __init__(self, pb: AssemblyProblem, fixtures: dict[str, Fixture], fixture_poses: dict[str, np.ndarray]):
+        self.pb = pb
+        self.fixture_bodies = {n: pieces_body(f.pieces).set_pose(fixture_poses[n]) for n, f in fixtures.items()}
+        # part pose (CAD frame -> world) in its fixture
+        self.pick_pose = {n: fixture_poses[n] @ f.part_in_fixture for n, f in fixtures.items()}
+        self.waiting_bodies = {n: pieces_body(pb.parts[n].pieces).set_pose(self.pick_pose[n]) for n in fixtures}
+        self.rng = np.random.default_rng(0)
+        self.last_collision = ""
+
+    def env(self, assembled, waiting) -> list:
+        """Obstacle managers: the table, the fixtures, the parts at the assembly area, the parts in fixtures."""
+        managers = [group_manager([self.pb.table]), group_manager(list(self.fixture_bodies.values()))]
+        if assembled:
+            managers.append(group_manager([self.pb.bodies[n].set_pose(np.eye(4)) for n in assembled]))
+        if waiting:
+            managers.append(group_manager([self.waiting_bodies[n] for n in waiting]))
+        return managers
+
+    def validity(self, arm: PandaArm, opening: float, env, other: tuple[PandaArm, np.ndarray, float] | None,
+                 carried: tuple[str, np.ndarray] | None):
+        other_mgr = None
+        if other is not None:
+            other[0].set_config(other[1], other[2])
+            other_mgr = other[0].manager
+        carried_body = self.pb.cad_bodies[carried[0]] if carried else None
+        g_inv = np.linalg.inv(carried[1]) if carried else None
+
+        def valid(q: np.ndarray) -> bool:
+            if not arm.within_limits(q):
+                return False
+            arm.set_config(q, opening)
+            for k, m in enumerate(env):
+                if collides(arm.manager, m):
+                    self.last_collision = f"{arm.name} vs {ENV_NAMES[min(k, 3)]}"
+                    return False
+            if other_mgr is not None and collides(arm.manager, other_mgr):
+                self.last_collision = f"{arm.name} vs the other arm"
+                return False
+            if carried_body is not None:
+                carried_body.set_pose(arm.fk(q) @ g_inv)
+                for k, m in enumerate(env):
+                    if collides(carried_body.manager, m):
+                        self.last_collision = f"carried {carried[0]} vs {ENV_NAMES[min(k, 3)]}"
+                        return False
+                if other_mgr is not None and collides(carried_body.manager, other_mgr):
+                    self.last_collision = f"carried {carried[0]} vs the other arm"
+                    return False
+            return True
+
+        return valid
+
+    def cartesian(self, arm: PandaArm, q0: np.ndarray, offset: np.ndarray, valid) -> list[np.ndarray] | None:
+        """Joint path moving the TCP by ``offset`` (world) in a straight line, IK seeded along the way."""
+        start = arm.fk(q0)
+        n = max(1, int(np.ceil(np.linalg.norm(offset) / CART_STEP_M)))
+        path = [q0]
+        for k in range(1, n + 1):
+            q = arm.ik(translation(offset * k / n) @ start, [path[-1]], max_iters=60)
+            if q is None or np.abs(q - path[-1]).max() > 0.3:
+                self.last_collision = f"{arm.name}: no IK continuation {k}/{n} along the straight line"
+                return None
+            if not valid(q):
+                return None
+            path.append(q)
+        return path
+
+    def descent(self, arm: PandaArm, tcp_grasp: np.ndarray, seeds, valid) -> list[np.ndarray] | None:
+        """Straight-down approach to a grasp: IK at the grasp, then up to the pre-grasp, returned top-down."""
+        q = arm.ik(tcp_grasp, [*seeds, *(self.rng.uniform(arm.lower, arm.upper) for _ in range(4))])
+        if q is None:
+            self.last_collision = f"{arm.name}: grasp pose out of reach"
+            return None
+        if not valid(q):
+            return None
+        up = self.cartesian(arm, q, np.array([0.0, 0.0, PREGRASP_M]), valid)
+        return None if up is None else up[::-1]
+
+    def connect(self, arm, start, goal, valid) -> list[np.ndarray] | None:
+        if not valid(start):
+            self.last_collision = f"start configuration invalid: {self.last_collision}"
+            return None
+        if not valid(goal):
+            self.last_collision = f"goal configuration invalid: {self.last_collision}"
+            return None
+        path = rrt_connect(arm, start, goal, valid, self.rng, time_limit=RRT_SECONDS)
+        if path is None:
+            self.last_collision = f"RRT-connect found no path in {RRT_SECONDS} s"
+        return path
+
+
+def _segment(arm: str, kind: str, path, opening: float, carrying: str | None, assembled, waiting, other_q,
+             other_opening: float) -> dict:
+    return {
+        "arm": arm,
+        "kind": kind,
+        "finger_opening_m": round(opening, 6),
+        "carrying": carrying,
+        "obstacles": {"assembled": sorted(assembled), "in_fixtures": sorted(waiting),
+                      "other_arm_q": _r(other_q), "other_arm_finger_opening_m": round(other_opening, 6)},
+        "q": [_r(q) for q in path],
+    }
+
+
+def plan_motions(pb: AssemblyProblem, steps: list[Step], mp: MotionPlanner, root: str, root_grasp: np.ndarray,
+                 progress: bool) -> tuple[list[dict], list[list[dict]], dict]:
+    """RRT-connect and straight-line joint paths for the whole plan: setup segments and per-step segments."""
+    ins, hol = pb.inserter, pb.holder
+    home = pb.workcell.home_q
+    open_ = FINGER_MAX
+    order = [s.part for s in steps]
+    waiting = set(order)
+    stats = {"rrt_calls": 0}
+
+    def need(path, what):
+        if path is None:
+            raise PlanningError(f"motion: no collision-free path for {what} (last collision: {mp.last_collision})")
+        return path
+
+    # --- setup: the holding arm picks the first part and brings it to the assembly area -----------------------
+    first = steps[0]
+    hold_opening = first.grasp_h.finger_opening()
+    tcp_pick = mp.pick_pose[root] @ root_grasp
+    env = mp.env([], waiting | {root})
+    valid = mp.validity(hol, hold_opening, env, (ins, home, open_), None)
+    env_pick = mp.env([], waiting)
+    valid_c = mp.validity(hol, hold_opening, env_pick, (ins, home, open_), (root, root_grasp))
+    valid_o = mp.validity(hol, hold_opening, env_pick, (ins, home, open_), None)
+    down = mp.descent(hol, tcp_pick, [home, first.q_hold], valid_o)
+    need(down, f"holder descending onto {root} in its fixture")
+    q_pre = down[0]
+    setup = []
+    stats["rrt_calls"] += 1
+    setup.append(_segment("holder", "to_pick", need(mp.connect(hol, home, q_pre, valid), f"holder to {root}"),
+                          hold_opening, None, [], waiting | {root}, home, open_))
+    height = float(np.ptp(pb.parts[root].vertices[:, 2])) + LIFT_EXTRA_M
+    up = need(mp.cartesian(hol, down[-1], np.array([0, 0, max(height, 0.05)]), valid_c), f"holder lifting {root}")
+    setup.append(_segment("holder", "approach", down, hold_opening, None, [], waiting, home, open_))
+    setup.append(_segment("holder", "lift", up, hold_opening, root, [], waiting, home, open_))
+    stats["rrt_calls"] += 1
+    setup.append(_segment("holder", "transfer", need(mp.connect(hol, up[-1], first.q_hold, valid_c),
+                                                     f"holder bringing {root} to the assembly area"),
+                          hold_opening, root, [], waiting, home, open_))
+
+    per_step: list[list[dict]] = []
+    q_ins_prev = home
+    assembled = {root}
+    prev: Step | None = None
+    for step in tqdm(steps, desc="motions", disable=not progress, leave=False):
+        segs = []
+        gm_used = np.linalg.inv(pb.T) @ step.grasp_m_pose  # the inserting grasp actually used (CAD frame)
+        opening_m = step.grasp_m.finger_opening()
+        opening_h = step.grasp_h.finger_opening()
+        if prev is not None:
+            if prev.held != step.held or prev.grasp_h is not step.grasp_h:
+                # regrasp: the inserting arm still holds the part it just inserted
+                env = mp.env(assembled, waiting)
+                valid = mp.validity(hol, open_, env, (ins, q_ins_prev, prev.grasp_m.finger_opening()), None)
+                approach_prev = prev.grasp_h_pose[:3, 2]
+                back = need(mp.cartesian(hol, prev.q_hold, -approach_prev * RETREAT_M, valid), "holder release")
+                approach = step.grasp_h_pose[:3, 2]
+                q_pre = hol.ik(translation(-approach * RETREAT_M) @ step.grasp_h_pose, [step.q_hold, back[-1]])
+                if q_pre is None:
+                    raise PlanningError(f"motion: holder cannot reach the pre-grasp on {step.held!r}")
+                stats["rrt_calls"] += 1
+                mid = need(mp.connect(hol, back[-1], q_pre, valid), f"holder regrasp onto {step.held}")
+                inn = need(mp.cartesian(hol, q_pre, approach * RETREAT_M, valid), f"holder approach {step.held}")
+                inn[-1] = step.q_hold
+                segs.append(_segment("holder", "regrasp", back + mid[1:] + inn[1:], open_, None, assembled, waiting,
+                                     q_ins_prev, prev.grasp_m.finger_opening()))
+            # release: the inserting arm opens and backs off along its approach
+            env = mp.env(assembled, waiting)
+            valid = mp.validity(ins, open_, env, (hol, step.q_hold, opening_h), None)
+            back = need(mp.cartesian(ins, q_ins_prev, -prev.grasp_m_pose[:3, 2] * RETREAT_M, valid),
+                        f"inserter release of {prev.part}")
+            segs.append(_segment("inserter", "release", back, open_, None, assembled, waiting, step.q_hold, opening_h))
+            q_from = back[-1]
+        else:
+            q_from = home
+        # to the fixture, pick, carry to the pre-insertion pose, insert
+        tcp_pick = mp.pick_pose[step.part] @ gm_used
+        env = mp.env(assembled, waiting)
+        valid = mp.validity(ins, opening_m, env, (hol, step.q_hold, opening_h), None)
+        env_w = mp.env(assembled, waiting - {step.part})
+        valid_o = mp.validity(ins, opening_m, env_w, (hol, step.q_hold, opening_h), None)
+        valid_c = mp.validity(ins, opening_m, env_w, (hol, step.q_hold, opening_h), (step.part, gm_used))
+        down = need(mp.descent(ins, tcp_pick, [home, step.q_insert[0]], valid_o), f"descending onto {step.part}")
+        q_pre = down[0]
+        stats["rrt_calls"] += 1
+        segs.append(_segment("inserter", "to_pick", need(mp.connect(ins, q_from, q_pre, valid),
+                                                        f"inserter to {step.part}"),
+                             opening_m, None, assembled, waiting, step.q_hold, opening_h))
+        waiting.discard(step.part)
+        env = env_w
+        height = float(np.ptp(pb.parts[step.part].vertices[:, 2])) + LIFT_EXTRA_M
+        up = need(mp.cartesian(ins, down[-1], np.array([0, 0, max(height, 0.05)]), valid_c), f"lifting {step.part}")
+        segs.append(_segment("inserter", "approach", down, opening_m, None, assembled, waiting, step.q_hold,
+                             opening_h))
+        segs.append(_segment("inserter", "lift", up, opening_m, step.part, assembled, waiting, step.q_hold, opening_h))
+        stats["rrt_calls"] += 1
+        segs.append(_segment("inserter", "transfer", need(mp.connect(ins, up[-1], step.q_insert[0], valid_c),
+                                                         f"carrying {step.part} to its pre-insertion pose"),
+                             opening_m, step.part, assembled, waiting, step.q_hold, opening_h))
+        segs.append(_segment("inserter", "insert", step.q_insert, opening_m, step.part, assembled, waiting,
+                             step.q_hold, opening_h))
+        per_step.append(segs)
+        assembled = assembled | {step.part}
+        q_ins_prev = step.q_insert[-1]
+        prev = step
+    return setup, per_step, stats
+
+
+def _relpath(path: Path, start: Path) -> str:
+    import os
+
+    return Path(os.path.relpath(path.resolve(), start.resolve())).as_posix()
+
+
+def plan_assembly(
+    folder: str | Path,
+    out: str | Path,
+    units: str = "m",
+    name: str | None = None,
+    base: str | None = None,
+    seed: int = 0,
+    budget: int = 400,
+    time_limit: float = 120.0,
+    workcell: str | Path | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Plan the assembly whose part meshes are in ``folder``; write ``out/plan.json`` and ``out/fixtures/``.
+
+    Writes into a temporary folder beside ``out`` and renames it into place, so nothing half-written is left.
+    Returns a summary (timings, evaluations, checks).
+    """
+    t0 = time.time()
+    folder, out = Path(folder), Path(out)
+    name = name or (folder.parent.name if folder.name == "parts" else folder.name)
+    seed_ompl(seed)
+    bar = tqdm(total=5, desc=f"plan {name}", disable=not progress)
+    parts = load_parts(folder, units)
+    part_names = [p.name for p in parts]
+    if base is not None and base not in part_names:
+        raise PlanningError(f"base part {base!r} is not one of: {', '.join(part_names)}")
+    wc: Workcell = load_workcell(workcell)
+    bar.update(1)
+    bar.set_postfix_str("sequence")
+    attempts, steps, pb = [], None, None
+    t_search = time.time()
+    for orient_name, rot in ORIENTATIONS:
+        pb = AssemblyProblem(parts, wc, rot, seed)
+        if base is not None:
+            pb.holder_candidates = _base_first(pb.holder_candidates, base)
+        steps = pb.search(budget=budget, time_limit=max(5.0, time_limit - (time.time() - t0)))
+        attempts.append({"orientation": orient_name, "evaluations": pb.stats.evaluations,
+                         "deepest": pb.stats.deepest, "failure": pb.stats.deepest_failure})
+        if steps is not None and (base is None or _root_of(steps, part_names) == base):
+            break
+        steps = None
+        if time.time() - t0 > time_limit:
+            break
+    if steps is None:
+        best = max(attempts, key=lambda a: a["deepest"])
+        f = best["failure"]
+        raise PlanningError(
+            f"{name}: no feasible assembly plan. Deepest node: {f.get('depth')} parts removed "
+            f"({best['orientation']}); there, part {f.get('part')!r} failed the {f.get('check')} check: "
+            f"{f.get('detail')}. Orientations tried: {[a['orientation'] for a in attempts]}"
+        )
+    t_search = time.time() - t_search
+    bar.update(1)
+    bar.set_postfix_str("fixtures")
+    root = _root_of(steps, part_names)
+    first = steps[0]
+    kh_root = pb.grasps[root].index(first.grasp_h)
+    fixtures = {root: pb.fixture(root, kh_root)}
+    for s in steps:
+        fixtures[s.part] = pb.fixture(s.part, pb.grasps[s.part].index(s.grasp_m))
+    # fixtures in assembly order along the pick area; the first part's last (nearest the holding arm)
+    ordered = [fixtures[s.part] for s in steps] + [fixtures[root]]
+    origins = layout(ordered, wc.pick_center, wc.pick_size, gap=FIXTURE_GAP_M)
+    fixture_poses = {f.part: o for f, o in zip(ordered, origins, strict=True)}
+    bar.update(1)
+    bar.set_postfix_str("motions")
+    t_motion = time.time()
+    mp = MotionPlanner(pb, fixtures, fixture_poses)
+    root_grasp = np.linalg.inv(pb.T) @ first.grasp_h_pose
+    setup, per_step, mstats = plan_motions(pb, steps, mp, root, root_grasp, progress)
+    t_motion = time.time() - t_motion
+    bar.update(1)
+    bar.set_postfix_str("writing")
+    summary = {
+        "assembly": name,
+        "parts": len(parts),
+        "orientation": attempts[-1]["orientation"],
+        "sequence": [root] + [s.part for s in steps],
+        "evaluations": sum(a["evaluations"] for a in attempts),
+        "path_checks": pb.stats.path_checks,
+        "stability_sims": pb.stats.stability_sims,
+        "dual_arm_checks": pb.stats.dual_arm_checks,
+        "rrt_calls": mstats["rrt_calls"],
+        "attempts": attempts,
+        "seconds": {"search": round(t_search, 2), "motion": round(t_motion, 2), "total": round(time.time() - t0, 2)},
+    }
+    _write_plan(out, name, folder, parts, pb, steps, root, root_grasp, fixtures, fixture_poses, setup, per_step,
+                summary, seed, wc)
+    bar.update(1)
+    bar.close()
+    summary["seconds"]["total"] = round(time.time() - t0, 2)
+    return summary
+
+
+def _root_of(steps: list[Step], names: list[str]) -> str:
+    placed = {s.part for s in steps}
+    (root,) = [n for n in names if n not in placed]
+    return root
+
+
+def _base_first(fn, base: str):
+    def candidates(rest, prev_held):
+        order = fn(rest, prev_held)
+        if base in rest:
+            return [base]
+        return order
+
+    return candidates
+
+
+def _write_plan(out: Path, name: str, folder: Path, parts: list[PartGeom], pb: AssemblyProblem, steps: list[Step],
+                root: str, root_grasp: np.ndarray, fixtures: dict[str, Fixture], fixture_poses: dict, setup, per_step,
+                summary: dict, seed: int, wc: Workcell) -> None:
+    out = out.resolve()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        (tmp / "fixtures").mkdir()
+        collision_source = {p.pieces_source for p in parts}
+        if collision_source == {"coacd"} or "coacd" in collision_source:
+            save_pieces(tmp / "collision.json", {p.name: p.pieces for p in parts}, {"source": "coacd"})
+            collision_ref = "collision.json"
+        else:
+            collision_ref = _relpath(folder / ".." / "collision.json", out) if (folder / "collision.json").is_file() \
+                is False else _relpath(folder / "collision.json", out)
+            if not (folder / "collision.json").is_file():
+                collision_ref = _relpath(folder.parent / "collision.json", out)
+        for f in fixtures.values():
+            f.mesh.export(tmp / "fixtures" / f"{f.part}.stl")
+        save_pieces(tmp / "fixtures" / "collision.json", {f.part: f.pieces for f in fixtures.values()},
+                    {"clearance_m": 0.001})
+        T = pb.T
+        plan = {
+            "schema_version": PLAN_SCHEMA_VERSION,
+            "units": "m",
+            "assembly": name,
+            "seed": seed,
+            "workcell": _relpath(wc.source, out),
+            "parts_folder": _relpath(folder, out),
+            "collision": collision_ref,
+            "assembly_orientation": summary["orientation"],
+            "assembly_frame": _r(T),
+            "parts": [
+                {
+                    "name": p.name,
+                    "mesh": _relpath(p.mesh_file, out),
+                    "collision_source": p.pieces_source,
+                    "assembled_pose": matrix_to_pose(T),
+                    "volume_m3": round(float(p.mesh.volume), 12),
+                    "mass_kg": round(float(p.mesh.volume) * 1200.0, 9),
+                }
+                for p in parts
+            ],
+            "first_part": {
+                "part": root,
+                "grasp": {"arm": "holder", "tcp_in_part": _r(root_grasp)},
+            },
+            "fixtures": [
+                {
+                    "part": f.part,
+                    "stl": f"fixtures/{f.part}.stl",
+                    "pose": matrix_to_pose(fixture_poses[f.part]),
+                    "part_pose": matrix_to_pose(fixture_poses[f.part] @ f.part_in_fixture),
+                    "pocket_depth_m": round(f.depth, 6),
+                    "size_m": _r(f.size, 6),
+                    "drop_settle_m": round(f.drop_settle_m, 6),
+                    "lift_clear": f.lift_clear,
+                }
+                for f in fixtures.values()
+            ],
+            "setup": setup,
+            "steps": [],
+            "summary": summary,
+        }
+        for k, (s, segs) in enumerate(zip(steps, per_step, strict=True)):
+            n = len(s.q_insert)
+            path = [translation(s.direction * (-s.length * (1 - t))) @ T for t in np.linspace(0, 1, n)]
+            plan["steps"].append({
+                "index": k,
+                "moving": s.part,
+                "held": s.held,
+                "assembled": sorted(s.into),
+                "insertion_direction": _r(s.direction),
+                "insertion_length_m": round(s.length, 6),
+                "insertion_path": [matrix_to_pose(m) for m in path],
+                "grasp_moving": {"arm": "inserter", "tcp_in_part": _r(np.linalg.inv(T) @ s.grasp_m_pose),
+                                 "width_m": round(s.grasp_m.width, 6)},
+                "grasp_held": {"arm": "holder", "tcp_in_part": _r(np.linalg.inv(T) @ s.grasp_h_pose),
+                               "width_m": round(s.grasp_h.width, 6), "q": _r(s.q_hold)},
+                "stability": s.stability,
+                "segments": segs,
+            })
+        (tmp / "plan.json").write_text(json.dumps(plan, indent=1, sort_keys=True) + "\n")
+        if out.exists():
+            shutil.rmtree(out / "fixtures", ignore_errors=True)
+            for f in ("plan.json", "collision.json"):
+                (out / f).unlink(missing_ok=True)
+            out.mkdir(exist_ok=True)
+            for item in tmp.iterdir():
+                item.rename(out / item.name)
+            tmp.rmdir()
+        else:
+            tmp.rename(out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
