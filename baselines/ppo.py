@@ -209,8 +209,8 @@ def main(args: Args) -> Path:
             rew_buf[step] = torch.as_tensor(reward, dtype=torch.float32)
             next_obs = torch.as_tensor(obs, dtype=torch.float32)
             next_done = torch.as_tensor(np.logical_or(terminations, truncations), dtype=torch.float32)
-            for i in np.flatnonzero(next_done.numpy()):
-                finished.append(float(infos["success"][i]))
+            for i in np.flatnonzero(next_done.numpy()):  # same-step autoreset: the outcome is in final_info
+                finished.append(float(infos["final_info"]["success"][i]))
             # bootstrap truncated episodes from the value of their final observation
             if truncations.any() and "final_obs" in infos:
                 for i in np.flatnonzero(truncations & ~terminations):

@@ -1,0 +1,58 @@
+"""baselines/ppo.py end to end: a tiny training run, weights-only checkpoints, and kill-then-resume."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+from mani_assembly.policies import load_policy
+
+REPO = Path(__file__).resolve().parents[1]
+PPO = REPO / "baselines" / "ppo.py"
+TINY = ["--num-envs", "2", "--num-steps", "32", "--num-minibatches", "2", "--update-epochs", "2"]
+
+
+def test_tiny_training_run_writes_a_weights_only_checkpoint(tmp_path):
+    cmd = [sys.executable, str(PPO), "--variant", "equiv_guided", "--total-timesteps", "128", "--checkpoint-every", "1"]
+    done = subprocess.run(
+        cmd + TINY + ["--runs-dir", str(tmp_path), "--run-name", "smoke"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    path = tmp_path / "smoke" / "checkpoints" / "last.pt"
+    checkpoint = torch.load(path, map_location="cpu", weights_only=True)  # no code is unpickled
+    assert checkpoint["global_step"] == 128 and checkpoint["update"] == 2
+    model, config = load_policy(path)
+    assert config["variant"] == "equiv_guided" and config["obs_dim"] == 15
+    assert model.act(torch.zeros(1, 15)).shape == (1, 6)
+    assert any((tmp_path / "smoke").glob("events.out.tfevents.*"))  # TensorBoard log
+
+
+def test_killed_run_resumes_from_its_last_checkpoint(tmp_path):
+    cmd = [sys.executable, str(PPO), "--variant", "equiv", "--total-timesteps", "640", "--checkpoint-every", "1"]
+    cmd += TINY + ["--runs-dir", str(tmp_path), "--run-name", "killed"]
+    ckpt = tmp_path / "killed" / "checkpoints" / "last.pt"
+    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.time() + 240
+    while time.time() < deadline and not ckpt.exists():
+        time.sleep(0.5)
+    time.sleep(1.0)
+    import os
+
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert ckpt.exists(), "the run wrote no checkpoint before it was killed"
+    killed_at = torch.load(ckpt, weights_only=True)["update"]
+    assert killed_at < 10
+    done = subprocess.run(cmd + ["--resume"], cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    final = torch.load(ckpt, weights_only=True)
+    assert final["update"] == 10 and final["global_step"] == 640
