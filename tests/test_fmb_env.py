@@ -197,3 +197,39 @@ def test_nominal_reset_starts_at_the_pre_insertion_pose(make_env):
     u = env.unwrapped
     pre = float(torch.linalg.norm(info["path"][0, 0, :3] - info["board_pose"][0, :3]))
     assert float(u.start_height[0]) == pytest.approx(pre, abs=1e-6)
+
+
+def _press_on_rim(env, steps: int = 70) -> tuple[float, float]:
+    """Hold the part 4 mm off its nominal grasp and track: it lands on the rim; returns settled force and depth."""
+    from mani_skill.utils.structs.pose import Pose
+
+    from mani_assembly.sim.contacts import contact_wrench
+
+    u = env.unwrapped
+    env.reset(seed=0)
+    u.true_grasp[:, 0] += 0.004
+    u.grasp_joint._objs[0].set_pose_in_parent(Pose.create(u.true_grasp).sp)
+    u.peg.set_pose(u.agent.tcp.pose * Pose.create(u.true_grasp))
+    tracker = MotionTracker()
+    forces = []
+    for _ in range(steps):
+        env.step(tracker(u))
+        forces.append(float(contact_wrench(u.scene, u.peg, u.agent.tcp.pose.p, 1 / u._sim_freq)[0, :3].norm()))
+    return float(np.mean(forces[-10:])), float(u.evaluate()["depth"][0])
+
+
+def test_admittance_bounds_the_contact_force_below_stiff_tracking(make_env):
+    from mani_assembly.control.admittance import AdmittanceConfig
+
+    off = _press_on_rim(make_env(pose_noise_pos=0.0, pose_noise_rot_deg=0.0))
+    on = _press_on_rim(make_env(pose_noise_pos=0.0, pose_noise_rot_deg=0.0, admittance=AdmittanceConfig()))
+    assert off[0] > 3.0 and 0.5 < on[0] < 0.6 * off[0], (on, off)  # measured: 2.0 N vs 6.0 N
+    assert abs(on[1]) < 1e-3 and abs(off[1]) < 1e-3  # resting on the surface, not through it
+
+
+def test_tracker_inserts_under_admittance(make_env):
+    from mani_assembly.control.admittance import AdmittanceConfig
+
+    env = make_env(peg="three_prong", pose_noise_pos=0.0, pose_noise_rot_deg=0.0, admittance=AdmittanceConfig())
+    for seed in range(3):
+        assert bool(_track(env, seed)["success"][0])

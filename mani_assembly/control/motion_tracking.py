@@ -67,8 +67,9 @@ class MotionTracker:
         direction = (end - start) / length[:, None].clamp(min=1e-9)
         target_p = start + direction * self._target_s[:, None]
         target_q = path[:, -1, 3:]
-        dp = (target_p - believed.p) / env.action_pos_scale
-        drot = quaternion_to_axis_angle(quaternion_multiply(target_q, quaternion_invert(believed.q)))
+        reference = env.command_reference() if hasattr(env, "command_reference") else believed
+        dp = (target_p - reference.p) / env.action_pos_scale
+        drot = quaternion_to_axis_angle(quaternion_multiply(target_q, quaternion_invert(reference.q)))
         # translation and rotation each scaled down uniformly when they saturate, keeping their directions
         dr = drot / env.action_rot_scale
         dp = dp / dp.abs().amax(dim=1, keepdim=True).clamp(min=1.0)

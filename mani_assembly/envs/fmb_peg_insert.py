@@ -31,8 +31,17 @@ import mani_assembly.agents  # noqa: F401  (registers the xarm7 agent)
 from mani_assembly.cad import DEFAULT_CLEARANCE_M, fmb
 from mani_assembly.cad.fmb import PEG_NAMES
 from mani_assembly.cad.fmb_assets import load_fmb_asset
+from mani_assembly.control.admittance import (
+    AdmittanceConfig,
+    admittance_step,
+    apply_admittance_offset,
+    check_admittance_stability,
+    reset_admittance_state,
+    zero_admittance_state,
+)
 from mani_assembly.sim import build_pieces_actor, contact_sim_config
 from mani_assembly.sim.config import CONTROL_FREQ, SIM_FREQ
+from mani_assembly.sim.contacts import contact_wrench
 
 SUCCESS_DEPTH = 0.01  # m: the paper's "initial alignment", the peg tip 1 cm inside the hole
 SUCCESS_LATERAL = 0.005  # m: the tip must be inside the hole's footprint, not beside the board
@@ -152,6 +161,8 @@ class FMBPegInsertEnv(BaseEnv):
         action_rot_scale: float = 0.1,
         reset_mode: str = "nominal",
         guided_lower_bound: float = 0.0,
+        admittance: AdmittanceConfig | None = None,
+        command_lead: float = 0.01,
         sim_freq: int = SIM_FREQ,
         control_freq: int = CONTROL_FREQ,
         reconfiguration_freq: int | None = None,
@@ -166,6 +177,10 @@ class FMBPegInsertEnv(BaseEnv):
         if reset_mode not in ("nominal", "guided"):
             raise ValueError(f"reset_mode {reset_mode!r} is not one of: nominal, guided")
         self.reset_mode = reset_mode
+        self.admittance = admittance if admittance is None or admittance.enabled else None
+        self.command_lead = float(command_lead)
+        if self.admittance is not None:
+            check_admittance_stability(self.admittance, 1.0 / control_freq)
         self.guided_lower_bound = float(guided_lower_bound)
         self.peg_choice = peg
         self.clearance = float(clearance)
@@ -537,6 +552,13 @@ class FMBPegInsertEnv(BaseEnv):
         self.peg.set_linear_velocity(torch.zeros((b, 3), device=dev))
         self.peg.set_angular_velocity(torch.zeros((b, 3), device=dev))
         self._prev_peg_pose[env_idx] = peg_pose.raw_pose
+        if self.admittance is not None:
+            if not hasattr(self, "_admittance") or self._admittance.offset.shape[0] != self.num_envs:
+                self._admittance = zero_admittance_state(self.num_envs, device=dev)
+                self._command = torch.zeros((self.num_envs, 7), device=dev)
+                self.contact_wrench = torch.zeros((self.num_envs, 6), device=dev)
+            self._admittance = reset_admittance_state(self._admittance, env_idx)
+            self._command[env_idx] = (tcp_now * peg_in_tcp).raw_pose
 
     def _place_robot(self, env_idx: torch.Tensor, tcp_target: Pose) -> None:
         """Put the robot's tool frame at ``tcp_target`` (world), by IK for arms and exactly for the free gripper."""
@@ -596,20 +618,52 @@ class FMBPegInsertEnv(BaseEnv):
             action = self._object_action_to_agent_action(action.clamp(-1.0, 1.0))
         return super()._step_action(action)
 
-    def object_target(self, action: torch.Tensor) -> Pose:
-        """The object pose an action asks for: the believed object pose moved by the scaled world-frame delta.
+    def believed_object_pose(self) -> Pose:
+        """The tool pose composed with the *nominal* grasp: where the controller thinks the object is."""
+        return self.agent.tcp.pose * Pose.create(self.nominal_grasp)
 
-        The believed pose is the tool pose composed with the *nominal* grasp: the controller does not know the
-        in-hand error.
+    def command_reference(self) -> Pose:
+        """The pose that actions are deltas of: the commanded (virtual) object pose under admittance control,
+        else the believed object pose."""
+        if self.admittance is not None:
+            return Pose.create(self._command)
+        return self.believed_object_pose()
+
+    def object_target(self, action: torch.Tensor) -> Pose:
+        """The object pose an action asks for: :meth:`command_reference` moved by the scaled world-frame delta.
+
+        Under admittance control the commanded pose is kept within ``command_lead`` (m) and ``10 * command_lead``
+        (rad) of the believed pose, so a blocked part is not wound up against its obstacle.
         """
-        believed = self.agent.tcp.pose * Pose.create(self.nominal_grasp)
+        base = self.command_reference()
         dp = action[:, :3] * self.action_pos_scale
         dq = axis_angle_to_quaternion(action[:, 3:] * self.action_rot_scale)
-        return Pose.create_from_pq(believed.p + dp, quaternion_multiply(dq, believed.q))
+        target = torch.cat([base.p + dp, quaternion_multiply(dq, base.q)], dim=1)
+        if self.admittance is not None:
+            believed = self.believed_object_pose().raw_pose
+            lead = believed.clone()
+            offset = target[:, :3] - believed[:, :3]
+            norm = torch.linalg.vector_norm(offset, dim=1, keepdim=True).clamp(min=1e-12)
+            lead[:, :3] = believed[:, :3] + offset * (self.command_lead / norm).clamp(max=1.0)
+            rot = quaternion_to_axis_angle(quaternion_multiply(target[:, 3:], quaternion_invert(believed[:, 3:])))
+            angle = torch.linalg.vector_norm(rot, dim=1, keepdim=True).clamp(min=1e-12)
+            rot = rot * (10.0 * self.command_lead / angle).clamp(max=1.0)
+            lead[:, 3:] = quaternion_multiply(axis_angle_to_quaternion(rot), believed[:, 3:])
+            self._command = lead
+            target = lead
+        return Pose.create(target)
 
     def _object_action_to_agent_action(self, action: torch.Tensor) -> torch.Tensor:
         tcp_world = self.object_target(action) * Pose.create(self.nominal_grasp).inv()
+        if self.admittance is not None:  # the contact wrench offsets the tool target (mass-spring-damper)
+            tcp_world = Pose.create(apply_admittance_offset(tcp_world.raw_pose, self._admittance.offset))
         return self._tcp_target_to_agent_action(tcp_world)
+
+    def _after_control_step(self):
+        if self.admittance is not None:
+            dt = 1.0 / self._control_freq
+            self.contact_wrench = contact_wrench(self.scene, self.peg, self.agent.tcp.pose.p, 1.0 / self._sim_freq)
+            self._admittance = admittance_step(self._admittance, self.contact_wrench, self.admittance, dt)
 
     def _tcp_target_to_agent_action(self, tcp_world: Pose) -> torch.Tensor:
         if self.robot_uids == "floating_panda_gripper":

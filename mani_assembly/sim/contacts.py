@@ -1,0 +1,37 @@
+"""The external wrench on a body from PhysX contacts, for admittance control.
+
+CPU: the contact impulses of the last physics step, summed per point into a force and a torque about a reference
+point (the tool centre point), divided by the step. GPU: PhysX's net contact force of the body (no torque, which the
+batched API does not report).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+
+def contact_wrench(scene, actor, reference: torch.Tensor, dt: float) -> torch.Tensor:
+    """``(num_envs, 6)`` world-frame ``[force (N), torque about reference (N m)]`` on ``actor`` (a ManiSkill Actor)."""
+    num_envs = reference.shape[0]
+    if scene.gpu_sim_enabled:
+        force = actor.get_net_contact_forces()
+        return torch.cat([force, torch.zeros_like(force)], dim=1)
+    wrench = np.zeros((num_envs, 6))
+    entities = {obj: i for i, obj in enumerate(actor._objs)}
+    ref = reference.detach().cpu().numpy()
+    for k, sub_scene in enumerate(scene.sub_scenes):
+        for contact in sub_scene.get_contacts():
+            e0, e1 = contact.bodies[0].entity, contact.bodies[1].entity
+            if e0 in entities:
+                i, sign = entities[e0], 1.0  # the impulse acts on the first body
+            elif e1 in entities:
+                i, sign = entities[e1], -1.0
+            else:
+                continue
+            i = i if len(entities) > 1 else k
+            for point in contact.points:
+                f = sign * np.asarray(point.impulse) / dt
+                wrench[i, :3] += f
+                wrench[i, 3:] += np.cross(np.asarray(point.position) - ref[i], f)
+    return torch.as_tensor(wrench, dtype=reference.dtype, device=reference.device)
