@@ -17,7 +17,7 @@ import trimesh
 from manifold3d import CrossSection, JoinType, Manifold, Mesh
 
 from mani_assembly.geometry import extrude_region
-from planners.collide import group_manager, pieces_body, sweep_clear
+from planners.collide import Body, fcl_convex, group_manager, pieces_body, sweep_clear
 from planners.grasps import Grasp
 from planners.stability import simulate_held
 
@@ -64,11 +64,31 @@ def fixture_depth(mesh: trimesh.Trimesh, grasp: Grasp) -> float | None:
     return depth if depth >= MIN_DEPTH_M else None
 
 
+def stands_on_base(mesh: trimesh.Trimesh, grasp: Grasp, tolerance: float = 0.001) -> bool:
+    """Quick test before the drop test: in the fixture orientation, is the centre of mass over the part's support
+    polygon (its points within ``tolerance`` of the lowest)? A part that would tip only rests against the walls."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    rot = fixture_orientation(grasp)
+    verts = np.asarray(mesh.vertices) @ rot.T
+    base = verts[verts[:, 2] < verts[:, 2].min() + tolerance][:, :2]
+    com = (rot @ mesh.center_mass)[:2]
+    if len(base) < 3:
+        return False
+    try:
+        hull = ConvexHull(base)
+    except QhullError:
+        return False
+    return bool(np.all(hull.equations[:, :2] @ com + hull.equations[:, 2] <= -1e-4))
+
+
 def build_fixture(part: str, mesh: trimesh.Trimesh, pieces: list[np.ndarray], grasp: Grasp) -> Fixture:
     """Design and verify the fixture for one part and its planned (inserting or first holding) grasp."""
     depth = fixture_depth(mesh, grasp)
     if depth is None:
         raise FixtureError(f"{part}: the planned grasp is too close to the part's bottom for a fixture pocket")
+    if not stands_on_base(mesh, grasp):
+        raise FixtureError(f"{part}: turned for this grasp, the part's centre of mass is not over its base")
     rot = fixture_orientation(grasp)
     verts = np.asarray(mesh.vertices) @ rot.T
     lo, hi = verts.min(axis=0), verts.max(axis=0)
@@ -85,7 +105,7 @@ def build_fixture(part: str, mesh: trimesh.Trimesh, pieces: list[np.ndarray], gr
     block = CrossSection.square([x1 - x0 + 2 * wall, y1 - y0 + 2 * wall]).translate([x0 - wall, y0 - wall])
     top = (FLOOR_M + depth) * 1000.0
     floor = FLOOR_M * 1000.0
-    pieces_mm = extrude_region(block, 0.0, floor) + extrude_region(block - hole, floor, top)
+    pieces_mm = extrude_region(block, 0.0, floor, tries=4) + extrude_region(block - hole, floor, top, tries=4)
     fixture_pieces = [p * 1e-3 for p in pieces_mm]
     solid = Manifold.extrude(block, top) - Manifold.extrude(hole, top - floor + 1.0).translate([0, 0, floor])
     out = solid.scale([1e-3] * 3).to_mesh()
@@ -107,29 +127,31 @@ def verify_fixture(fixture: Fixture, part_pieces: list[np.ndarray]) -> None:
             f"{MAX_DROP_SETTLE_M * 1e3:.1f} mm)"
         )
     height = float(np.concatenate(placed)[:, 2].max() - np.concatenate(placed)[:, 2].min())
+    block = Body([fcl_convex(p) for p in fixture.pieces])  # exact; the part's pieces carry the touch tolerance
     ok, where, _ = sweep_clear(
-        pieces_body(placed), group_manager([pieces_body(fixture.pieces)]), np.eye(4), np.array([0, 0, 1.0]),
-        height + 0.005, 0.0002,
+        pieces_body(placed), group_manager([block]), np.eye(4), np.array([0, 0, 1.0]), height + 0.005, 0.0002
     )
     fixture.lift_clear = ok
     if not ok:
-        raise FixtureError(f"{fixture.part}: the part cannot lift straight out of its fixture (blocked at {where:.4f} m)")
+        raise FixtureError(
+            f"{fixture.part}: the part cannot lift straight out of its fixture (blocked at {where:.4f} m)"
+        )
 
 
 def layout(fixtures: list[Fixture], centre: np.ndarray, size: np.ndarray, gap: float = 0.01) -> list[np.ndarray]:
-    """Shelf-pack fixture footprints in the pick area (rows along +y, rows stacked along +x); fixture origins."""
-    x0, y0 = centre[0] - size[0] / 2, centre[1] - size[1] / 2
-    origins, x, y, row = [], x0, y0, 0.0
+    """Shelf-pack fixture footprints in the pick area: rows from its +y edge towards -y (the first fixture is nearest
+    the holding arm), rows stacked along +x. Returns the fixture origins (4x4, world)."""
+    x0, y1 = centre[0] - size[0] / 2, centre[1] + size[1] / 2
+    origins, x, y, row = [], x0, y1, 0.0
     for f in fixtures:
         w, d = f.size[0], f.size[1]
-        if y + d > y0 + size[1] + 1e-9:
-            x, y, row = x + row + gap, y0, 0.0
-        if x + w > x0 + size[0] + 1e-9:
-            raise FixtureError(f"fixtures do not fit in the pick area {size.tolist()} m (at {f.part})")
+        if y - d < y1 - size[1] - 1e-9:
+            x, y, row = x + row + gap, y1, 0.0
+        if x + w > x0 + size[0] + 1e-9 or d > size[1]:
+            raise FixtureError(f"fixtures do not fit in the pick area {np.round(size, 3).tolist()} m (at {f.part})")
         m = np.eye(4)
-        # the fixture frame's origin is its pocket centre; its footprint spans the block
-        m[:3, 3] = [x + w / 2, y + d / 2, centre[2]]
+        m[:3, 3] = [x + w / 2, y - d / 2, centre[2]]  # the fixture frame's origin is its footprint centre
         origins.append(m)
-        y += d + gap
+        y -= d + gap
         row = max(row, w)
     return origins

@@ -24,13 +24,12 @@ from planners.sequence import AssemblyProblem, Step
 from planners.workcell import Workcell, load_workcell, matrix_to_pose
 
 PLAN_SCHEMA_VERSION = 1
-ENV_NAMES = ("table", "fixtures", "assembled parts", "parts in fixtures")
 PREGRASP_M = 0.08
 RETREAT_M = 0.06
 LIFT_EXTRA_M = 0.03
 CART_STEP_M = 0.01
 RRT_SECONDS = 3.0
-FIXTURE_GAP_M = 0.03
+FIXTURE_GAP_M = 0.05
 
 
 def _rot(axis: str, degrees: float) -> np.ndarray:
@@ -76,15 +75,26 @@ class MotionPlanner:
 
     def env(self, assembled, waiting) -> list:
         """Obstacle managers: the table, the fixtures, the parts at the assembly area, the parts in fixtures."""
-        managers = [group_manager([self.pb.table]), group_manager(list(self.fixture_bodies.values()))]
+        managers = [
+            ("table", group_manager([self.pb.table])),
+            ("fixtures", group_manager(list(self.fixture_bodies.values()))),
+        ]
         if assembled:
-            managers.append(group_manager([self.pb.bodies[n].set_pose(np.eye(4)) for n in assembled]))
-        if waiting:
-            managers.append(group_manager([self.waiting_bodies[n] for n in waiting]))
+            managers.append(
+                ("assembled parts", group_manager([self.pb.bodies[n].set_pose(np.eye(4)) for n in assembled]))
+            )
+        for n in sorted(waiting):
+            managers.append((f"{n} in its fixture", group_manager([self.waiting_bodies[n]])))
         return managers
 
-    def validity(self, arm: PandaArm, opening: float, env, other: tuple[PandaArm, np.ndarray, float] | None,
-                 carried: tuple[str, np.ndarray] | None):
+    def validity(
+        self,
+        arm: PandaArm,
+        opening: float,
+        env,
+        other: tuple[PandaArm, np.ndarray, float] | None,
+        carried: tuple[str, np.ndarray] | None,
+    ):
         other_mgr = None
         if other is not None:
             other[0].set_config(other[1], other[2])
@@ -96,18 +106,18 @@ class MotionPlanner:
             if not arm.within_limits(q):
                 return False
             arm.set_config(q, opening)
-            for k, m in enumerate(env):
+            for what, m in env:
                 if collides(arm.manager, m):
-                    self.last_collision = f"{arm.name} vs {ENV_NAMES[min(k, 3)]}"
+                    self.last_collision = f"{arm.name} vs {what}"
                     return False
             if other_mgr is not None and collides(arm.manager, other_mgr):
                 self.last_collision = f"{arm.name} vs the other arm"
                 return False
             if carried_body is not None:
                 carried_body.set_pose(arm.fk(q) @ g_inv)
-                for k, m in enumerate(env):
+                for what, m in env:
                     if collides(carried_body.manager, m):
-                        self.last_collision = f"carried {carried[0]} vs {ENV_NAMES[min(k, 3)]}"
+                        self.last_collision = f"carried {carried[0]} vs {what}"
                         return False
                 if other_mgr is not None and collides(carried_body.manager, other_mgr):
                     self.last_collision = f"carried {carried[0]} vs the other arm"
@@ -130,6 +140,15 @@ class MotionPlanner:
                 return None
             path.append(q)
         return path
+
+    def retreat(self, arm: PandaArm, q0: np.ndarray, offset: np.ndarray, valid) -> list[np.ndarray]:
+        """Back off in a straight line (full, then half length); if neither is feasible stay put (the RRT that
+        follows starts from here)."""
+        for scale in (1.0, 0.5):
+            path = self.cartesian(arm, q0, offset * scale, valid)
+            if path is not None:
+                return path
+        return [q0]
 
     def descent(self, arm: PandaArm, tcp_grasp: np.ndarray, seeds, valid) -> list[np.ndarray] | None:
         """Straight-down approach to a grasp: IK at the grasp, then up to the pre-grasp, returned top-down."""
@@ -155,21 +174,27 @@ class MotionPlanner:
         return path
 
 
-def _segment(arm: str, kind: str, path, opening: float, carrying: str | None, assembled, waiting, other_q,
-             other_opening: float) -> dict:
+def _segment(
+    arm: str, kind: str, path, opening: float, carrying: str | None, assembled, waiting, other_q, other_opening: float
+) -> dict:
     return {
         "arm": arm,
         "kind": kind,
         "finger_opening_m": round(opening, 6),
         "carrying": carrying,
-        "obstacles": {"assembled": sorted(assembled), "in_fixtures": sorted(waiting),
-                      "other_arm_q": _r(other_q), "other_arm_finger_opening_m": round(other_opening, 6)},
+        "obstacles": {
+            "assembled": sorted(assembled),
+            "in_fixtures": sorted(waiting),
+            "other_arm_q": _r(other_q),
+            "other_arm_finger_opening_m": round(other_opening, 6),
+        },
         "q": [_r(q) for q in path],
     }
 
 
-def plan_motions(pb: AssemblyProblem, steps: list[Step], mp: MotionPlanner, root: str, root_grasp: np.ndarray,
-                 progress: bool) -> tuple[list[dict], list[list[dict]], dict]:
+def plan_motions(
+    pb: AssemblyProblem, steps: list[Step], mp: MotionPlanner, root: str, root_grasp: np.ndarray, progress: bool
+) -> tuple[list[dict], list[list[dict]], dict]:
     """RRT-connect and straight-line joint paths for the whole plan: setup segments and per-step segments."""
     ins, hol = pb.inserter, pb.holder
     home = pb.workcell.home_q
@@ -197,16 +222,37 @@ def plan_motions(pb: AssemblyProblem, steps: list[Step], mp: MotionPlanner, root
     q_pre = down[0]
     setup = []
     stats["rrt_calls"] += 1
-    setup.append(_segment("holder", "to_pick", need(mp.connect(hol, home, q_pre, valid), f"holder to {root}"),
-                          hold_opening, None, [], waiting | {root}, home, open_))
+    setup.append(
+        _segment(
+            "holder",
+            "to_pick",
+            need(mp.connect(hol, home, q_pre, valid), f"holder to {root}"),
+            hold_opening,
+            None,
+            [],
+            waiting | {root},
+            home,
+            open_,
+        )
+    )
     height = float(np.ptp(pb.parts[root].vertices[:, 2])) + LIFT_EXTRA_M
     up = need(mp.cartesian(hol, down[-1], np.array([0, 0, max(height, 0.05)]), valid_c), f"holder lifting {root}")
     setup.append(_segment("holder", "approach", down, hold_opening, None, [], waiting, home, open_))
     setup.append(_segment("holder", "lift", up, hold_opening, root, [], waiting, home, open_))
     stats["rrt_calls"] += 1
-    setup.append(_segment("holder", "transfer", need(mp.connect(hol, up[-1], first.q_hold, valid_c),
-                                                     f"holder bringing {root} to the assembly area"),
-                          hold_opening, root, [], waiting, home, open_))
+    setup.append(
+        _segment(
+            "holder",
+            "transfer",
+            need(mp.connect(hol, up[-1], first.q_hold, valid_c), f"holder bringing {root} to the assembly area"),
+            hold_opening,
+            root,
+            [],
+            waiting,
+            home,
+            open_,
+        )
+    )
 
     per_step: list[list[dict]] = []
     q_ins_prev = home
@@ -223,22 +269,35 @@ def plan_motions(pb: AssemblyProblem, steps: list[Step], mp: MotionPlanner, root
                 env = mp.env(assembled, waiting)
                 valid = mp.validity(hol, open_, env, (ins, q_ins_prev, prev.grasp_m.finger_opening()), None)
                 approach_prev = prev.grasp_h_pose[:3, 2]
-                back = need(mp.cartesian(hol, prev.q_hold, -approach_prev * RETREAT_M, valid), "holder release")
+                back = mp.retreat(hol, prev.q_hold, -approach_prev * RETREAT_M, valid)
                 approach = step.grasp_h_pose[:3, 2]
                 q_pre = hol.ik(translation(-approach * RETREAT_M) @ step.grasp_h_pose, [step.q_hold, back[-1]])
                 if q_pre is None:
                     raise PlanningError(f"motion: holder cannot reach the pre-grasp on {step.held!r}")
                 stats["rrt_calls"] += 1
                 mid = need(mp.connect(hol, back[-1], q_pre, valid), f"holder regrasp onto {step.held}")
-                inn = need(mp.cartesian(hol, q_pre, approach * RETREAT_M, valid), f"holder approach {step.held}")
+                inn = mp.cartesian(hol, q_pre, approach * RETREAT_M, valid)
+                if inn is None or np.abs(inn[-1] - step.q_hold).max() > 1e-3:
+                    # approach straight in, or plan directly to the grasp configuration
+                    inn = need(mp.connect(hol, q_pre, step.q_hold, valid), f"holder approach onto {step.held}")
                 inn[-1] = step.q_hold
-                segs.append(_segment("holder", "regrasp", back + mid[1:] + inn[1:], open_, None, assembled, waiting,
-                                     q_ins_prev, prev.grasp_m.finger_opening()))
+                segs.append(
+                    _segment(
+                        "holder",
+                        "regrasp",
+                        back + mid[1:] + inn[1:],
+                        open_,
+                        None,
+                        assembled,
+                        waiting,
+                        q_ins_prev,
+                        prev.grasp_m.finger_opening(),
+                    )
+                )
             # release: the inserting arm opens and backs off along its approach
             env = mp.env(assembled, waiting)
             valid = mp.validity(ins, open_, env, (hol, step.q_hold, opening_h), None)
-            back = need(mp.cartesian(ins, q_ins_prev, -prev.grasp_m_pose[:3, 2] * RETREAT_M, valid),
-                        f"inserter release of {prev.part}")
+            back = mp.retreat(ins, q_ins_prev, -prev.grasp_m_pose[:3, 2] * RETREAT_M, valid)
             segs.append(_segment("inserter", "release", back, open_, None, assembled, waiting, step.q_hold, opening_h))
             q_from = back[-1]
         else:
@@ -253,22 +312,47 @@ def plan_motions(pb: AssemblyProblem, steps: list[Step], mp: MotionPlanner, root
         down = need(mp.descent(ins, tcp_pick, [home, step.q_insert[0]], valid_o), f"descending onto {step.part}")
         q_pre = down[0]
         stats["rrt_calls"] += 1
-        segs.append(_segment("inserter", "to_pick", need(mp.connect(ins, q_from, q_pre, valid),
-                                                        f"inserter to {step.part}"),
-                             opening_m, None, assembled, waiting, step.q_hold, opening_h))
+        segs.append(
+            _segment(
+                "inserter",
+                "to_pick",
+                need(mp.connect(ins, q_from, q_pre, valid), f"inserter to {step.part}"),
+                opening_m,
+                None,
+                assembled,
+                waiting,
+                step.q_hold,
+                opening_h,
+            )
+        )
         waiting.discard(step.part)
         env = env_w
         height = float(np.ptp(pb.parts[step.part].vertices[:, 2])) + LIFT_EXTRA_M
         up = need(mp.cartesian(ins, down[-1], np.array([0, 0, max(height, 0.05)]), valid_c), f"lifting {step.part}")
-        segs.append(_segment("inserter", "approach", down, opening_m, None, assembled, waiting, step.q_hold,
-                             opening_h))
+        segs.append(_segment("inserter", "approach", down, opening_m, None, assembled, waiting, step.q_hold, opening_h))
         segs.append(_segment("inserter", "lift", up, opening_m, step.part, assembled, waiting, step.q_hold, opening_h))
         stats["rrt_calls"] += 1
-        segs.append(_segment("inserter", "transfer", need(mp.connect(ins, up[-1], step.q_insert[0], valid_c),
-                                                         f"carrying {step.part} to its pre-insertion pose"),
-                             opening_m, step.part, assembled, waiting, step.q_hold, opening_h))
-        segs.append(_segment("inserter", "insert", step.q_insert, opening_m, step.part, assembled, waiting,
-                             step.q_hold, opening_h))
+        segs.append(
+            _segment(
+                "inserter",
+                "transfer",
+                need(
+                    mp.connect(ins, up[-1], step.q_insert[0], valid_c),
+                    f"carrying {step.part} to its pre-insertion pose",
+                ),
+                opening_m,
+                step.part,
+                assembled,
+                waiting,
+                step.q_hold,
+                opening_h,
+            )
+        )
+        segs.append(
+            _segment(
+                "inserter", "insert", step.q_insert, opening_m, step.part, assembled, waiting, step.q_hold, opening_h
+            )
+        )
         per_step.append(segs)
         assembled = assembled | {step.part}
         q_ins_prev = step.q_insert[-1]
@@ -318,8 +402,14 @@ def plan_assembly(
         if base is not None:
             pb.holder_candidates = _base_first(pb.holder_candidates, base)
         steps = pb.search(budget=budget, time_limit=max(5.0, time_limit - (time.time() - t0)))
-        attempts.append({"orientation": orient_name, "evaluations": pb.stats.evaluations,
-                         "deepest": pb.stats.deepest, "failure": pb.stats.deepest_failure})
+        attempts.append(
+            {
+                "orientation": orient_name,
+                "evaluations": pb.stats.evaluations,
+                "deepest": pb.stats.deepest,
+                "failure": pb.stats.deepest_failure,
+            }
+        )
         if steps is not None and (base is None or _root_of(steps, part_names) == base):
             break
         steps = None
@@ -342,8 +432,8 @@ def plan_assembly(
     fixtures = {root: pb.fixture(root, kh_root)}
     for s in steps:
         fixtures[s.part] = pb.fixture(s.part, pb.grasps[s.part].index(s.grasp_m))
-    # fixtures in assembly order along the pick area; the first part's last (nearest the holding arm)
-    ordered = [fixtures[s.part] for s in steps] + [fixtures[root]]
+    # the first part's fixture nearest the holding arm, then the others in assembly order
+    ordered = [fixtures[root]] + [fixtures[s.part] for s in steps]
     origins = layout(ordered, wc.pick_center, wc.pick_size, gap=FIXTURE_GAP_M)
     fixture_poses = {f.part: o for f, o in zip(ordered, origins, strict=True)}
     bar.update(1)
@@ -368,8 +458,23 @@ def plan_assembly(
         "attempts": attempts,
         "seconds": {"search": round(t_search, 2), "motion": round(t_motion, 2), "total": round(time.time() - t0, 2)},
     }
-    _write_plan(out, name, folder, parts, pb, steps, root, root_grasp, fixtures, fixture_poses, setup, per_step,
-                summary, seed, wc)
+    _write_plan(
+        out,
+        name,
+        folder,
+        parts,
+        pb,
+        steps,
+        root,
+        root_grasp,
+        fixtures,
+        fixture_poses,
+        setup,
+        per_step,
+        summary,
+        seed,
+        wc,
+    )
     bar.update(1)
     bar.close()
     summary["seconds"]["total"] = round(time.time() - t0, 2)
@@ -392,12 +497,27 @@ def _base_first(fn, base: str):
     return candidates
 
 
-def _write_plan(out: Path, name: str, folder: Path, parts: list[PartGeom], pb: AssemblyProblem, steps: list[Step],
-                root: str, root_grasp: np.ndarray, fixtures: dict[str, Fixture], fixture_poses: dict, setup, per_step,
-                summary: dict, seed: int, wc: Workcell) -> None:
+def _write_plan(
+    out: Path,
+    name: str,
+    folder: Path,
+    parts: list[PartGeom],
+    pb: AssemblyProblem,
+    steps: list[Step],
+    root: str,
+    root_grasp: np.ndarray,
+    fixtures: dict[str, Fixture],
+    fixture_poses: dict,
+    setup,
+    per_step,
+    summary: dict,
+    seed: int,
+    wc: Workcell,
+) -> None:
     out = out.resolve()
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    tmp.chmod(0o755)
     try:
         (tmp / "fixtures").mkdir()
         collision_source = {p.pieces_source for p in parts}
@@ -405,14 +525,18 @@ def _write_plan(out: Path, name: str, folder: Path, parts: list[PartGeom], pb: A
             save_pieces(tmp / "collision.json", {p.name: p.pieces for p in parts}, {"source": "coacd"})
             collision_ref = "collision.json"
         else:
-            collision_ref = _relpath(folder / ".." / "collision.json", out) if (folder / "collision.json").is_file() \
-                is False else _relpath(folder / "collision.json", out)
+            collision_ref = (
+                _relpath(folder / ".." / "collision.json", out)
+                if (folder / "collision.json").is_file() is False
+                else _relpath(folder / "collision.json", out)
+            )
             if not (folder / "collision.json").is_file():
                 collision_ref = _relpath(folder.parent / "collision.json", out)
         for f in fixtures.values():
             f.mesh.export(tmp / "fixtures" / f"{f.part}.stl")
-        save_pieces(tmp / "fixtures" / "collision.json", {f.part: f.pieces for f in fixtures.values()},
-                    {"clearance_m": 0.001})
+        save_pieces(
+            tmp / "fixtures" / "collision.json", {f.part: f.pieces for f in fixtures.values()}, {"clearance_m": 0.001}
+        )
         T = pb.T
         plan = {
             "schema_version": PLAN_SCHEMA_VERSION,
@@ -459,21 +583,30 @@ def _write_plan(out: Path, name: str, folder: Path, parts: list[PartGeom], pb: A
         for k, (s, segs) in enumerate(zip(steps, per_step, strict=True)):
             n = len(s.q_insert)
             path = [translation(s.direction * (-s.length * (1 - t))) @ T for t in np.linspace(0, 1, n)]
-            plan["steps"].append({
-                "index": k,
-                "moving": s.part,
-                "held": s.held,
-                "assembled": sorted(s.into),
-                "insertion_direction": _r(s.direction),
-                "insertion_length_m": round(s.length, 6),
-                "insertion_path": [matrix_to_pose(m) for m in path],
-                "grasp_moving": {"arm": "inserter", "tcp_in_part": _r(np.linalg.inv(T) @ s.grasp_m_pose),
-                                 "width_m": round(s.grasp_m.width, 6)},
-                "grasp_held": {"arm": "holder", "tcp_in_part": _r(np.linalg.inv(T) @ s.grasp_h_pose),
-                               "width_m": round(s.grasp_h.width, 6), "q": _r(s.q_hold)},
-                "stability": s.stability,
-                "segments": segs,
-            })
+            plan["steps"].append(
+                {
+                    "index": k,
+                    "moving": s.part,
+                    "held": s.held,
+                    "assembled": sorted(s.into),
+                    "insertion_direction": _r(s.direction),
+                    "insertion_length_m": round(s.length, 6),
+                    "insertion_path": [matrix_to_pose(m) for m in path],
+                    "grasp_moving": {
+                        "arm": "inserter",
+                        "tcp_in_part": _r(np.linalg.inv(T) @ s.grasp_m_pose),
+                        "width_m": round(s.grasp_m.width, 6),
+                    },
+                    "grasp_held": {
+                        "arm": "holder",
+                        "tcp_in_part": _r(np.linalg.inv(T) @ s.grasp_h_pose),
+                        "width_m": round(s.grasp_h.width, 6),
+                        "q": _r(s.q_hold),
+                    },
+                    "stability": s.stability,
+                    "segments": segs,
+                }
+            )
         (tmp / "plan.json").write_text(json.dumps(plan, indent=1, sort_keys=True) + "\n")
         if out.exists():
             shutil.rmtree(out / "fixtures", ignore_errors=True)

@@ -45,6 +45,8 @@ MAX_JOINT_JUMP = 0.25
 N_GRASPS = 64
 CHECK_ORDER = ("path", "stability", "dual_arm", "budget")
 MAX_HOLDERS = 4
+GRASP_RETRIES = 3
+"""Holding grasps tried per (part, direction, holder) when the subtree below fails (backtracking over grasps)."""
 
 
 @dataclass
@@ -112,6 +114,7 @@ class AssemblyProblem:
         self._hold_ik: dict = {}
         self._insert_ik: dict = {}
         self._fixtures: dict = {}
+        self._clear_all: dict = {}
 
     def fixture(self, part: str, k: int) -> Fixture | None:
         """The verified fixture for grasp ``k`` on ``part`` (cached), or None if none holds it stably."""
@@ -184,6 +187,16 @@ class AssemblyProblem:
             return False
         return not any(collides(arm.manager, o) for o in others)
 
+    def clears_assembly(self, held: str) -> list[bool]:
+        """Per grasp on ``held``: is the gripper clear of every other part of the fully assembled state?"""
+        if held not in self._clear_all:
+            others = self.manager([n for n in self.names if n != held])
+            self._clear_all[held] = [
+                not collides(gripper_body(self.T @ g.pose, g.finger_opening()).manager, others)
+                for g in self.grasps[held]
+            ]
+        return self._clear_all[held]
+
     def hold_config(self, held: str, k: int, obstacles) -> tuple[np.ndarray, np.ndarray] | None:
         """IK (cached) and collision check of the holding arm for grasp ``k`` on ``held`` (either finger order)."""
         g = self.grasps[held][k]
@@ -227,7 +240,16 @@ class AssemblyProblem:
             self._insert_ik[key] = sols
         return self._insert_ik[key]
 
-    def dual_arm(self, part: str, direction: np.ndarray, length: float, rest: frozenset, held: str, prefer):
+    def dual_arm(
+        self,
+        part: str,
+        direction: np.ndarray,
+        length: float,
+        rest: frozenset,
+        held: str,
+        prefer,
+        banned: frozenset = frozenset(),
+    ):
         """Find a grasp pair and both arms' configurations for inserting ``part`` along ``direction`` into ``rest``."""
         self.stats.dual_arm_checks += 1
         rest_mgr = self.manager(rest)  # includes the table
@@ -248,8 +270,12 @@ class AssemblyProblem:
                 good_m.append(k)
         if not good_m:
             return None, "no inserting grasp clears the subassembly along the path"
-        holder_order = list(range(len(self.grasps[held])))
-        if prefer is not None and prefer[0] == held:
+        # holding grasps that clear the *whole* assembly first: they can be kept for every later step (no regrasp)
+        clear_all = self.clears_assembly(held)
+        holder_order = [
+            k for k in sorted(range(len(self.grasps[held])), key=lambda k: (not clear_all[k], k)) if k not in banned
+        ]
+        if prefer is not None and prefer[0] == held and prefer[1] in holder_order:
             holder_order.remove(prefer[1])
             holder_order.insert(0, prefer[1])
         reason = "no holding grasp reachable and collision-free"
@@ -269,8 +295,9 @@ class AssemblyProblem:
             if hold is None:
                 continue
             q_h, target_h = hold
-            ok, _, _ = sweep_clear(part_body, self.holder.set_config(q_h, gh.finger_opening()).manager, np.eye(4),
-                                   removal, length, 0.002)
+            ok, _, _ = sweep_clear(
+                part_body, self.holder.set_config(q_h, gh.finger_opening()).manager, np.eye(4), removal, length, 0.002
+            )
             part_body.set_pose(np.eye(4))
             if not ok:
                 reason = "the moving part hits the holding arm on its path"
@@ -280,14 +307,21 @@ class AssemblyProblem:
                 gm = self.grasps[part][km]
                 for path, waypoints, target_m in self.insert_path(part, km, direction, length):
                     ok = True
-                    for q, w in zip(path[:: max(1, len(path) // 6)] + [path[-1]],
-                                    waypoints[:: max(1, len(path) // 6)] + [waypoints[-1]], strict=True):
+                    for q, w in zip(
+                        path[:: max(1, len(path) // 6)] + [path[-1]],
+                        waypoints[:: max(1, len(path) // 6)] + [waypoints[-1]],
+                        strict=True,
+                    ):
                         self.inserter.set_config(q, gm.finger_opening())
                         tcp_to_part = w @ np.linalg.inv(target_m)
                         part_body.set_pose(tcp_to_part)
                         gbm = gripper_body(w, gm.finger_opening())
-                        if (collides(self.inserter.manager, rest_mgr) or collides(self.inserter.manager, holder_mgr)
-                                or collides(part_body.manager, holder_mgr) or collides(gbm.manager, holder_mgr)):
+                        if (
+                            collides(self.inserter.manager, rest_mgr)
+                            or collides(self.inserter.manager, holder_mgr)
+                            or collides(part_body.manager, holder_mgr)
+                            or collides(gbm.manager, holder_mgr)
+                        ):
                             ok = False
                             break
                     part_body.set_pose(np.eye(4))
@@ -326,8 +360,10 @@ class AssemblyProblem:
         """Remember the deepest node reached and the furthest check that failed there."""
         level = CHECK_ORDER.index(check)
         known = self.stats.deepest_failure
-        if depth > self.stats.deepest or not known or (
-            depth == self.stats.deepest and level >= CHECK_ORDER.index(known["check"])
+        if (
+            depth > self.stats.deepest
+            or not known
+            or (depth == self.stats.deepest and level >= CHECK_ORDER.index(known["check"]))
         ):
             self.stats.deepest = depth
             self.stats.deepest_failure = {"depth": depth, "part": part, "check": check, "detail": detail}
@@ -353,24 +389,45 @@ class AssemblyProblem:
                         self._fail(depth, part, "stability", f"held by {held}, {info.get('falls')} falls")
                         continue
                     prefer = (prev.held, self.grasps[prev.held].index(prev.grasp_h)) if prev else None
-                    found, reason = self.dual_arm(part, -removal, length, rest, held, prefer)
-                    if found is None:
-                        self._fail(depth, part, "dual_arm", f"held by {held}: {reason}")
-                        continue
-                    km, path, target_m, kh, q_h, target_h = found
-                    step = Step(part, -removal, length, rest, held, self.grasps[part][km], target_m, path,
-                                self.grasps[held][kh], target_h, q_h, info)
-                    if prev is not None and (prev.held != held or prev.grasp_h is not step.grasp_h):
-                        # between this step and the next (prev), the holding arm regrasps while the inserting arm
-                        # keeps this part: the subassembly must stay put held by it
-                        s_ok, s_info = self.stable(state, part)
-                        if not s_ok:
-                            self._fail(depth, part, "stability", f"regrasp held by {part}: {s_info.get('falls')} falls")
-                            continue
-                    rest_plan = self._dfs(rest, step, depth + 1)
-                    if rest_plan is not None:
-                        return [step, *rest_plan]
-                    if self.stats.evaluations >= self._budget or time.time() > self._deadline:
-                        return None
-                    break  # this removal worked here; a different holder will not fix the subtree
+                    banned: set[int] = set()
+                    for _ in range(GRASP_RETRIES):
+                        found, reason = self.dual_arm(part, -removal, length, rest, held, prefer, frozenset(banned))
+                        if found is None:
+                            self._fail(depth, part, "dual_arm", f"held by {held}: {reason}")
+                            break
+                        km, path, target_m, kh, q_h, target_h = found
+                        banned.add(kh)
+                        step = Step(
+                            part,
+                            -removal,
+                            length,
+                            rest,
+                            held,
+                            self.grasps[part][km],
+                            target_m,
+                            path,
+                            self.grasps[held][kh],
+                            target_h,
+                            q_h,
+                            info,
+                        )
+                        if prev is not None and (prev.held != held or prev.grasp_h is not step.grasp_h):
+                            # between this step and the next (prev), the holding arm regrasps while the inserting
+                            # arm keeps this part: the subassembly must stay put held by it
+                            s_ok, s_info = self.stable(state, part)
+                            if not s_ok:
+                                self._fail(
+                                    depth,
+                                    part,
+                                    "stability",
+                                    f"regrasp while held by {part}: {s_info.get('falls')} falls",
+                                )
+                                continue
+                        rest_plan = self._dfs(rest, step, depth + 1)
+                        if rest_plan is not None:
+                            return [step, *rest_plan]
+                        if self.stats.evaluations >= self._budget or time.time() > self._deadline:
+                            return None
+                    if banned:
+                        break  # this removal had feasible grasp pairs here; other holders rarely fix the subtree
         return None

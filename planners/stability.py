@@ -41,7 +41,6 @@ class StabilityResult:
         return self.displacement_m[name] <= MAX_SETTLE_M and self.late_motion_m[name] <= MAX_LATE_MOTION_M
 
 
-
 def _configure(pcm: bool) -> None:
     """PCM off for exact prisms (with PCM on, 5-part stacks of 80-piece bodies explode at 250-2000 Hz: measured on
     the plumber's block and the drone); PCM on for CoACD hulls, which otherwise can miss contact (docs/physics.md)."""

@@ -34,7 +34,7 @@ def assembly() -> Assembly:
         seat = seat - bore(x, y, 6.0)
     stretcher = Part(
         "stretcher",
-        (Prism(disk(-20.0, STRETCHER_Z, 4.0), "x", -62.0, 55.0),),  # region in (y, z)
+        (Prism(disk(-20.0, STRETCHER_Z, 4.0), "x", -92.0, 55.0),),  # region in (y, z)
         (0.7, 0.25, 0.2),
     )
     return Assembly(

@@ -1,0 +1,143 @@
+"""``mani-assembly plan ...``: plan your own assembly, rebuild the six shipped plans, or check a plan.
+
+mani-assembly plan <mesh-folder> --units mm --out <dir> [--base PART] [--seed 0]
+mani-assembly plan --all [--jobs 2]          # the six shipped assemblies -> tasks/<assembly>/
+mani-assembly plan check <plan-dir|plan.json|assembly> [...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import os
+import sys
+import time
+from pathlib import Path
+
+from mani_assembly.geometry import GeometryError
+
+USAGE_ERRORS = (ValueError, FileNotFoundError, GeometryError, RuntimeError)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="mani-assembly plan", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument("folder", nargs="?", help="folder of part meshes (OBJ/STL/PLY) in the assembled pose")
+    p.add_argument("--units", default="m", help="units of the meshes: m, cm, mm, um, in, ft (default m)")
+    p.add_argument("--out", help="output folder for plan.json and fixtures/ (default tasks/<name>)")
+    p.add_argument("--name", help="assembly name (default: the folder's name, or its parent's for .../parts)")
+    p.add_argument("--base", help="part the holding arm holds throughout (optional)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--budget", type=int, default=400, help="(part, direction) evaluations per orientation")
+    p.add_argument("--time-limit", type=float, default=300.0, help="seconds for the whole search")
+    p.add_argument("--all", action="store_true", help="rebuild the six shipped plans (in parallel)")
+    p.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1), help="processes for --all")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    return p
+
+
+def _plan_one(args: tuple) -> dict:
+    from planners.pipeline import plan_assembly
+
+    folder, out, units, name, base, seed, budget, time_limit, progress = args
+    try:
+        return plan_assembly(
+            folder,
+            out,
+            units=units,
+            name=name,
+            base=base,
+            seed=seed,
+            budget=budget,
+            time_limit=time_limit,
+            progress=progress,
+        )
+    except USAGE_ERRORS as exc:
+        return {"assembly": name, "error": str(exc)}
+
+
+def _print_summary(rows: list[dict]) -> None:
+    print(
+        f"{'assembly':<14} {'parts':>5} {'evals':>6} {'stab':>5} {'dual':>5} {'rrt':>4} {'search s':>9} "
+        f"{'total s':>8}  sequence"
+    )
+    for r in rows:
+        if "error" in r:
+            print(f"{r['assembly']:<14} FAILED: {r['error']}")
+            continue
+        s = r["seconds"]
+        print(
+            f"{r['assembly']:<14} {r['parts']:>5} {r['evaluations']:>6} {r['stability_sims']:>5} "
+            f"{r['dual_arm_checks']:>5} {r['rrt_calls']:>4} {s['search']:>9.1f} {s['total']:>8.1f}  "
+            f"{' > '.join(r['sequence'])}"
+        )
+
+
+def _check(argv: list[str]) -> int:
+    from planners.check import PlanCheckError, check_plan
+
+    p = argparse.ArgumentParser(prog="mani-assembly plan check", description="re-verify plans from their files")
+    p.add_argument("plans", nargs="+", help="plan folders, plan.json files or shipped assembly names")
+    p.add_argument("--no-stability", action="store_true")
+    p.add_argument("--no-fixtures", action="store_true")
+    args = p.parse_args(argv)
+    failed = 0
+    for target in args.plans:
+        t0 = time.time()
+        try:
+            report = check_plan(target, stability=not args.no_stability, fixtures=not args.no_fixtures)
+        except (PlanCheckError, FileNotFoundError, ValueError) as exc:
+            print(f"FAIL {target}: {exc}")
+            failed += 1
+            continue
+        counts = ", ".join(f"{v} {k}" for k, v in report.checks.items())
+        print(f"ok   {target} ({time.time() - t0:.1f} s): {counts}")
+    return 1 if failed else 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point for ``mani-assembly plan``; ``argv`` is everything after ``plan``."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "check":
+        return _check(argv[1:])
+    args = _parser().parse_args(argv)
+    from mani_assembly.paths import assets_dir, tasks_dir
+
+    if args.all:
+        from mani_assembly.cad.assemblies import ASSEMBLY_NAMES
+
+        jobs = [
+            (assets_dir() / n / "parts", tasks_dir() / n, "m", n, None, args.seed, args.budget, args.time_limit, False)
+            for n in ASSEMBLY_NAMES
+        ]
+        t0 = time.time()
+        # one fresh process per assembly: OMPL's global RNG is seeded once per process, so plans are reproducible
+        with mp.get_context("spawn").Pool(max(1, args.jobs), maxtasksperchild=1) as pool:
+            rows = []
+            from tqdm import tqdm
+
+            for row in tqdm(pool.imap(_plan_one, jobs), total=len(jobs), desc="plan --all", disable=args.quiet):
+                rows.append(row)
+        _print_summary(rows)
+        print(f"wall time {time.time() - t0:.1f} s on {args.jobs} process(es)")
+        return 1 if any("error" in r for r in rows) else 0
+    if not args.folder:
+        _parser().print_usage()
+        print("error: give a mesh folder, --all, or check <plan>")
+        return 2
+    folder = Path(args.folder)
+    name = args.name or (folder.resolve().parent.name if folder.name == "parts" else folder.resolve().name)
+    out = Path(args.out) if args.out else tasks_dir() / name
+    row = _plan_one((folder, out, args.units, name, args.base, args.seed, args.budget, args.time_limit, not args.quiet))
+    _print_summary([row])
+    if "error" in row:
+        return 2
+    print(f"wrote {out / 'plan.json'}")
+    print(json.dumps({k: row[k] for k in ("evaluations", "seconds")}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

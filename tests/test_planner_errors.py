@@ -1,0 +1,69 @@
+"""Bad input gets a clear error naming the file and the reason; nothing half-written is left in --out."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from mani_assembly.cad.assemblies._common import Part, Prism, rect
+from planners.cli import main
+from planners.examples import peg_and_block, write_case
+from planners.parts import PlanInputError, load_parts
+from planners.pipeline import PlanningError, plan_assembly
+
+
+def test_unknown_units(tmp_path):
+    folder = write_case(tmp_path / "a", peg_and_block())
+    with pytest.raises(PlanInputError, match="unknown units 'furlong'"):
+        load_parts(folder, "furlong")
+
+
+def test_non_watertight_and_empty_meshes(tmp_path):
+    folder = write_case(tmp_path / "a", peg_and_block())
+    box = trimesh.creation.box(extents=[0.01, 0.01, 0.01])
+    open_box = trimesh.Trimesh(box.vertices, box.faces[:-2])
+    open_box.export(folder / "lid.stl")
+    with pytest.raises(PlanInputError, match=r"lid\.stl: the mesh is not watertight"):
+        load_parts(folder, "m")
+    (folder / "lid.stl").unlink()
+    (folder / "void.obj").write_text("# nothing\n")
+    with pytest.raises(PlanInputError, match=r"void\.obj"):
+        load_parts(folder, "m")
+
+
+def test_overlapping_parts_name_the_pair_and_depth(tmp_path):
+    a = Part("a", (Prism(rect(0, 0, 20, 20), "z", 0.0, 10.0),), (1, 0, 0))
+    b = Part("b", (Prism(rect(0, 0, 20, 20), "z", 8.0, 18.0),), (0, 1, 0))  # 2 mm into a
+    folder = write_case(tmp_path / "ov", [a, b])
+    with pytest.raises(PlanInputError, match=r"'a' \(a\.obj\) and 'b' \(b\.obj\) overlap .* 2\.000 mm deep"):
+        load_parts(folder, "m")
+
+
+def test_infeasible_assembly_reports_deepest_node_and_check(tmp_path):
+    # a part locked inside a closed box (a 6-sided shell in two halves that interlock) cannot come out: model it as
+    # a ring with a captive bar whose ends are wider than the hole (the bar cannot leave in any direction)
+    ring = Part("ring", (Prism(rect(0, 0, 60, 60) - rect(0, 0, 20, 20), "z", 0.0, 10.0),), (1, 0, 0))
+    bar = Part(
+        "bar",
+        (
+            Prism(rect(0, 0, 19, 19), "z", 0.0, 10.0),
+            Prism(rect(0, 0, 30, 30), "z", 10.0, 20.0),
+            Prism(rect(0, 0, 30, 30), "z", -10.0, 0.0),
+        ),
+        (0, 1, 0),
+    )
+    folder = write_case(tmp_path / "locked", [ring, bar])
+    out = tmp_path / "out"
+    with pytest.raises(PlanningError, match=r"Deepest node: 0 parts removed .* failed the path check"):
+        plan_assembly(folder, out, progress=False, budget=40, time_limit=60)
+    assert not out.exists()  # nothing half-written
+    assert not any(p.name.startswith(".out.") for p in tmp_path.iterdir())
+
+
+def test_cli_exits_nonzero_with_the_reason(tmp_path, capsys):
+    folder = write_case(tmp_path / "a", peg_and_block())
+    assert main([str(folder), "--units", "parsec", "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    assert "unknown units 'parsec'" in capsys.readouterr().out
+    assert not (tmp_path / "o").exists()
+    np.testing.assert_(True)
