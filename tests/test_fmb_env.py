@@ -221,7 +221,7 @@ def _press_on_rim(env, steps: int = 70) -> tuple[float, float]:
 def test_admittance_bounds_the_contact_force_below_stiff_tracking(make_env):
     from mani_assembly.control.admittance import AdmittanceConfig
 
-    off = _press_on_rim(make_env(pose_noise_pos=0.0, pose_noise_rot_deg=0.0))
+    off = _press_on_rim(make_env(pose_noise_pos=0.0, pose_noise_rot_deg=0.0, admittance=None))
     on = _press_on_rim(make_env(pose_noise_pos=0.0, pose_noise_rot_deg=0.0, admittance=AdmittanceConfig()))
     assert off[0] > 3.0 and 0.5 < on[0] < 0.6 * off[0], (on, off)  # measured: 2.0 N vs 6.0 N
     assert abs(on[1]) < 1e-3 and abs(off[1]) < 1e-3  # resting on the surface, not through it

@@ -61,7 +61,7 @@ _ROBOT_GROUP = 1 << 0
 
 
 def _rng(seed: int, stream: int) -> np.random.Generator:
-    """Independent random streams per episode: board pose (0), grasp (1), in-hand noise (2), path (3)."""
+    """Independent random streams per episode: board pose (0), grasp (1), in-hand noise (2), path (3), start (4)."""
     return np.random.default_rng([int(seed), stream])
 
 
@@ -108,7 +108,11 @@ class FMBPegInsertEnv(BaseEnv):
     insertion direction ranges from top-down to sideways. The grasp is rigid (a locked PhysX D6 joint between the
     tool frame and the peg; the peg does not collide with the robot holding it). The controller knows only the
     *nominal* grasp; the true in-hand pose of the peg differs from it by a random error. Actions are delta poses of
-    the **object** in the world frame, turned into an end-effector target through the nominal grasp.
+    the **object** in the world frame, turned into an end-effector target through the nominal grasp. By default
+    (``admittance=AdmittanceConfig()``) actions move a commanded object pose (kept within ``command_lead`` of the
+    believed one) and the PhysX contact wrench on the part offsets the tool target through the mass-spring-damper
+    law of :mod:`mani_assembly.control.admittance`; ``admittance=None`` makes the deltas relative to the believed
+    pose with no compliance layer.
 
     **Randomizations:**
     - the peg (``peg="all"``): uniform over the 8 pegs at each reconfiguration (CPU, ``reconfiguration_freq=1`` by
@@ -161,7 +165,7 @@ class FMBPegInsertEnv(BaseEnv):
         action_rot_scale: float = 0.1,
         reset_mode: str = "nominal",
         guided_lower_bound: float = 0.0,
-        admittance: AdmittanceConfig | None = None,
+        admittance: AdmittanceConfig | None = AdmittanceConfig(),
         command_lead: float = 0.01,
         sim_freq: int = SIM_FREQ,
         control_freq: int = CONTROL_FREQ,
