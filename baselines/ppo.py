@@ -4,7 +4,8 @@
     python baselines/ppo.py --variant equiv_guided --run-name <name> --resume   # continue from the last checkpoint
 
 One generalist over all 8 FMB pegs (a random peg per reconfiguration), grasps within 30 deg, 4 mm / 4 deg in-hand
-error, sparse success reward. Variants (paper, Table 1):
+error, success reward with potential-based shaping by default (``--reward-mode sparse`` is the paper's).
+Variants (paper, Table 1):
 - ``global``: world-frame observations with the goal, world-frame delta actions (:class:`GlobalWrapper`);
 - ``equiv``: observations and actions in the insertion frame (:class:`EquivariantWrapper`);
 - ``equiv_guided``: ``equiv`` plus path-guided resets with a success-triggered reverse curriculum.
@@ -40,6 +41,8 @@ class Args:
     """embodiment used for training (the policy acts in object space, so it transfers to other arms)"""
     peg: str = "all"
     """an FMB peg name, or all for the generalist"""
+    reward_mode: str = "normalized_dense"
+    """sparse (the paper's success-only reward) or normalized_dense (success plus potential-based shaping)"""
     seed: int = 1
     """seed of the run (torch, numpy, env seeds)"""
     total_timesteps: int = 1_000_000
@@ -50,7 +53,7 @@ class Args:
     """steps per env per rollout"""
     max_episode_steps: int = 60
     """episode horizon during training"""
-    reconfiguration_freq: int = 10
+    reconfiguration_freq: int = 25
     """resets between reconfigurations (a new random peg); 1 is ManiSkill's evaluation protocol, slower"""
     learning_rate: float = 3e-4
     """Adam learning rate, linearly annealed to 0"""
@@ -130,6 +133,7 @@ def make_env(args: Args, rank: int):
             robot_uids=args.robot,
             reconfiguration_freq=args.reconfiguration_freq,
             reset_mode="guided" if guided else "nominal",
+            reward_mode=args.reward_mode,
         )
         env = (GlobalWrapper if args.variant == "global" else EquivariantWrapper)(env)
         env = NumpyEnv(env, guided, args.max_episode_steps)

@@ -233,3 +233,25 @@ def test_tracker_inserts_under_admittance(make_env):
     env = make_env(peg="three_prong", pose_noise_pos=0.0, pose_noise_rot_deg=0.0, admittance=AdmittanceConfig())
     for seed in range(3):
         assert bool(_track(env, seed)["success"][0])
+
+
+def test_dense_reward_is_shaping_by_potential_differences_plus_success(make_env):
+    env = make_env(reward_mode="dense", pose_noise_pos=0.0, pose_noise_rot_deg=0.0)
+    u = env.unwrapped
+    env.reset(seed=3)
+    idle = [float(env.step(torch.zeros(1, 6))[1][0]) for _ in range(3)]
+    assert max(abs(r) for r in idle) < 0.1  # holding still earns (almost) nothing: no reward for lingering
+    env.reset(seed=3)
+    tracker = MotionTracker()
+    tracker.reset()
+    phi0, total = None, 0.0
+    for _ in range(100):
+        _, reward, terminated, _, info = env.step(tracker(u))
+        phi0 = float(u._potential[0]) if phi0 is None else phi0
+        total += float(reward[0])
+        if terminated[0]:
+            break
+    assert bool(info["success"][0]) and float(reward[0]) >= 10.0
+    # the shaping terms telescope: their sum is 10 * (phi_end - phi_after_first_step)
+    assert total - 10.0 == pytest.approx(10.0 * (float(u._potential[0]) - phi0), abs=1e-3)
+    assert 0.0 <= phi0 < float(u._potential[0]) <= 1.0

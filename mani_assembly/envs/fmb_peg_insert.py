@@ -43,6 +43,7 @@ from mani_assembly.sim import build_pieces_actor, contact_sim_config
 from mani_assembly.sim.config import CONTROL_FREQ, SIM_FREQ
 from mani_assembly.sim.contacts import contact_wrench
 
+DEFAULT_ADMITTANCE = AdmittanceConfig()  # the paper's compliance layer is on unless admittance=None
 SUCCESS_DEPTH = 0.01  # m: the paper's "initial alignment", the peg tip 1 cm inside the hole
 SUCCESS_LATERAL = 0.005  # m: the tip must be inside the hole's footprint, not beside the board
 PATH_WAYPOINTS = 16
@@ -140,10 +141,13 @@ class FMBPegInsertEnv(BaseEnv):
     **Success Conditions:**
     - the peg tip is at least 10 mm inside the hole along its axis (``depth >= 0.01``) and within 5 mm of the hole
       axis (``lateral <= 0.005``), both measured in the board frame from the true peg pose.
+
+    **Rewards:** ``sparse`` (default, the paper's): 1 on success, and success terminates. ``dense``: 10 on success
+    plus potential-based shaping (:meth:`compute_dense_reward`); ``normalized_dense`` divides it by 10.
     """
 
     SUPPORTED_ROBOTS = ["panda", "floating_panda_gripper", "xarm7"]
-    SUPPORTED_REWARD_MODES = ("sparse", "none")
+    SUPPORTED_REWARD_MODES = ("sparse", "dense", "normalized_dense", "none")
     agent: Any
 
     def __init__(
@@ -165,7 +169,7 @@ class FMBPegInsertEnv(BaseEnv):
         action_rot_scale: float = 0.1,
         reset_mode: str = "nominal",
         guided_lower_bound: float = 0.0,
-        admittance: AdmittanceConfig | None = AdmittanceConfig(),
+        admittance: AdmittanceConfig | None = DEFAULT_ADMITTANCE,
         command_lead: float = 0.01,
         sim_freq: int = SIM_FREQ,
         control_freq: int = CONTROL_FREQ,
@@ -517,6 +521,7 @@ class FMBPegInsertEnv(BaseEnv):
             self.true_grasp = torch.zeros((n, 7), device=dev)  # peg pose in the tool frame, as it really is
             self._prev_peg_pose = torch.zeros((n, 7), device=dev)
             self.start_height = torch.zeros(n, device=dev)  # tip height above the opening at reset (m)
+            self._potential = torch.full((n,), float("nan"), device=dev)  # shaping potential after the last step
         board_t = torch.as_tensor(board, dtype=f32, device=dev)
         board_pose = Pose.create_from_pq(board_t[:, :3], board_t[:, 3:])
         self.board.set_pose(board_pose)
@@ -543,6 +548,7 @@ class FMBPegInsertEnv(BaseEnv):
         # robot at the start pose on the path, computed through the nominal grasp
         height = torch.as_tensor(start_height, dtype=f32, device=dev)[:, None]
         self.start_height[env_idx] = height[:, 0]
+        self._potential[env_idx] = float("nan")  # the first step of an episode gets no shaping term
         start_obj = Pose.create_from_pq(board_t[:, :3] + up * height, board_t[:, 3:])
         tcp_target = start_obj * tcp_in_peg
         self._place_robot(env_idx, tcp_target)
@@ -727,6 +733,38 @@ class FMBPegInsertEnv(BaseEnv):
 
     def compute_sparse_reward(self, obs: Any, action: torch.Tensor, info: dict):
         return info["success"].float()
+
+    def shaping_potential(self) -> torch.Tensor:
+        """Potential in [0, 1] of the true peg pose: alignment with the hole axis, times progress along the path.
+
+        ``alignment = 1 - tanh(lateral / 4 mm + angle / 0.08 rad)`` (angle: peg vs goal orientation) and
+        ``progress`` rises linearly from the pre-insertion height to the success depth; the potential is
+        ``alignment * (1 + progress) / 2``, so descending pays only when the part is lined up.
+        """
+        tip = self.peg_tip_in_board()
+        lateral = torch.linalg.norm(tip[:, :2], dim=1)
+        dq = quaternion_multiply(self.peg.pose.q, quaternion_invert(self.goal_pose[:, 3:]))
+        angle = 2.0 * torch.acos(dq[:, 0].abs().clamp(max=1.0))
+        alignment = 1.0 - torch.tanh(lateral / 0.004 + angle / 0.08)
+        top = self.path_poses[:, 0, :3] - self.board_pose[:, :3]
+        pre = torch.linalg.norm(top, dim=1)
+        progress = ((pre - tip[:, 2]) / (pre + SUCCESS_DEPTH)).clamp(0.0, 1.0)
+        return alignment * (1.0 + progress) / 2.0
+
+    def compute_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):
+        """Success (10) plus potential-based shaping ``10 * (phi(s') - phi(s))`` (Ng et al. 1999, gamma ~ 1).
+
+        Shaping by differences leaves the optimal policies of the sparse task unchanged and pays nothing for
+        lingering, so the success termination is never worth postponing. Not the paper's reward (it trains on the
+        sparse success alone); offered because sparse PPO needs far more samples than a CPU gives (docs/baselines).
+        """
+        phi = self.shaping_potential()
+        prev = torch.where(torch.isnan(self._potential), phi, self._potential)
+        self._potential = phi.clone()
+        return 10.0 * info["success"].float() + 10.0 * (phi - prev)
+
+    def compute_normalized_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):
+        return self.compute_dense_reward(obs, action, info) / 10.0
 
     # ------------------------------------------------------------------ reset info
     def reset(self, seed=None, options=None):
