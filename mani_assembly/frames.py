@@ -38,6 +38,7 @@ __all__ = [
     "insertion_direction_from_path",
     "insertion_frame",
     "invert_pose",
+    "pose_matrices",
     "rotation_6d",
     "rotation_6d_to_quaternion",
     "world_to_frame_pose",
@@ -49,6 +50,16 @@ DEGENERATE_TOL = 1e-3
 its own length: the sine of its angle to z) is treated as parallel to z and the next candidate is used."""
 
 _DIRECTION_EPS = 1e-9
+
+
+def pose_matrices(pose: torch.Tensor | Pose) -> torch.Tensor:
+    """Homogeneous 4x4 matrices ``(B, 4, 4)`` of poses ``(B, 7)`` (for numpy kinematics and geometry code)."""
+    raw = _raw(pose)
+    out = torch.zeros(raw.shape[:-1] + (4, 4), dtype=raw.dtype, device=raw.device)
+    out[..., :3, :3] = quaternion_to_matrix(raw[..., 3:] / raw[..., 3:].norm(dim=-1, keepdim=True))
+    out[..., :3, 3] = raw[..., :3]
+    out[..., 3, 3] = 1.0
+    return out
 
 
 def _raw(pose: torch.Tensor | Pose) -> torch.Tensor:

@@ -38,6 +38,7 @@ from mani_assembly.cad.fmb import PEG_NAMES
 from mani_assembly.cad.fmb_assets import load_fmb_asset
 from mani_assembly.control.motion_tracking import MotionTracker, MotionTrackerConfig, believed_object_pose
 from mani_assembly.evaluation.stats import wilson_interval
+from mani_assembly.frames import pose_matrices
 from mani_assembly.sim import config as sim_defaults
 
 CASES = {"aligned": (0.0, 0.0), "misaligned": (0.001, 1.0)}  # in-hand error: metres, degrees (upper bounds)
@@ -132,17 +133,8 @@ def _depth_inside(points: np.ndarray, planes: list[np.ndarray]) -> float:
 
 
 def _pose_matrix(raw: torch.Tensor) -> np.ndarray:
-    """4x4 matrix of a ManiSkill raw pose (7,) [x, y, z, qw, qx, qy, qz]."""
-    p = raw.double().cpu().numpy()
-    w, x, y, z = p[3:]
-    m = np.eye(4)
-    m[:3, :3] = [
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ]
-    m[:3, 3] = p[:3]
-    return m
+    """4x4 matrix (float64 numpy) of a ManiSkill raw pose (7,) [x, y, z, qw, qx, qy, qz]."""
+    return pose_matrices(raw.double()[None])[0].cpu().numpy()
 
 
 def run_cell(

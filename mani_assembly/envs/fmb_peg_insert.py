@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -39,6 +40,8 @@ from mani_assembly.control.admittance import (
     reset_admittance_state,
     zero_admittance_state,
 )
+from mani_assembly.control.ik import ArmIK
+from mani_assembly.frames import pose_matrices
 from mani_assembly.sim import build_pieces_actor, contact_sim_config
 from mani_assembly.sim.config import CONTROL_FREQ, SIM_FREQ
 from mani_assembly.sim.contacts import contact_wrench
@@ -59,6 +62,11 @@ GRASP_ROT_DAMPING = 10.0  # N m s / rad
 # Collision filtering: the held peg collides with the board (and ground) but not with the robot holding it.
 _PEG_GROUP = 1 << 1
 _ROBOT_GROUP = 1 << 0
+
+
+@lru_cache(maxsize=4)
+def _arm_ik(urdf_path: str, ee_link: str, joints: tuple[str, ...]) -> ArmIK:
+    return ArmIK(urdf_path, ee_link, list(joints))
 
 
 def _rng(seed: int, stream: int) -> np.random.Generator:
@@ -206,7 +214,11 @@ class FMBPegInsertEnv(BaseEnv):
         self._sim_freq, self._control_freq = int(sim_freq), int(control_freq)
         if reconfiguration_freq is None:
             reconfiguration_freq = 1 if peg == "all" else 0
-        control_mode = "pd_joint_pos" if robot_uids == "floating_panda_gripper" else "pd_ee_pose"
+        backend = kwargs.get("sim_backend", "auto")
+        gpu = backend not in ("cpu", "physx_cpu") and (backend != "auto" or kwargs.get("num_envs", 1) > 1)
+        # CPU arms: joint targets from our pinocchio IK (control/ik.py: 40x faster than pd_ee_pose's CPU IK and
+        # inside the joint limits); GPU arms: ManiSkill's batched differential IK of pd_ee_pose
+        control_mode = "pd_ee_pose" if gpu and robot_uids != "floating_panda_gripper" else "pd_joint_pos"
         kwargs.setdefault("control_mode", control_mode)
         if kwargs["control_mode"] != control_mode:
             raise ValueError(
@@ -239,6 +251,13 @@ class FMBPegInsertEnv(BaseEnv):
     # ------------------------------------------------------------------ loading
     def _load_agent(self, options: dict):
         super()._load_agent(options, sapien.Pose())
+        self._arm_ik = None
+        if self.robot_uids != "floating_panda_gripper" and self.control_mode == "pd_joint_pos":
+            joints = tuple(self.agent.arm_joint_names)
+            active = [j.name for j in self.agent.robot.get_active_joints()]
+            if list(active[: len(joints)]) != list(joints):
+                raise RuntimeError(f"{self.robot_uids}: arm joints {joints} are not the first active joints {active}")
+            self._arm_ik = _arm_ik(str(self.agent.urdf_path), self.agent.ee_link_name, joints)
 
     def _load_scene(self, options: dict):
         build_ground(self.scene, floor_width=4, altitude=0.0)
@@ -416,10 +435,9 @@ class FMBPegInsertEnv(BaseEnv):
 
     def _ik_seeds(self, tcp: Pose) -> list[torch.Tensor]:
         """Deterministic IK seeds: the rest pose turned towards the target, the wrist turned by 0, +-90, 180 deg."""
-        arm = self.agent.controller.controllers["arm"]
         rest = torch.as_tensor(self.agent.keyframes["rest"].qpos, dtype=torch.float32, device=self.device)[None]
         limits = self.agent.robot.get_qlimits()[0]
-        wrist = int(arm.kinematics.active_joint_indices[-1])
+        wrist = len(self.agent.arm_joint_names) - 1
         seeds = []
         for turn in (0.0, np.pi / 2, -np.pi / 2, np.pi, -np.pi):
             q = rest.clone()
@@ -443,12 +461,11 @@ class FMBPegInsertEnv(BaseEnv):
         re-solved from there (a few times), which walks it back along the arm's null space when the target allows.
         Leaves the robot at the returned joint positions.
         """
-        arm = self.agent.controller.controllers["arm"]
         limits = self.agent.robot.get_qlimits()[0]
         for q0 in seeds:
             qpos = q0.clone()
             for _ in range(IK_LIMIT_RETRIES):
-                q = arm.kinematics.compute_ik(tcp, qpos.clone())
+                q = self._arm_ik_solve(tcp, qpos.clone())
                 if q is None:
                     break
                 n = q.shape[1]
@@ -592,10 +609,9 @@ class FMBPegInsertEnv(BaseEnv):
                 if qpos is None:
                     logger.warning(f"FMBPegInsert-v1: the {self.robot_uids} cannot follow the path ({why})")
             if qpos is None:  # unreachable (explicit board pose) or batched: best effort, inside the joint limits
-                arm = self.agent.controller.controllers["arm"]
                 rest = torch.as_tensor(self.agent.keyframes["rest"].qpos, dtype=torch.float32, device=self.device)
                 qpos = rest.expand(b, -1).clone()
-                arm_q = arm.kinematics.compute_ik(tcp_target, qpos.clone())
+                arm_q = self._arm_ik_solve(tcp_target, qpos.clone())
                 if arm_q is not None:
                     limits = self.agent.robot.get_qlimits()[0, : arm_q.shape[1]]
                     qpos[:, : arm_q.shape[1]] = torch.minimum(torch.maximum(arm_q, limits[:, 0]), limits[:, 1])
@@ -604,6 +620,20 @@ class FMBPegInsertEnv(BaseEnv):
             qpos[:, -2:] = self.peg_half_width[env_idx, None].clamp(max=0.04)
         robot.set_qpos(qpos)
         robot.set_qvel(torch.zeros_like(qpos))
+
+    def _arm_ik_solve(self, tcp_world: Pose, qpos: torch.Tensor) -> torch.Tensor | None:
+        """Arm joint positions ``(b, arm dof)`` putting the tool at ``tcp_world``, searched from ``qpos``.
+
+        CPU: :class:`~mani_assembly.control.ik.ArmIK` (best effort, inside the joint limits). GPU: the arm
+        controller's own IK (``pd_ee_pose``), which returns None where it fails.
+        """
+        if self._arm_ik is None:
+            return self.agent.controller.controllers["arm"].kinematics.compute_ik(tcp_world, qpos)
+        local = pose_matrices(self.agent.robot.pose.inv() * tcp_world).double().cpu().numpy()
+        n = len(self.agent.arm_joint_names)
+        q0 = qpos[:, :n].double().cpu().numpy()
+        out = [self._arm_ik.solve(m, q).q for m, q in zip(local, np.broadcast_to(q0, (len(local), n)))]
+        return torch.as_tensor(np.stack(out), dtype=torch.float32, device=self.device)
 
     def _floating_tcp_offset(self) -> Pose:
         """The tool frame in the free gripper's base frame at zero joint positions."""
@@ -681,6 +711,8 @@ class FMBPegInsertEnv(BaseEnv):
             local = self._floating_base.inv() * tcp_world * self._floating_tcp_offset().inv()
             angles = matrix_to_euler_angles(quaternion_to_matrix(local.q), "XYZ")
             arm = torch.cat([local.p, angles], dim=1)
+        elif self._arm_ik is not None:
+            arm = self._arm_ik_solve(tcp_world, self.agent.robot.get_qpos())
         else:
             local = self.agent.robot.pose.inv() * tcp_world
             arm = torch.cat([local.p, matrix_to_euler_angles(quaternion_to_matrix(local.q), "XYZ")], dim=1)

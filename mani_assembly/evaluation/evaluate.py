@@ -75,6 +75,7 @@ def _make_controller(policy: str) -> _Runner:
 def evaluate_task(peg: str, policy: str, episodes: int, robot: str, noise: float, max_steps: int | None) -> dict:
     """Run ``episodes`` seeded episodes of one peg; returns counts (picklable, for worker processes)."""
     import gymnasium as gym
+    from tqdm import tqdm
 
     import mani_assembly  # noqa: F401
 
@@ -89,11 +90,11 @@ def evaluate_task(peg: str, policy: str, episodes: int, robot: str, noise: float
             reconfiguration_freq=1,
         )
     )
-    horizon = max_steps or env.spec.max_episode_steps
+    horizon = max_steps or gym.spec("FMBPegInsert-v1").max_episode_steps
     state, act = runner.controller()
     once = at_end = 0
     start = time.perf_counter()
-    for seed in range(episodes):
+    for seed in tqdm(range(episodes), desc=f"{policy.split(':')[0]} {peg}", unit="episode", leave=False):
         obs, _ = env.reset(seed=seed)
         if state is not None:
             state.reset()
@@ -115,12 +116,16 @@ def evaluate(
     noise: float = 1.0,
     workers: int = 2,
     max_steps: int | None = None,
+    tasks: list[str] | None = None,
 ) -> dict:
-    """Evaluate ``policy`` on every task of ``suite``; returns the results document."""
+    """Evaluate ``policy`` on every task of ``suite`` (or the listed ``tasks`` of it); returns the results document."""
     if suite not in SUITES:
         raise ValueError(f"suite {suite!r} is not one of: {', '.join(SUITES)}")
     _make_controller(policy)  # fail early on an unknown policy
-    tasks = SUITES[suite]
+    unknown = [t for t in tasks or () if t not in SUITES[suite]]
+    if unknown:
+        raise ValueError(f"unknown task(s) {', '.join(unknown)} in suite {suite!r}; valid: {', '.join(SUITES[suite])}")
+    tasks = list(tasks or SUITES[suite])
     start = time.perf_counter()
     args = [(t, policy, episodes, robot, noise, max_steps) for t in tasks]
     if workers > 1:
@@ -174,10 +179,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--noise", type=float, default=1.0, help="fraction of the 4 mm / 4 deg in-hand error")
     parser.add_argument("--workers", type=int, default=2, help="worker processes (one env each)")
     parser.add_argument("--max-steps", type=int, default=None, help="episode horizon (default: the env's limit)")
+    parser.add_argument("--tasks", default=None, help="comma-separated subset of the suite's tasks (default: all)")
     parser.add_argument("--out", default=None, help="write the results JSON here")
     args = parser.parse_args(argv)
+    tasks = [t for t in args.tasks.split(",") if t] if args.tasks else None
     try:
-        results = evaluate(args.policy, args.suite, args.episodes, args.robot, args.noise, args.workers, args.max_steps)
+        results = evaluate(
+            args.policy, args.suite, args.episodes, args.robot, args.noise, args.workers, args.max_steps, tasks
+        )
     except ValueError as error:
         print(f"mani-assembly evaluate: {error}", file=sys.stderr)
         return 2
