@@ -196,6 +196,8 @@ def main(args: Args) -> Path:
     next_obs = torch.as_tensor(envs.reset(seed=args.seed + 1000 * start_update)[0], dtype=torch.float32)
     next_done = torch.zeros(args.num_envs)
     episode_successes: list[float] = []
+    episode_returns: list[float] = []
+    running_return = np.zeros(args.num_envs)
     progress = tqdm(range(start_update, num_updates + 1), initial=start_update - 1, total=num_updates, desc=run_name)
     start_time, start_step = time.time(), global_step
 
@@ -211,10 +213,13 @@ def main(args: Args) -> Path:
             val_buf[step], act_buf[step], logp_buf[step] = value.flatten(), action, logprob
             obs, reward, terminations, truncations, infos = envs.step(action.clamp(-1, 1).numpy())
             rew_buf[step] = torch.as_tensor(reward, dtype=torch.float32)
+            running_return += reward
             next_obs = torch.as_tensor(obs, dtype=torch.float32)
             next_done = torch.as_tensor(np.logical_or(terminations, truncations), dtype=torch.float32)
             for i in np.flatnonzero(next_done.numpy()):  # same-step autoreset: the outcome is in final_info
                 finished.append(float(infos["final_info"]["success"][i]))
+                episode_returns = (episode_returns + [float(running_return[i])])[-100:]
+                running_return[i] = 0.0
             # bootstrap truncated episodes from the value of their final observation
             if truncations.any() and "final_obs" in infos:
                 for i in np.flatnonzero(truncations & ~terminations):
@@ -266,7 +271,8 @@ def main(args: Args) -> Path:
         success = float(np.mean(episode_successes)) if episode_successes else 0.0
         writer.add_scalar("charts/success_once", success, global_step)
         writer.add_scalar("charts/success_at_end", success, global_step)  # episodes end on success
-        writer.add_scalar("charts/episodic_return", success, global_step)  # the sparse return is the success
+        if episode_returns:
+            writer.add_scalar("charts/episodic_return", float(np.mean(episode_returns)), global_step)
         writer.add_scalar("charts/curriculum_lower_bound", curriculum.lower_bound, global_step)
         writer.add_scalar("charts/SPS", sps, global_step)
         writer.add_scalar("losses/value_loss", v_loss.item(), global_step)

@@ -1,4 +1,4 @@
-"""The main demo: one FMBPegInsert-v1 episode with the scripted motion tracker, saved as mp4 + JSON."""
+"""The main demo: one FMBPegInsert-v1 episode with the scripted motion tracker, saved as mp4, PNG strip and JSON."""
 
 from __future__ import annotations
 
@@ -70,6 +70,9 @@ def run_demo(
         video_path = out_dir / f"{stem}.mp4"
         imageio.mimsave(video_path, frames, fps=25, macro_block_size=16)
         summary["video"] = str(video_path)
+        strip_path = out_dir / f"{stem}.png"  # start, half-way and last frame side by side (the README picture)
+        imageio.imwrite(strip_path, np.concatenate([frames[0], frames[steps // 2], frames[steps]], axis=1))
+        summary["picture"] = str(strip_path)
     summary_path = out_dir / f"{stem}.json"
     summary["summary"] = str(summary_path)
     summary_path.write_text(json.dumps(summary, indent=2) + "\n")

@@ -245,8 +245,9 @@ class FMBPegInsertEnv(BaseEnv):
 
     @property
     def _default_human_render_camera_configs(self):
-        pose = sapien_utils.look_at(eye=[1.0, -0.55, 0.55], target=[0.5, 0.0, 0.22])
-        return CameraConfig("render_camera", pose=pose, width=512, height=384, fov=0.9, near=0.01, far=10)
+        # framed on the board workspace (x 0.45-0.6, y +-0.15, z 0.15-0.3) and the hand above it
+        pose = sapien_utils.look_at(eye=[0.95, -0.42, 0.5], target=[0.5, 0.0, 0.27])
+        return CameraConfig("render_camera", pose=pose, width=512, height=384, fov=0.75, near=0.01, far=10)
 
     # ------------------------------------------------------------------ loading
     def _load_agent(self, options: dict):
