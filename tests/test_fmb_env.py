@@ -255,3 +255,13 @@ def test_dense_reward_is_shaping_by_potential_differences_plus_success(make_env)
     # the shaping terms telescope: their sum is 10 * (phi_end - phi_after_first_step)
     assert total - 10.0 == pytest.approx(10.0 * (float(u._potential[0]) - phi0), abs=1e-3)
     assert 0.0 <= phi0 < float(u._potential[0]) <= 1.0
+
+
+def test_reconfiguring_a_single_peg_task_does_not_change_its_episodes():
+    """evaluate relies on this: with one peg, reconfiguration only rebuilds the same scene."""
+    observations = []
+    for freq in (1, 0):
+        env = gym.make("FMBPegInsert-v1", peg="arch", robot_uids="floating_panda_gripper", reconfiguration_freq=freq)
+        observations.append(torch.cat([env.reset(seed=s)[0] for s in range(3)]))
+        env.close()
+    assert torch.equal(observations[0], observations[1])

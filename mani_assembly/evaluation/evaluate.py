@@ -1,9 +1,11 @@
 """``mani-assembly evaluate``: success rates per task with Wilson 95 % intervals, ManiSkill's protocol.
 
-Protocol: one CPU env per task, reconfigured at every reset (``reconfiguration_freq=1``), no partial resets,
+Protocol: one CPU env per task, no partial resets,
 episodes seeded ``0 .. episodes-1`` and run to the time limit (terminations ignored), reporting ``success_once``
 (success at any step: the rate we rank by) and ``success_at_end``. The JSON written here is the results format
-the leaderboard will consume (``schema_version`` 1).
+the leaderboard will consume (``schema_version`` 1). ManiSkill's protocol also reconfigures at every reset: in
+``FMBPegInsert-v1`` a reconfiguration only re-draws the peg (everything else is drawn at each reset from the
+seed), and a task here is one peg, so ``reconfiguration_freq=0`` gives the same episodes at a third of the cost.
 """
 
 from __future__ import annotations
@@ -87,7 +89,7 @@ def evaluate_task(peg: str, policy: str, episodes: int, robot: str, noise: float
             robot_uids=robot,
             pose_noise_pos=0.004 * noise,
             pose_noise_rot_deg=4.0 * noise,
-            reconfiguration_freq=1,
+            reconfiguration_freq=0,  # one peg per task: reconfiguring would rebuild the same scene
         )
     )
     horizon = max_steps or gym.spec("FMBPegInsert-v1").max_episode_steps
@@ -152,7 +154,7 @@ def evaluate(
         "policy": policy,
         "robot": robot,
         "pose_noise": {"position_m": 0.004 * noise, "rotation_deg": 4.0 * noise},
-        "protocol": "reconfigure every reset, no partial resets, seeds 0..episodes-1, full horizon",
+        "protocol": "one peg per task, no partial resets, seeds 0..episodes-1, full horizon",
         "mean_success": mean,
         "tasks": results,
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
