@@ -55,6 +55,9 @@ class Args:
     """episode horizon during training"""
     reconfiguration_freq: int = 25
     """resets between reconfigurations (a new random peg); 1 is ManiSkill's evaluation protocol, slower"""
+    init_log_std: float = -1.0
+    """initial log standard deviation of the Gaussian policy (actions are 1 cm / 0.1 rad per unit; the clearance
+    is 0.5 mm, so a wide start mostly shakes the part)"""
     learning_rate: float = 3e-4
     """Adam learning rate, linearly annealed to 0"""
     gamma: float = 0.97
@@ -172,7 +175,7 @@ def main(args: Args) -> Path:
         context="spawn",
     )
     obs_dim, act_dim = envs.single_observation_space.shape[0], envs.single_action_space.shape[0]
-    agent = MLPActorCritic(obs_dim, act_dim)
+    agent = MLPActorCritic(obs_dim, act_dim, args.init_log_std)
     optimizer = optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5)
     curriculum = SuccessCurriculum(step=args.curriculum_step, threshold=args.curriculum_threshold)
     start_update, global_step = 1, 0

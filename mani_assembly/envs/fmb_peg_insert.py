@@ -768,21 +768,24 @@ class FMBPegInsertEnv(BaseEnv):
         return info["success"].float()
 
     def shaping_potential(self) -> torch.Tensor:
-        """Potential in [0, 1] of the true peg pose: alignment with the hole axis, times progress along the path.
+        """Potential in [0, 1] of the true peg pose relative to the hole (board frame).
 
-        ``alignment = 1 - tanh(lateral / 4 mm + angle / 0.08 rad)`` (angle: peg vs goal orientation) and
-        ``progress`` rises linearly from the pre-insertion height to the success depth; the potential is
-        ``alignment * (1 + progress) / 2``, so descending pays only when the part is lined up.
+        Two coarse terms keep a gradient over the whole start distribution (centimetres, tens of degrees):
+        ``0.25 * (1 - tanh(lateral / 2 cm))`` and ``0.25 * (1 - tanh(angle / 0.3 rad))`` (angle: peg vs goal
+        orientation). A fine term pays the descent only when the part is lined up to the clearance's scale:
+        ``0.5 * (1 - tanh(lateral / 2 mm + angle / 0.035 rad)) * progress``, with ``progress`` rising linearly from
+        the pre-insertion height to the success depth.
         """
         tip = self.peg_tip_in_board()
         lateral = torch.linalg.norm(tip[:, :2], dim=1)
         dq = quaternion_multiply(self.peg.pose.q, quaternion_invert(self.goal_pose[:, 3:]))
         angle = 2.0 * torch.acos(dq[:, 0].abs().clamp(max=1.0))
-        alignment = 1.0 - torch.tanh(lateral / 0.004 + angle / 0.08)
+        coarse = 0.25 * (1.0 - torch.tanh(lateral / 0.02)) + 0.25 * (1.0 - torch.tanh(angle / 0.3))
+        fine = 1.0 - torch.tanh(lateral / 0.002 + angle / 0.035)
         top = self.path_poses[:, 0, :3] - self.board_pose[:, :3]
         pre = torch.linalg.norm(top, dim=1)
         progress = ((pre - tip[:, 2]) / (pre + SUCCESS_DEPTH)).clamp(0.0, 1.0)
-        return alignment * (1.0 + progress) / 2.0
+        return coarse + 0.5 * fine * progress
 
     def compute_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):
         """Success (10) plus potential-based shaping ``10 * (phi(s') - phi(s))`` (Ng et al. 1999, gamma ~ 1).

@@ -58,12 +58,12 @@ class RunningNorm(nn.Module):
 class MLPActorCritic(nn.Module):
     """Separate actor and critic MLPs (4 x 64, tanh) with a state-independent log standard deviation."""
 
-    def __init__(self, obs_dim: int, act_dim: int):
+    def __init__(self, obs_dim: int, act_dim: int, init_log_std: float = -0.5):
         super().__init__()
         self.obs_norm = RunningNorm(obs_dim)
         self.critic = _mlp(obs_dim, 1, out_std=1.0)
         self.actor_mean = _mlp(obs_dim, act_dim, out_std=0.01)
-        self.actor_logstd = nn.Parameter(torch.full((1, act_dim), -0.5))
+        self.actor_logstd = nn.Parameter(torch.full((1, act_dim), float(init_log_std)))
 
     def get_value(self, obs: torch.Tensor) -> torch.Tensor:
         return self.critic(self.obs_norm(obs))
