@@ -34,6 +34,16 @@ def test_tiny_training_run_writes_a_weights_only_checkpoint(tmp_path):
     assert config["variant"] == "equiv_guided" and config["obs_dim"] == 15
     assert model.act(torch.zeros(1, 15)).shape == (1, 6)
     assert any((tmp_path / "smoke").glob("events.out.tfevents.*"))  # TensorBoard log
+    # shipping: weights and config only, loadable the same way, acting the same
+    sys.path.insert(0, str(REPO / "baselines"))
+    from export_policy import export_policy
+
+    shipped = tmp_path / "shipped" / "equiv_guided.pt"
+    export_policy(path, shipped)
+    assert "optimizer" not in torch.load(shipped, weights_only=True) and shipped.with_suffix(".json").exists()
+    model2, config2 = load_policy(shipped)
+    obs = torch.randn(4, 15)
+    assert torch.equal(model2.act(obs), model.act(obs)) and config2["global_step"] == 128
 
 
 def test_killed_run_resumes_from_its_last_checkpoint(tmp_path):
