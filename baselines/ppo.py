@@ -90,6 +90,9 @@ class Args:
     """where run folders go"""
     resume: bool = False
     """continue the run named --run-name from its last checkpoint"""
+    torch_threads: int = 1
+    """torch intra-op threads per process (learner and each env worker): the tensors are tiny and every env has its
+    own process already, so more threads only spin against each other on a small CPU"""
 
 
 class NumpyEnv(gym.Wrapper):
@@ -129,6 +132,8 @@ def make_env(args: Args, rank: int):
         import mani_assembly  # noqa: F401  (registers the task in the worker)
         from mani_assembly.wrappers import EquivariantWrapper, GlobalWrapper
 
+        torch.set_num_threads(args.torch_threads)
+
         guided = args.variant == "equiv_guided"
         env = gym.make(
             "FMBPegInsert-v1",
@@ -159,6 +164,7 @@ def main(args: Args) -> Path:
         raise ValueError(f"--variant {args.variant!r} is not one of: global, equiv, equiv_guided")
     if args.resume and args.run_name is None:
         raise ValueError("--resume needs --run-name of the run to continue")
+    torch.set_num_threads(args.torch_threads)
     run_name = args.run_name or f"FMBPegInsert-v1__{args.variant}__{args.seed}__{int(time.time())}"
     run_dir = Path(args.runs_dir) / run_name
     ckpt_path = run_dir / "checkpoints" / "last.pt"

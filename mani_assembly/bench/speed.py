@@ -1,8 +1,8 @@
 """``mani-assembly bench``: control steps/s of FMBPegInsert-v1 against ManiSkill's PegInsertionSide-v1.
 
 Both envs run in the same process, ``obs_mode="state"``, sparse reward, one CPU env each, with end-effector pose
-control on both sides (ManiSkill: ``pd_ee_delta_pose``; ours: object delta poses through ``pd_ee_pose`` for the
-Panda, exact joint targets for the free gripper), random actions, reset on episode end. Rounds are interleaved so
+control on both sides (ManiSkill: ``pd_ee_delta_pose``; ours: object delta poses turned into joint targets by our
+pinocchio IK for the Panda, exact joint targets for the free gripper), random actions, reset on episode end. Rounds are interleaved so
 that machine noise hits every env alike; we report medians and the ratio ours/theirs.
 """
 

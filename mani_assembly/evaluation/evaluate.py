@@ -77,10 +77,12 @@ def _make_controller(policy: str) -> _Runner:
 def evaluate_task(peg: str, policy: str, episodes: int, robot: str, noise: float, max_steps: int | None) -> dict:
     """Run ``episodes`` seeded episodes of one peg; returns counts (picklable, for worker processes)."""
     import gymnasium as gym
+    import torch
     from tqdm import tqdm
 
     import mani_assembly  # noqa: F401
 
+    torch.set_num_threads(1)  # one env per process: tiny tensors, extra threads would only spin against the others
     runner = _Runner(policy)
     env = runner.wrap(
         gym.make(
