@@ -19,14 +19,13 @@ import trimesh
 from mani_assembly.geometry import check_pieces, load_pieces
 from planners.collide import Body, collides, fcl_convex, group_manager, pieces_body, sweep_clear
 from planners.fixtures import Fixture, verify_fixture
-from planners.motion import densify
+from planners.motion import path_states
 from planners.robot import PandaArm
 from planners.stability import simulate_held
 from planners.workcell import load_workcell, pose_to_matrix
 
 POSE_TOL_M = 1e-4
 ROT_TOL_RAD = 1e-3
-JOINT_STEP = 0.02
 
 
 class PlanCheckError(RuntimeError):
@@ -131,8 +130,7 @@ def check_plan(name_or_path: str | Path, stability: bool = True, fixtures: bool 
         other.set_config(np.asarray(obst["other_arm_q"]), obst["other_arm_finger_opening_m"])
         carried = cad_bodies[seg["carrying"]] if seg["carrying"] else None
         g_inv = np.linalg.inv(grasp) if carried is not None else None
-        qs = [np.asarray(q) for q in seg["q"]]
-        for q in densify(qs, JOINT_STEP) if len(qs) > 1 else qs:
+        for q in path_states(seg["q"]):
             if not arm.within_limits(q):
                 raise PlanCheckError(f"{where}: {seg['kind']} leaves the joint limits at {np.round(q, 3).tolist()}")
             arm.set_config(q, seg["finger_opening_m"])

@@ -11,29 +11,43 @@ from collections.abc import Sequence
 
 import fcl
 import numpy as np
-import trimesh
-from scipy.spatial import HalfspaceIntersection
+from scipy.spatial import ConvexHull, HalfspaceIntersection
 
 TOUCH_TOLERANCE_M = 1e-5
 """Each piece is shrunk by this much (m): penetration up to twice this is treated as touching."""
 
 
+def convex_hull(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(vertices, faces, equations)`` of the convex hull of ``points``: triangles wound outward, and the outward
+    facet planes ``n . x + c <= 0`` (qhull, without building a trimesh)."""
+    pts = np.asarray(points, dtype=np.float64)
+    hull = ConvexHull(pts)
+    used = np.unique(hull.simplices)
+    remap = np.full(len(pts), -1, dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    verts = pts[used]
+    faces = remap[hull.simplices]
+    a, b, c = verts[faces[:, 0]], verts[faces[:, 1]], verts[faces[:, 2]]
+    inward = np.einsum("ij,ij->i", np.cross(b - a, c - a), hull.equations[:, :3]) < 0
+    faces[inward] = faces[inward][:, [0, 2, 1]]
+    return verts, faces, hull.equations
+
+
 def shrink_convex(points: np.ndarray, offset: float) -> np.ndarray:
     """The vertices of a convex hull with every face moved inward by ``offset`` (same units)."""
-    hull = trimesh.convex.convex_hull(np.asarray(points, dtype=np.float64))
-    normals = np.asarray(hull.face_normals)
-    offsets = np.einsum("ij,ij->i", normals, hull.vertices[hull.faces[:, 0]])
-    halfspaces = np.column_stack([normals, -(offsets - offset)])
-    interior = np.asarray(hull.vertices).mean(axis=0)
+    verts, _, equations = convex_hull(points)
+    halfspaces = equations.copy()
+    halfspaces[:, 3] += offset  # n . x + c + offset <= 0: each plane moved inward by offset
+    interior = verts.mean(axis=0)
     if np.any(halfspaces[:, :3] @ interior + halfspaces[:, 3] >= 0):
         raise ValueError(f"shrink_convex: piece is thinner than 2 x {offset:g}")
     return np.asarray(HalfspaceIntersection(halfspaces, interior).intersections)
 
 
 def fcl_convex(points: np.ndarray) -> fcl.Convex:
-    hull = trimesh.convex.convex_hull(np.asarray(points, dtype=np.float64))
-    faces = np.column_stack([np.full(len(hull.faces), 3), hull.faces]).ravel()
-    return fcl.Convex(np.asarray(hull.vertices, dtype=np.float64), len(hull.faces), faces)
+    verts, faces, _ = convex_hull(points)
+    flat = np.column_stack([np.full(len(faces), 3), faces]).ravel()
+    return fcl.Convex(verts, len(faces), flat)
 
 
 def fcl_transform(matrix: np.ndarray | None) -> fcl.Transform:
@@ -53,18 +67,54 @@ class Body:
         self.manager.registerObjects(self.objects)
         self.manager.setup()
         self.pose = np.eye(4)
+        self._plain = all(np.array_equal(m, np.eye(4)) for m in self.locals)  # every geometry at the body origin
 
     def set_pose(self, pose: np.ndarray) -> Body:
-        self.pose = np.asarray(pose, dtype=np.float64)
-        for obj, local in zip(self.objects, self.locals, strict=True):
-            obj.setTransform(fcl_transform(self.pose @ local))
+        pose = np.asarray(pose, dtype=np.float64)
+        if np.array_equal(pose, self.pose):
+            return self  # already there: the broadphase is up to date
+        self.pose = pose.copy()
+        if self._plain:
+            tf = fcl_transform(self.pose)
+            for obj in self.objects:
+                obj.setTransform(tf)
+        else:
+            for obj, local in zip(self.objects, self.locals, strict=True):
+                obj.setTransform(fcl_transform(self.pose @ local))
         self.manager.update()
         return self
 
 
+def shrunk_hulls(pieces: Sequence[np.ndarray], tolerance: float = TOUCH_TOLERANCE_M) -> list[tuple]:
+    """``(vertices, faces)`` of every piece's convex hull, shrunk by ``tolerance`` (computed once, reused)."""
+    out = []
+    for p in pieces:
+        verts, faces, _ = convex_hull(shrink_convex(p, tolerance))
+        out.append((verts, faces))
+    return out
+
+
+def hulls_body(hulls: Sequence[tuple], transform: np.ndarray | None = None) -> Body:
+    """A body of convex hulls, their vertices moved by the rigid ``transform`` (4x4) into the body frame."""
+    geoms = []
+    for verts, faces in hulls:
+        v = verts if transform is None else verts @ transform[:3, :3].T + transform[:3, 3]
+        flat = np.column_stack([np.full(len(faces), 3), faces]).ravel()
+        geoms.append(fcl.Convex(np.ascontiguousarray(v, dtype=np.float64), len(faces), flat))
+    return Body(geoms)
+
+
 def pieces_body(pieces: Sequence[np.ndarray], tolerance: float = TOUCH_TOLERANCE_M) -> Body:
     """A body of shrunk convex pieces (metres, body frame)."""
-    return Body([fcl_convex(shrink_convex(p, tolerance)) for p in pieces])
+    return hulls_body(shrunk_hulls(pieces, tolerance))
+
+
+def rigid_inverse(m: np.ndarray) -> np.ndarray:
+    """Inverse of a rigid 4x4 transform (rotation transposed), without a general matrix inverse."""
+    out = np.eye(4)
+    out[:3, :3] = m[:3, :3].T
+    out[:3, 3] = -m[:3, :3].T @ m[:3, 3]
+    return out
 
 
 def group_manager(bodies: Sequence[Body]) -> fcl.DynamicAABBTreeCollisionManager:

@@ -17,7 +17,7 @@ import trimesh
 from manifold3d import CrossSection, JoinType, Manifold, Mesh
 
 from mani_assembly.geometry import extrude_region
-from planners.collide import Body, fcl_convex, group_manager, pieces_body, sweep_clear
+from planners.collide import Body, fcl_convex, group_manager, hulls_body, pieces_body, sweep_clear
 from planners.grasps import Grasp
 from planners.stability import simulate_held
 
@@ -46,6 +46,9 @@ class Fixture:
     pieces: list[np.ndarray]  # fixture frame, m
     drop_settle_m: float = 0.0
     lift_clear: bool = False
+    tcp_in_fixture: np.ndarray | None = None  # 4x4: the planned pick's TCP in the fixture frame
+    finger_opening_m: float = 0.04  # each finger's opening as the hand comes down for that pick
+    part_top_m: float = 0.0  # highest point of the part standing in its fixture (fixture frame z)
 
 
 def fixture_orientation(grasp: Grasp) -> np.ndarray:
@@ -82,8 +85,12 @@ def stands_on_base(mesh: trimesh.Trimesh, grasp: Grasp, tolerance: float = 0.001
     return bool(np.all(hull.equations[:, :2] @ com + hull.equations[:, 2] <= -1e-4))
 
 
-def build_fixture(part: str, mesh: trimesh.Trimesh, pieces: list[np.ndarray], grasp: Grasp) -> Fixture:
-    """Design and verify the fixture for one part and its planned (inserting or first holding) grasp."""
+def build_fixture(
+    part: str, mesh: trimesh.Trimesh, pieces: list[np.ndarray], grasp: Grasp, hulls: list | None = None
+) -> Fixture:
+    """Design and verify the fixture for one part and its planned (inserting or first holding) grasp.
+
+    ``hulls``: the part's shrunk collision hulls (:func:`planners.collide.shrunk_hulls`), if already computed."""
     depth = fixture_depth(mesh, grasp)
     if depth is None:
         raise FixtureError(f"{part}: the planned grasp is too close to the part's bottom for a fixture pocket")
@@ -111,12 +118,22 @@ def build_fixture(part: str, mesh: trimesh.Trimesh, pieces: list[np.ndarray], gr
     out = solid.scale([1e-3] * 3).to_mesh()
     fmesh = trimesh.Trimesh(np.asarray(out.vert_properties)[:, :3], np.asarray(out.tri_verts), process=False)
     size = np.array([(x1 - x0 + 2 * wall) * 1e-3, (y1 - y0 + 2 * wall) * 1e-3, top * 1e-3])
-    fixture = Fixture(part, place, depth, size, fmesh, fixture_pieces)
-    verify_fixture(fixture, pieces)
+    fixture = Fixture(
+        part,
+        place,
+        depth,
+        size,
+        fmesh,
+        fixture_pieces,
+        tcp_in_fixture=place @ grasp.pose,
+        finger_opening_m=grasp.finger_opening(),
+        part_top_m=float(hi[2] - lo[2] + FLOOR_M),
+    )
+    verify_fixture(fixture, pieces, hulls)
     return fixture
 
 
-def verify_fixture(fixture: Fixture, part_pieces: list[np.ndarray]) -> None:
+def verify_fixture(fixture: Fixture, part_pieces: list[np.ndarray], hulls: list | None = None) -> None:
     """Drop test (SAPIEN) and straight-up lift (FCL) of the part in its fixture; raises FixtureError on failure."""
     placed = [p @ fixture.part_in_fixture[:3, :3].T + fixture.part_in_fixture[:3, 3] for p in part_pieces]
     result = simulate_held({"fixture": fixture.pieces, "part": placed}, "fixture", seconds=0.5)
@@ -128,9 +145,8 @@ def verify_fixture(fixture: Fixture, part_pieces: list[np.ndarray]) -> None:
         )
     height = float(np.concatenate(placed)[:, 2].max() - np.concatenate(placed)[:, 2].min())
     block = Body([fcl_convex(p) for p in fixture.pieces])  # exact; the part's pieces carry the touch tolerance
-    ok, where, _ = sweep_clear(
-        pieces_body(placed), group_manager([block]), np.eye(4), np.array([0, 0, 1.0]), height + 0.005, 0.0002
-    )
+    moving = pieces_body(placed) if hulls is None else hulls_body(hulls, fixture.part_in_fixture)
+    ok, where, _ = sweep_clear(moving, group_manager([block]), np.eye(4), np.array([0, 0, 1.0]), height + 0.005, 0.0002)
     fixture.lift_clear = ok
     if not ok:
         raise FixtureError(
@@ -138,20 +154,102 @@ def verify_fixture(fixture: Fixture, part_pieces: list[np.ndarray]) -> None:
         )
 
 
-def layout(fixtures: list[Fixture], centre: np.ndarray, size: np.ndarray, gap: float = 0.01) -> list[np.ndarray]:
-    """Shelf-pack fixture footprints in the pick area: rows from its +y edge towards -y (the first fixture is nearest
-    the holding arm), rows stacked along +x. Returns the fixture origins (4x4, world)."""
-    x0, y1 = centre[0] - size[0] / 2, centre[1] + size[1] / 2
-    origins, x, y, row = [], x0, y1, 0.0
-    for f in fixtures:
-        w, d = f.size[0], f.size[1]
-        if y - d < y1 - size[1] - 1e-9:
-            x, y, row = x + row + gap, y1, 0.0
-        if x + w > x0 + size[0] + 1e-9 or d > size[1]:
-            raise FixtureError(f"fixtures do not fit in the pick area {np.round(size, 3).tolist()} m (at {f.part})")
+HAND_MARGIN_M = 0.005
+"""Clearance (xy) kept between a descending hand's footprint and another fixture's block."""
+LAYOUT_STEP_M = 0.005
+
+
+def hand_rect(fixture: Fixture) -> tuple[np.ndarray, float] | None:
+    """The xy rectangle ``[x0, y0, x1, y1]`` (fixture frame) the hand covers as it comes straight down onto the
+    planned pick, and the lowest point it reaches (z, fixture frame); None if the fixture has no planned pick."""
+    if fixture.tcp_in_fixture is None:
+        return None
+    from planners.robot import gripper_points_in_tcp
+
+    pts = gripper_points_in_tcp(round(float(fixture.finger_opening_m), 4))
+    m = fixture.tcp_in_fixture
+    pts = pts @ m[:3, :3].T + m[:3, 3]
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    return np.array([lo[0], lo[1], hi[0], hi[1]]), float(lo[2])
+
+
+def _overlap(a, b) -> bool:
+    return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
+
+
+def layout(
+    fixtures: list[Fixture],
+    centre: np.ndarray,
+    size: np.ndarray,
+    gap: float = 0.01,
+    keep_out: tuple[float, float, float, float] | None = None,
+    variant: int = 0,
+    hands: bool = True,
+) -> list[np.ndarray]:
+    """Place fixture footprints in the pick area, greedily, first fit on a 5 mm grid scanned in columns: from the
+    area's +y edge towards -y (the first fixture is nearest the holding arm), columns stacked along +x.
+    ``variant`` 1 places the fixtures after the first from the -y edge up; 2 stacks the columns from the far (+x)
+    edge; 3 does both (the planner tries them in turn when a layout leaves a pick unreachable). ``hands=False``
+    drops the hand-footprint rule below (a denser layout; the motion planner still checks every descent).
+
+    A place is taken when the block keeps ``gap`` to every block already placed and stays off ``keep_out``
+    ``(x0, y0, x1, y1)`` (world, m: the footprint of the assembly above the table, so that no pick happens beneath
+    it), and when no descending hand (the planned pick's gripper, straight down) comes within
+    :data:`HAND_MARGIN_M` of another fixture's block, where the hand reaches below that fixture's part top.
+    Returns the fixture origins (4x4, world; the fixture frame's origin is its footprint centre)."""
+    ax0, ay1 = centre[0] - size[0] / 2, centre[1] + size[1] / 2
+    step = LAYOUT_STEP_M
+    placed: list[tuple] = []  # (block rect, hand rect or None, hand's lowest z, part top)
+    origins = []
+    for k, f in enumerate(fixtures):
+        down = k == 0 or variant in (0, 2)
+        x_far = variant in (2, 3)
+        w, d = float(f.size[0]), float(f.size[1])
+        hand = hand_rect(f) if hands else None
+        top = max(float(f.size[2]), f.part_top_m)
+        found = None
+        nx = int(np.floor((size[0] - w) / step + 1e-9))
+        ny = int(np.floor((size[1] - d) / step + 1e-9))
+        for i in range(nx + 1) if w <= size[0] + 1e-9 and d <= size[1] + 1e-9 else []:
+            cx = ax0 + size[0] - w / 2 - i * step if x_far else ax0 + w / 2 + i * step
+            for j in range(ny + 1):
+                cy = ay1 - d / 2 - j * step if down else ay1 - size[1] + d / 2 + j * step
+                block = np.array([cx - w / 2, cy - d / 2, cx + w / 2, cy + d / 2])
+                if keep_out is not None and _overlap(block, keep_out):
+                    continue
+                grown = block + np.array([-gap, -gap, gap, gap])
+                h = None if hand is None else hand[0] + np.array([cx, cy, cx, cy])
+                ok = True
+                for b_o, h_o, low_o, top_o in placed:
+                    if _overlap(grown, b_o):
+                        ok = False
+                    elif (
+                        h is not None
+                        and hand[1] < top_o
+                        and _overlap(h + HAND_MARGIN_M * np.array([-1, -1, 1, 1]), b_o)
+                    ):
+                        ok = False
+                    elif (
+                        h_o is not None
+                        and low_o < top
+                        and _overlap(h_o + HAND_MARGIN_M * np.array([-1, -1, 1, 1]), block)
+                    ):
+                        ok = False
+                    if not ok:
+                        break
+                if ok:
+                    found = (cx, cy, block, h)
+                    break
+            if found is not None:
+                break
+        if found is None:
+            raise FixtureError(
+                f"fixtures do not fit in the pick area {np.round(size, 3).tolist()} m"
+                f"{' beside the assembly' if keep_out else ''} (at {f.part})"
+            )
+        cx, cy, block, h = found
+        placed.append((block, h, None if hand is None else hand[1], top))
         m = np.eye(4)
-        m[:3, 3] = [x + w / 2, y - d / 2, centre[2]]  # the fixture frame's origin is its footprint centre
+        m[:3, 3] = [cx, cy, centre[2]]
         origins.append(m)
-        y -= d + gap
-        row = max(row, w)
     return origins

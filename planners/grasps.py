@@ -18,9 +18,9 @@ FRICTION_MU = 0.5
 MAX_WIDTH_M = 0.07
 MIN_WIDTH_M = 0.003
 FINGER_MARGIN_M = 0.004
+"""Each finger stands this far off its contact when the gripper is checked for collision (pre-grasp opening)."""
 TCP_BACKOFFS_M = (0.0, 0.006)
 """The TCP sits this far back from the contacts' midpoint along the approach (the pads are 18.5 mm tall)."""
-"""Each finger stands this far off its contact when the gripper is checked for collision (pre-grasp opening)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -31,17 +31,6 @@ class Grasp:
 
     def finger_opening(self) -> float:
         return min(FINGER_MAX, 0.5 * self.width + FINGER_MARGIN_M)
-
-
-def _frame(center: np.ndarray, closing: np.ndarray, approach: np.ndarray) -> np.ndarray:
-    y = closing / np.linalg.norm(closing)
-    z = approach - y * (approach @ y)
-    z /= np.linalg.norm(z)
-    x = np.cross(y, z)
-    m = np.eye(4)
-    m[:3, :3] = np.column_stack([x, y, z])
-    m[:3, 3] = center
-    return m
 
 
 def antipodal_candidates(
@@ -57,32 +46,41 @@ def antipodal_candidates(
     origins = points - normals * 1e-6
     locs, ray_idx, tri_idx = mesh.ray.intersects_location(origins, -normals, multiple_hits=False)
     cos_cone = np.cos(np.arctan(mu))
+    p, n_p, n_q = points[ray_idx], normals[ray_idx], mesh.face_normals[tri_idx]
+    chord = locs - p
+    length = np.linalg.norm(chord, axis=1)
+    keep = length >= 1e-9
+    chord_dir = chord / np.maximum(length, 1e-12)[:, None]
+    keep &= (np.einsum("ij,ij->i", -n_p, chord_dir) >= cos_cone) & (np.einsum("ij,ij->i", n_q, chord_dir) >= cos_cone)
+    # closing axis along the contact normals (exact for parallel faces), not the chord
+    axis = n_q - n_p
+    axis /= np.maximum(np.linalg.norm(axis, axis=1), 1e-12)[:, None]
+    width = np.einsum("ij,ij->i", chord, axis)
+    keep &= (width >= MIN_WIDTH_M) & (width <= MAX_WIDTH_M)
+    p, loc, axis, width = p[keep], locs[keep], axis[keep], width[keep]
+    if len(p) == 0:
+        return []
+    helper = np.where(np.abs(axis[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    u = np.cross(axis, helper)
+    u /= np.linalg.norm(u, axis=1)[:, None]
+    v = np.cross(axis, u)
+    # axis-aligned approaches first: a boxy part then stands on a face in its fixture
+    angles = 2 * np.pi * np.arange(n_angles) / n_angles
+    approach = np.cos(angles)[None, :, None] * u[:, None] + np.sin(angles)[None, :, None] * v[:, None]  # (P, A, 3)
+    y = np.broadcast_to(axis[:, None], approach.shape)
+    z = approach - y * np.einsum("pai,pai->pa", approach, y)[..., None]
+    z /= np.linalg.norm(z, axis=2)[..., None]
+    x = np.cross(y, z)
+    mid = 0.5 * (p + loc)
     grasps = []
-    for loc, r, t in zip(locs, ray_idx, tri_idx, strict=True):
-        p, n_p, n_q = points[r], normals[r], mesh.face_normals[t]
-        chord = loc - p
-        if np.linalg.norm(chord) < 1e-9:
-            continue
-        chord_dir = chord / np.linalg.norm(chord)
-        if -n_p @ chord_dir < cos_cone or n_q @ chord_dir < cos_cone:
-            continue
-        # closing axis along the contact normals (exact for parallel faces), not the chord
-        axis = n_q - n_p
-        axis /= np.linalg.norm(axis)
-        width = float(chord @ axis)
-        if not MIN_WIDTH_M <= width <= MAX_WIDTH_M:
-            continue
-        helper = np.array([1.0, 0.0, 0.0]) if abs(axis[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-        u = np.cross(axis, helper)
-        u /= np.linalg.norm(u)
-        v = np.cross(axis, u)
-        phase = 0.0  # axis-aligned approaches first: a boxy part then stands on a face in its fixture
+    for i in range(len(p)):
+        contacts = np.stack([p[i], loc[i]])
         for k in range(n_angles):
-            a = phase + 2 * np.pi * k / n_angles
-            approach = np.cos(a) * u + np.sin(a) * v
             for back in TCP_BACKOFFS_M:  # contacts at the pad centre, or nearer the fingertips
-                centre = 0.5 * (p + loc) - approach * back
-                grasps.append(Grasp(_frame(centre, axis, approach), width, np.stack([p, loc])))
+                m = np.eye(4)
+                m[:3, 0], m[:3, 1], m[:3, 2] = x[i, k], y[i, k], z[i, k]
+                m[:3, 3] = mid[i] - approach[i, k] * back
+                grasps.append(Grasp(m, float(width[i]), contacts))
     return grasps
 
 
@@ -98,16 +96,51 @@ def gripper_body(grasp_pose: np.ndarray, opening: float) -> Body:
     return Body(shapes, poses).set_pose(grasp_pose)
 
 
+def _round_robin(rotations: list[list[list[Grasp]]], own: Body, n_keep: int, skip: set[int]) -> list[Grasp]:
+    """Up to ``n_keep`` grasps whose gripper clears ``own``: one per cell per round, each cell cycling over its
+    sub-queues; grasps whose ``id`` is in ``skip`` are passed over."""
+    keep: list[Grasp] = []
+    hands: dict[float, Body] = {}  # one gripper body per finger opening, moved from grasp to grasp
+    while rotations and len(keep) < n_keep:
+        next_round = []
+        for subs in rotations:
+            queue = subs.pop(0)
+            while queue:
+                g = queue.pop(0)
+                if id(g) in skip:
+                    continue
+                opening = g.finger_opening()
+                if opening not in hands:
+                    hands[opening] = gripper_body(g.pose, opening)
+                if not collides(hands[opening].set_pose(g.pose).manager, own.manager):
+                    keep.append(g)
+                    break
+            if queue:
+                subs.append(queue)
+            if subs:
+                next_round.append(subs)
+            if len(keep) >= n_keep:
+                break
+        rotations = next_round
+    return keep
+
+
 def collision_free_grasps(
     mesh: trimesh.Trimesh,
     own: Body,
     rng: np.random.Generator,
     n_keep: int = 64,
     n_points: int = 800,
+    n_spread: int = 0,
+    prefer=None,
 ) -> list[Grasp]:
     """Antipodal grasps whose hand and fingers clear the part itself, best first (closest to the part's centroid).
 
-    ``own`` is the part's shrunk pieces at the same frame as ``mesh``.
+    ``own`` is the part's shrunk pieces at the same frame as ``mesh``. The first ``n_keep`` are spread over 8 mm
+    cells of the TCP position, nearest the centroid first. Then up to ``n_spread`` more are spread over the whole
+    part and over approach directions: one per 8 mm cell of the contacts' midpoint per round, each cell cycling
+    over its approach directions (45-degree classes), the classes with a grasp ``prefer(grasp)`` accepts first
+    (the planner prefers grasps a fixture can expose); they give a long part grasps near its ends.
     """
     candidates = antipodal_candidates(mesh, rng, n_points=n_points)
     centre = np.asarray(mesh.center_mass)
@@ -116,22 +149,23 @@ def collision_free_grasps(
     cells: dict[tuple, list[Grasp]] = {}
     for g in candidates:
         cells.setdefault(tuple(np.floor(g.pose[:3, 3] / 0.008).astype(int)), []).append(g)
-    queues = list(cells.values())
-    keep: list[Grasp] = []
-    while queues and len(keep) < n_keep:
-        next_round = []
-        for queue in queues:
-            while queue:
-                g = queue.pop(0)
-                if not collides(gripper_body(g.pose, g.finger_opening()).manager, own.manager):
-                    keep.append(g)
-                    break
-            if queue:
-                next_round.append(queue)
-            if len(keep) >= n_keep:
-                break
-        queues = next_round
-    return keep
+    keep = _round_robin([[q] for q in cells.values()], own, n_keep, set())
+    if n_spread <= 0:
+        return keep
+    by_contacts = sorted(candidates, key=lambda g: float(np.linalg.norm(g.contacts.mean(axis=0) - centre)))
+    spread: dict[tuple, dict[tuple, list[Grasp]]] = {}
+    for g in by_contacts:
+        cell = tuple(np.floor(g.contacts.mean(axis=0) / 0.008).astype(int))
+        cls = tuple(np.round(g.pose[:3, 2] * 2.0).astype(int))
+        spread.setdefault(cell, {}).setdefault(cls, []).append(g)
+    rotations = []
+    for classes in spread.values():
+        subs = list(classes.values())
+        if prefer is not None:
+            subs = [[g for g in q if prefer(g)] + [g for g in q if not prefer(g)] for q in subs]
+            subs.sort(key=lambda q: not prefer(q[0]))  # stable: classes with a preferred grasp first
+        rotations.append(subs)
+    return keep + _round_robin(rotations, own, n_spread, {id(g) for g in keep})
 
 
 def flipped(pose: np.ndarray) -> np.ndarray:

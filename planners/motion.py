@@ -7,6 +7,7 @@ carries, clear the environment (table, fixtures, parts, the other arm). OMPL's g
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 
 import numpy as np
@@ -14,6 +15,9 @@ import numpy as np
 from planners.robot import ARM_DOF, PandaArm
 
 _SEEDED: list[int] = []
+RESOLUTION = 0.02
+"""Joint-space step (rad, largest joint change) at which every path is checked, by the planner and by
+``mani-assembly plan check`` alike: both check the same configurations (:func:`path_states`)."""
 
 
 def seed_ompl(seed: int) -> None:
@@ -61,6 +65,18 @@ def densify(path: list[np.ndarray], max_step: float) -> list[np.ndarray]:
     return out
 
 
+def path_states(path: list[np.ndarray], max_step: float = RESOLUTION) -> list[np.ndarray]:
+    """The configurations a path is checked at: its waypoints as written to the plan (rounded to 1e-9 rad) and
+    straight-line joint interpolation between them at ``max_step``."""
+    qs = [np.round(np.asarray(q, dtype=np.float64), 9) + 0.0 for q in path]
+    return densify(qs, max_step) if len(qs) > 1 else qs
+
+
+def path_valid(valid: Callable[[np.ndarray], bool], path: list[np.ndarray], max_step: float = RESOLUTION) -> bool:
+    """Is every configuration of :func:`path_states` valid?"""
+    return all(valid(q) for q in path_states(path, max_step))
+
+
 def rrt_connect(
     arm: PandaArm,
     start: np.ndarray,
@@ -68,11 +84,14 @@ def rrt_connect(
     valid: Callable[[np.ndarray], bool],
     rng: np.random.Generator,
     time_limit: float = 2.0,
-    resolution: float = 0.02,
+    resolution: float = RESOLUTION,
+    max_checks: int | None = None,
 ) -> list[np.ndarray] | None:
     """A collision-free joint path from ``start`` to ``goal`` (both must be valid), shortcut; None if none found.
 
-    ``resolution`` is the joint-space step (rad) at which edges are checked, here and in OMPL.
+    ``resolution`` is the joint-space step (rad) at which edges are checked, here and in OMPL. The search stops after
+    ``max_checks`` state validity checks (if given) or ``time_limit`` wall seconds, whichever comes first: a budget
+    in checks does not depend on how loaded the machine is, so with OMPL's seeded RNG the result is reproducible.
     """
     from ompl import base as ob
     from ompl import geometric as og
@@ -89,7 +108,13 @@ def rrt_connect(
         bounds.setHigh(i, float(arm.upper[i]))
     space.setBounds(bounds)
     setup = og.SimpleSetup(space)
-    setup.setStateValidityChecker(lambda s: valid(np.array([s[i] for i in range(ARM_DOF)])))
+    checks = [0]
+
+    def counted(state) -> bool:
+        checks[0] += 1
+        return valid(np.array([state[i] for i in range(ARM_DOF)]))
+
+    setup.setStateValidityChecker(counted)
     info = setup.getSpaceInformation()
     extent = float(np.linalg.norm(arm.upper - arm.lower))
     info.setStateValidityCheckingResolution(resolution / extent)
@@ -98,10 +123,18 @@ def rrt_connect(
         s[i], g[i] = float(start[i]), float(goal[i])
     setup.setStartAndGoalStates(s, g)
     setup.setPlanner(og.RRTConnect(info))
-    status = setup.solve(time_limit)
+    deadline = time.time() + time_limit
+    limit = float("inf") if max_checks is None else max_checks
+    status = setup.solve(ob.PlannerTerminationCondition(lambda: checks[0] >= limit or time.time() > deadline))
     if not setup.haveExactSolutionPath() or "Exact" not in str(status):
         return None
-    setup.simplifySolution()
+    if max_checks is None:
+        setup.simplifySolution()
+    else:  # simplify (shortcut + smooth) on a budget of checks too: a quarter of the search's
+        end = checks[0] + max(1000, max_checks // 4)
+        setup.simplifySolution(ob.PlannerTerminationCondition(lambda: checks[0] >= end or time.time() > deadline))
     solution = setup.getSolutionPath()
     path = [np.array([solution.getState(k)[i] for i in range(ARM_DOF)]) for k in range(solution.getStateCount())]
-    return shortcut(path, valid, rng, resolution)
+    path = shortcut(path, valid, rng, resolution)
+    # OMPL checked its edges at its own sample points; keep the path only if the plan check's samples pass too
+    return path if path_valid(valid, path, resolution) else None

@@ -15,12 +15,12 @@ import numpy as np
 from tqdm import tqdm
 
 from mani_assembly.geometry import save_pieces
-from planners.collide import collides, group_manager, pieces_body, translation
-from planners.fixtures import Fixture, layout
-from planners.motion import rrt_connect, seed_ompl
+from planners.collide import collides, group_manager, hulls_body, pieces_body, rigid_inverse, translation
+from planners.fixtures import Fixture, FixtureError, layout
+from planners.motion import RESOLUTION, path_valid, rrt_connect, seed_ompl, segment_valid
 from planners.parts import PartGeom, load_parts
 from planners.robot import FINGER_MAX, PandaArm
-from planners.sequence import AssemblyProblem, Step
+from planners.sequence import N_SPREAD, AssemblyProblem, Step
 from planners.workcell import Workcell, load_workcell, matrix_to_pose
 
 PLAN_SCHEMA_VERSION = 1
@@ -28,8 +28,19 @@ PREGRASP_M = 0.08
 RETREAT_M = 0.06
 LIFT_EXTRA_M = 0.03
 CART_STEP_M = 0.01
-RRT_SECONDS = 3.0
-FIXTURE_GAP_M = 0.05
+RRT_CHECKS = 40_000
+"""State validity checks one RRT-connect call may spend (about 10 s of one core): a budget that does not change
+with the machine's load, so a plan is reproducible."""
+RRT_SECONDS = 60.0
+"""Wall-clock backstop for one RRT-connect call."""
+RRT_TRIES = 2
+"""RRT-connect calls per motion before giving up (OMPL's RNG moves on between them)."""
+FIXTURE_GAP_M = 0.02
+LAYOUT_VARIANTS = ((0, True), (1, True), (2, True), (3, True), (0, False), (1, False), (2, False), (3, False))
+"""Fixture layouts ``(variant, hand footprints kept clear)`` tried in turn (:func:`planners.fixtures.layout`)
+until every motion is planned."""
+KEEP_OUT_M = 0.05
+"""No fixture within this distance (xy) of the assembly's footprint: nothing is picked from beneath it."""
 
 
 def _rot(axis: str, degrees: float) -> np.ndarray:
@@ -69,23 +80,19 @@ class MotionPlanner:
         self.fixture_bodies = {n: pieces_body(f.pieces).set_pose(fixture_poses[n]) for n, f in fixtures.items()}
         # part pose (CAD frame -> world) in its fixture
         self.pick_pose = {n: fixture_poses[n] @ f.part_in_fixture for n, f in fixtures.items()}
-        self.waiting_bodies = {n: pieces_body(pb.parts[n].pieces).set_pose(self.pick_pose[n]) for n in fixtures}
+        self.waiting_bodies = {n: hulls_body(pb.hulls[n]).set_pose(self.pick_pose[n]) for n in fixtures}
         self.rng = np.random.default_rng(0)
         self.last_collision = ""
 
     def env(self, assembled, waiting) -> list:
-        """Obstacle managers: the table, the fixtures, the parts at the assembly area, the parts in fixtures."""
-        managers = [
-            ("table", group_manager([self.pb.table])),
-            ("fixtures", group_manager(list(self.fixture_bodies.values()))),
-        ]
+        """Obstacles as ``(name, bodies)``: the table, the fixtures, the parts at the assembly area, the parts in
+        their fixtures."""
+        groups = [("table", [self.pb.table]), ("fixtures", list(self.fixture_bodies.values()))]
         if assembled:
-            managers.append(
-                ("assembled parts", group_manager([self.pb.bodies[n].set_pose(np.eye(4)) for n in assembled]))
-            )
+            groups.append(("assembled parts", [self.pb.bodies[n].set_pose(np.eye(4)) for n in sorted(assembled)]))
         for n in sorted(waiting):
-            managers.append((f"{n} in its fixture", group_manager([self.waiting_bodies[n]])))
-        return managers
+            groups.append((f"{n} in its fixture", [self.waiting_bodies[n]]))
+        return groups
 
     def validity(
         self,
@@ -95,32 +102,40 @@ class MotionPlanner:
         other: tuple[PandaArm, np.ndarray, float] | None,
         carried: tuple[str, np.ndarray] | None,
     ):
-        other_mgr = None
-        if other is not None:
-            other[0].set_config(other[1], other[2])
-            other_mgr = other[0].manager
+        """A state validity test ``valid(q, diagnose=True)`` for ``arm`` with fingers opened ``opening``: joint
+        limits, then the arm (and what it carries) against all obstacles in one broadphase query and against the
+        other arm. With ``diagnose``, a collision is named in :attr:`last_collision` (one query per obstacle)."""
+        merged = group_manager([b for _, bodies in env for b in bodies])
         carried_body = self.pb.cad_bodies[carried[0]] if carried else None
-        g_inv = np.linalg.inv(carried[1]) if carried else None
+        g_inv = rigid_inverse(carried[1]) if carried else None
 
-        def valid(q: np.ndarray) -> bool:
+        def name_hit(manager, who: str) -> None:
+            for what, bodies in env:
+                if collides(manager, group_manager(bodies)):
+                    self.last_collision = f"{who} vs {what}"
+                    return
+            self.last_collision = f"{who} vs the other arm"
+
+        def valid(q: np.ndarray, diagnose: bool = True) -> bool:
             if not arm.within_limits(q):
+                if diagnose:
+                    self.last_collision = f"{arm.name} outside its joint limits"
                 return False
+            other_mgr = None
+            if other is not None:
+                other_mgr = other[0].set_config(other[1], other[2]).manager
             arm.set_config(q, opening)
-            for what, m in env:
-                if collides(arm.manager, m):
-                    self.last_collision = f"{arm.name} vs {what}"
-                    return False
-            if other_mgr is not None and collides(arm.manager, other_mgr):
-                self.last_collision = f"{arm.name} vs the other arm"
+            if collides(arm.manager, merged) or (other_mgr is not None and collides(arm.manager, other_mgr)):
+                if diagnose:
+                    name_hit(arm.manager, arm.name)
                 return False
             if carried_body is not None:
                 carried_body.set_pose(arm.fk(q) @ g_inv)
-                for what, m in env:
-                    if collides(carried_body.manager, m):
-                        self.last_collision = f"carried {carried[0]} vs {what}"
-                        return False
-                if other_mgr is not None and collides(carried_body.manager, other_mgr):
-                    self.last_collision = f"carried {carried[0]} vs the other arm"
+                if collides(carried_body.manager, merged) or (
+                    other_mgr is not None and collides(carried_body.manager, other_mgr)
+                ):
+                    if diagnose:
+                        name_hit(carried_body.manager, f"carried {carried[0]}")
                     return False
             return True
 
@@ -139,6 +154,9 @@ class MotionPlanner:
             if not valid(q):
                 return None
             path.append(q)
+        if not path_valid(valid, path):  # the joint-space interpolation between the IK waypoints too
+            self.last_collision = f"{arm.name}: collision between the straight line's waypoints ({self.last_collision})"
+            return None
         return path
 
     def retreat(self, arm: PandaArm, q0: np.ndarray, offset: np.ndarray, valid) -> list[np.ndarray]:
@@ -150,16 +168,49 @@ class MotionPlanner:
                 return path
         return [q0]
 
-    def descent(self, arm: PandaArm, tcp_grasp: np.ndarray, seeds, valid) -> list[np.ndarray] | None:
-        """Straight-down approach to a grasp: IK at the grasp, then up to the pre-grasp, returned top-down."""
-        q = arm.ik(tcp_grasp, [*seeds, *(self.rng.uniform(arm.lower, arm.upper) for _ in range(4))])
-        if q is None:
-            self.last_collision = f"{arm.name}: grasp pose out of reach"
-            return None
-        if not valid(q):
-            return None
-        up = self.cartesian(arm, q, np.array([0.0, 0.0, PREGRASP_M]), valid)
-        return None if up is None else up[::-1]
+    def descent(self, arm: PandaArm, tcp_grasp: np.ndarray, seeds, valid, tries: int = 8) -> list[np.ndarray] | None:
+        """Straight-down approach to a grasp: IK at the grasp, then up to the pre-grasp, returned top-down. IK
+        solutions from the given seeds and then from random ones are tried until one is collision-free with a
+        collision-free straight line up."""
+        candidates = [*seeds, *(self.rng.uniform(arm.lower, arm.upper) for _ in range(tries))]
+        reason = f"{arm.name}: grasp pose out of reach"
+        for seed in candidates:
+            q = arm.ik(tcp_grasp, [seed])
+            if q is None:
+                continue
+            if not valid(q):
+                reason = self.last_collision
+                continue
+            up = self.cartesian(arm, q, np.array([0.0, 0.0, PREGRASP_M]), valid)
+            if up is not None:
+                return up[::-1]
+            reason = self.last_collision
+        self.last_collision = reason
+        return None
+
+    def regrasp(self, arm: PandaArm, start, q_grasp, tcp_grasp, valid, valid_in):
+        """Joint paths from ``start`` to a pre-grasp and straight in to ``q_grasp`` (TCP ``tcp_grasp``): pre-grasps
+        at 6, 3 and 1.5 cm back along the approach are tried; the last resort plans straight to the grasp.
+        ``valid`` checks the transit (old opening), ``valid_in`` the approach (new opening). Returns (transit,
+        approach) or None."""
+        approach = tcp_grasp[:3, 2]
+        for dist in (RETREAT_M, RETREAT_M / 2, RETREAT_M / 4):
+            pre = translation(-approach * dist) @ tcp_grasp
+            q_pre = arm.ik(pre, [q_grasp, start, *(self.rng.uniform(arm.lower, arm.upper) for _ in range(2))])
+            if q_pre is None or not valid(q_pre) or not valid_in(q_pre):
+                continue
+            inn = self.cartesian(arm, q_pre, approach * dist, valid_in)
+            if inn is None:
+                continue
+            if np.abs(inn[-1] - q_grasp).max() > 1e-3:  # another IK branch at the grasp: join it in joint space
+                if not segment_valid(valid_in, inn[-1], q_grasp, RESOLUTION):
+                    continue
+            inn = [*inn[:-1], q_grasp] if np.abs(inn[-1] - q_grasp).max() <= 1e-3 else [*inn, q_grasp]
+            mid = self.connect(arm, start, q_pre, valid)
+            if mid is not None:
+                return mid, inn
+        mid = self.connect(arm, start, q_grasp, valid_in)
+        return None if mid is None else ([start], mid)
 
     def connect(self, arm, start, goal, valid) -> list[np.ndarray] | None:
         if not valid(start):
@@ -168,9 +219,15 @@ class MotionPlanner:
         if not valid(goal):
             self.last_collision = f"goal configuration invalid: {self.last_collision}"
             return None
-        path = rrt_connect(arm, start, goal, valid, self.rng, time_limit=RRT_SECONDS)
+        path = None
+        for _ in range(RRT_TRIES):
+            path = rrt_connect(
+                arm, start, goal, lambda q: valid(q, False), self.rng, time_limit=RRT_SECONDS, max_checks=RRT_CHECKS
+            )
+            if path is not None:
+                break
         if path is None:
-            self.last_collision = f"RRT-connect found no path in {RRT_SECONDS} s"
+            self.last_collision = f"RRT-connect found no path in {RRT_TRIES} x {RRT_CHECKS} state checks"
         return path
 
 
@@ -190,6 +247,29 @@ def _segment(
         },
         "q": [_r(q) for q in path],
     }
+
+
+def check_descents(pb: AssemblyProblem, steps: list[Step], mp: MotionPlanner, root: str, root_grasp: np.ndarray):
+    """Before any RRT: can every pick of this fixture layout be reached straight down, collision-free, with the
+    other arm where it will be (the inserting arm at home for the first pick, the holding arm at each step's hold)?
+    Raises :class:`PlanningError` naming the first that cannot (the same tests :func:`plan_motions` makes)."""
+    ins, hol = pb.inserter, pb.holder
+    home = pb.workcell.home_q
+    waiting = {s.part for s in steps}
+    first = steps[0]
+    valid_o = mp.validity(hol, first.grasp_h.finger_opening(), mp.env([], waiting), (ins, home, FINGER_MAX), None)
+    if mp.descent(hol, mp.pick_pose[root] @ root_grasp, [home, first.q_hold], valid_o) is None:
+        raise PlanningError(f"motion: holder cannot descend onto {root} in its fixture ({mp.last_collision})")
+    assembled = {root}
+    for step in steps:
+        gm_used = np.linalg.inv(pb.T) @ step.grasp_m_pose
+        env_w = mp.env(assembled, waiting - {step.part})
+        other = (hol, step.q_hold, step.grasp_h.finger_opening())
+        valid_o = mp.validity(ins, step.grasp_m.finger_opening(), env_w, other, None)
+        if mp.descent(ins, mp.pick_pose[step.part] @ gm_used, [home, step.q_insert[0]], valid_o) is None:
+            raise PlanningError(f"motion: inserter cannot descend onto {step.part} ({mp.last_collision})")
+        waiting.discard(step.part)
+        assembled = assembled | {step.part}
 
 
 def plan_motions(
@@ -265,28 +345,39 @@ def plan_motions(
         opening_h = step.grasp_h.finger_opening()
         if prev is not None:
             if prev.held != step.held or prev.grasp_h is not step.grasp_h:
-                # regrasp: the inserting arm still holds the part it just inserted
+                # regrasp: the inserting arm still holds the part it just inserted; the holder opens to its
+                # pre-grasp width, backs off, moves to a pre-grasp on the new grasp and goes straight in
                 env = mp.env(assembled, waiting)
-                valid = mp.validity(hol, open_, env, (ins, q_ins_prev, prev.grasp_m.finger_opening()), None)
-                approach_prev = prev.grasp_h_pose[:3, 2]
-                back = mp.retreat(hol, prev.q_hold, -approach_prev * RETREAT_M, valid)
-                approach = step.grasp_h_pose[:3, 2]
-                q_pre = hol.ik(translation(-approach * RETREAT_M) @ step.grasp_h_pose, [step.q_hold, back[-1]])
-                if q_pre is None:
-                    raise PlanningError(f"motion: holder cannot reach the pre-grasp on {step.held!r}")
+                ins_at = (ins, q_ins_prev, prev.grasp_m.finger_opening())
+                opening_prev = prev.grasp_h.finger_opening()
+                valid = mp.validity(hol, opening_prev, env, ins_at, None)
+                valid_in = mp.validity(hol, opening_h, env, ins_at, None)
+                back = mp.retreat(hol, prev.q_hold, -prev.grasp_h_pose[:3, 2] * RETREAT_M, valid)
                 stats["rrt_calls"] += 1
-                mid = need(mp.connect(hol, back[-1], q_pre, valid), f"holder regrasp onto {step.held}")
-                inn = mp.cartesian(hol, q_pre, approach * RETREAT_M, valid)
-                if inn is None or np.abs(inn[-1] - step.q_hold).max() > 1e-3:
-                    # approach straight in, or plan directly to the grasp configuration
-                    inn = need(mp.connect(hol, q_pre, step.q_hold, valid), f"holder approach onto {step.held}")
-                inn[-1] = step.q_hold
+                moves = need(
+                    mp.regrasp(hol, back[-1], step.q_hold, step.grasp_h_pose, valid, valid_in),
+                    f"holder regrasp onto {step.held}",
+                )
+                mid, inn = moves
                 segs.append(
                     _segment(
                         "holder",
                         "regrasp",
-                        back + mid[1:] + inn[1:],
-                        open_,
+                        back + mid[1:],
+                        opening_prev,
+                        None,
+                        assembled,
+                        waiting,
+                        q_ins_prev,
+                        prev.grasp_m.finger_opening(),
+                    )
+                )
+                segs.append(
+                    _segment(
+                        "holder",
+                        "approach",
+                        inn,
+                        opening_h,
                         None,
                         assembled,
                         waiting,
@@ -296,16 +387,20 @@ def plan_motions(
                 )
             # release: the inserting arm opens and backs off along its approach
             env = mp.env(assembled, waiting)
-            valid = mp.validity(ins, open_, env, (hol, step.q_hold, opening_h), None)
+            opening_rel = prev.grasp_m.finger_opening()
+            valid = mp.validity(ins, opening_rel, env, (hol, step.q_hold, opening_h), None)
             back = mp.retreat(ins, q_ins_prev, -prev.grasp_m_pose[:3, 2] * RETREAT_M, valid)
-            segs.append(_segment("inserter", "release", back, open_, None, assembled, waiting, step.q_hold, opening_h))
-            q_from = back[-1]
+            segs.append(
+                _segment("inserter", "release", back, opening_rel, None, assembled, waiting, step.q_hold, opening_h)
+            )
+            q_from, opening_from = back[-1], opening_rel
         else:
-            q_from = home
-        # to the fixture, pick, carry to the pre-insertion pose, insert
+            q_from, opening_from = home, opening_m
+        # to the fixture (fingers as they were released; they open to this pick's width at the pre-grasp), pick,
+        # carry to the pre-insertion pose, insert
         tcp_pick = mp.pick_pose[step.part] @ gm_used
         env = mp.env(assembled, waiting)
-        valid = mp.validity(ins, opening_m, env, (hol, step.q_hold, opening_h), None)
+        valid = mp.validity(ins, opening_from, env, (hol, step.q_hold, opening_h), None)
         env_w = mp.env(assembled, waiting - {step.part})
         valid_o = mp.validity(ins, opening_m, env_w, (hol, step.q_hold, opening_h), None)
         valid_c = mp.validity(ins, opening_m, env_w, (hol, step.q_hold, opening_h), (step.part, gm_used))
@@ -317,7 +412,7 @@ def plan_motions(
                 "inserter",
                 "to_pick",
                 need(mp.connect(ins, q_from, q_pre, valid), f"inserter to {step.part}"),
-                opening_m,
+                opening_from,
                 None,
                 assembled,
                 waiting,
@@ -348,6 +443,10 @@ def plan_motions(
                 opening_h,
             )
         )
+        if not path_valid(valid_c, step.q_insert):
+            raise PlanningError(
+                f"motion: the insertion of {step.part} collides with the workcell ({mp.last_collision})"
+            )
         segs.append(
             _segment(
                 "inserter", "insert", step.q_insert, opening_m, step.part, assembled, waiting, step.q_hold, opening_h
@@ -374,7 +473,7 @@ def plan_assembly(
     base: str | None = None,
     seed: int = 0,
     budget: int = 400,
-    time_limit: float = 120.0,
+    time_limit: float = 300.0,
     workcell: str | Path | None = None,
     progress: bool = True,
 ) -> dict[str, Any]:
@@ -383,7 +482,7 @@ def plan_assembly(
     Writes into a temporary folder beside ``out`` and renames it into place, so nothing half-written is left.
     Returns a summary (timings, evaluations, checks).
     """
-    t0 = time.time()
+    t0, c0 = time.time(), time.process_time()
     folder, out = Path(folder), Path(out)
     name = name or (folder.parent.name if folder.name == "parts" else folder.name)
     seed_ompl(seed)
@@ -396,15 +495,20 @@ def plan_assembly(
     bar.update(1)
     bar.set_postfix_str("sequence")
     attempts, steps, pb = [], None, None
-    t_search = time.time()
-    for orient_name, rot in ORIENTATIONS:
-        pb = AssemblyProblem(parts, wc, rot, seed)
+    t_search, c_search = time.time(), time.process_time()
+    shared: dict = {}  # hulls, grasps and fixtures do not depend on the orientation: computed once
+    # every orientation with N_GRASPS grasps per part, then (if none worked) with N_SPREAD more spread over each part;
+    # the first grasps keep their indices, so the cached fixtures stay valid
+    rounds = [(o, r, 0) for o, r in ORIENTATIONS] + [(o, r, N_SPREAD) for o, r in ORIENTATIONS]
+    for orient_name, rot, n_spread in rounds:
+        pb = AssemblyProblem(parts, wc, rot, seed, shared, n_spread)
         if base is not None:
             pb.holder_candidates = _base_first(pb.holder_candidates, base)
-        steps = pb.search(budget=budget, time_limit=max(5.0, time_limit - (time.time() - t0)))
+        steps = pb.search(budget=budget, time_limit=max(5.0, time_limit - (time.process_time() - c0)))
         attempts.append(
             {
                 "orientation": orient_name,
+                "extra_grasps": n_spread,
                 "evaluations": pb.stats.evaluations,
                 "deepest": pb.stats.deepest,
                 "failure": pb.stats.deepest_failure,
@@ -413,7 +517,7 @@ def plan_assembly(
         if steps is not None and (base is None or _root_of(steps, part_names) == base):
             break
         steps = None
-        if time.time() - t0 > time_limit:
+        if time.process_time() - c0 > time_limit:
             break
     if steps is None:
         best = max(attempts, key=lambda a: a["deepest"])
@@ -421,9 +525,10 @@ def plan_assembly(
         raise PlanningError(
             f"{name}: no feasible assembly plan. Deepest node: {f.get('depth')} parts removed "
             f"({best['orientation']}); there, part {f.get('part')!r} failed the {f.get('check')} check: "
-            f"{f.get('detail')}. Orientations tried: {[a['orientation'] for a in attempts]}"
+            f"{f.get('detail')}. Tried (orientation, extra grasps): "
+            f"{[(a['orientation'], a['extra_grasps']) for a in attempts]}"
         )
-    t_search = time.time() - t_search
+    t_search, c_search = time.time() - t_search, time.process_time() - c_search
     bar.update(1)
     bar.set_postfix_str("fixtures")
     root = _root_of(steps, part_names)
@@ -434,15 +539,28 @@ def plan_assembly(
         fixtures[s.part] = pb.fixture(s.part, pb.grasps[s.part].index(s.grasp_m))
     # the first part's fixture nearest the holding arm, then the others in assembly order
     ordered = [fixtures[root]] + [fixtures[s.part] for s in steps]
-    origins = layout(ordered, wc.pick_center, wc.pick_size, gap=FIXTURE_GAP_M)
-    fixture_poses = {f.part: o for f, o in zip(ordered, origins, strict=True)}
+    allv = np.concatenate(list(pb.world_verts.values()))
+    lo, hi = allv.min(axis=0) - KEEP_OUT_M, allv.max(axis=0) + KEEP_OUT_M
+    keep_out = (lo[0], lo[1], hi[0], hi[1])
     bar.update(1)
     bar.set_postfix_str("motions")
-    t_motion = time.time()
-    mp = MotionPlanner(pb, fixtures, fixture_poses)
+    t_motion, c_motion = time.time(), time.process_time()
     root_grasp = np.linalg.inv(pb.T) @ first.grasp_h_pose
-    setup, per_step, mstats = plan_motions(pb, steps, mp, root, root_grasp, progress)
-    t_motion = time.time() - t_motion
+    layout_failures: list[str] = []
+    for variant, hands in LAYOUT_VARIANTS:  # another layout when one leaves a pick unreachable or a motion fails
+        try:
+            origins = layout(ordered, wc.pick_center, wc.pick_size, FIXTURE_GAP_M, keep_out, variant, hands)
+            fixture_poses = {f.part: o for f, o in zip(ordered, origins, strict=True)}
+            mp = MotionPlanner(pb, fixtures, fixture_poses)
+            check_descents(pb, steps, mp, root, root_grasp)
+            mp = MotionPlanner(pb, fixtures, fixture_poses)  # a fresh RNG: the plan does not depend on the check
+            setup, per_step, mstats = plan_motions(pb, steps, mp, root, root_grasp, progress)
+            break
+        except (PlanningError, FixtureError) as exc:
+            layout_failures.append(f"layout {variant}{'' if hands else ' (dense)'}: {exc}")
+    else:
+        raise PlanningError(f"{name}: no fixture layout gives plannable motions: " + "; ".join(layout_failures))
+    t_motion, c_motion = time.time() - t_motion, time.process_time() - c_motion
     bar.update(1)
     bar.set_postfix_str("writing")
     summary = {
@@ -456,7 +574,14 @@ def plan_assembly(
         "dual_arm_checks": pb.stats.dual_arm_checks,
         "rrt_calls": mstats["rrt_calls"],
         "attempts": attempts,
+        "layout_variant": [variant, hands],
+        "layout_failures": layout_failures,
         "seconds": {"search": round(t_search, 2), "motion": round(t_motion, 2), "total": round(time.time() - t0, 2)},
+        "cpu_seconds": {
+            "search": round(c_search, 2),
+            "motion": round(c_motion, 2),
+            "total": round(time.process_time() - c0, 2),
+        },
     }
     _write_plan(
         out,
@@ -478,6 +603,7 @@ def plan_assembly(
     bar.update(1)
     bar.close()
     summary["seconds"]["total"] = round(time.time() - t0, 2)
+    summary["cpu_seconds"]["total"] = round(time.process_time() - c0, 2)
     return summary
 
 

@@ -73,6 +73,7 @@ class PandaArm:
         self.manager = fcl.DynamicAABBTreeCollisionManager()
         self.manager.registerObjects(self.objects)
         self.manager.setup()
+        self._posed: np.ndarray | None = None  # the configuration the link objects are posed at
 
     def full_q(self, q: np.ndarray, finger: float = FINGER_MAX) -> np.ndarray:
         return np.concatenate([np.asarray(q, dtype=np.float64)[:ARM_DOF], [finger, finger]])
@@ -85,6 +86,9 @@ class PandaArm:
     def set_config(self, q: np.ndarray, finger: float = FINGER_MAX) -> PandaArm:
         """Pose the FCL link objects by FK at ``q`` with each finger opened ``finger`` (m)."""
         qf = self.full_q(q, finger)
+        if self._posed is not None and np.array_equal(qf, self._posed):
+            return self  # already posed there
+        self._posed = qf
         pin.forwardKinematics(self.model, self.data, qf)
         pin.updateGeometryPlacements(self.model, self.data, self.geom, self.geom_data, qf)
         for obj, i in zip(self.objects, self.link_index, strict=True):
@@ -145,3 +149,28 @@ def gripper_body_in_tcp(finger: float) -> tuple[list[fcl.CollisionGeometry], lis
             out_shapes.append(shapes[i])
             out_poses.append(tcp_inv @ _mat(gdata.oMg[i]))
     return out_shapes, out_poses
+
+
+@lru_cache(maxsize=8)
+def gripper_points_in_tcp(finger: float) -> np.ndarray:
+    """Vertices (N x 3, TCP frame, m) of the hand's and fingers' collision shapes, fingers opened ``finger`` each:
+    what the hand sweeps, for footprints (fixture layout)."""
+    model, geom, _ = _model()
+    data = model.createData()
+    gdata = pin.GeometryData(geom)
+    q = np.concatenate([NEUTRAL_Q, [finger, finger]])
+    pin.framesForwardKinematics(model, data, q)
+    pin.updateGeometryPlacements(model, data, geom, gdata, q)
+    tcp_inv = np.linalg.inv(_mat(data.oMf[model.getFrameId(TCP_FRAME)]))
+    pts = []
+    for i, obj in enumerate(geom.geometryObjects):
+        if not obj.name.startswith(HAND_LINKS):
+            continue
+        if obj.meshPath and obj.meshPath.lower().endswith(".stl"):
+            local = np.asarray(trimesh.load(obj.meshPath, force="mesh").vertices)
+        else:
+            h = np.asarray(obj.geometry.halfSide)
+            local = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * h
+        m = tcp_inv @ _mat(gdata.oMg[i])
+        pts.append(local @ m[:3, :3].T + m[:3, 3])
+    return np.concatenate(pts)

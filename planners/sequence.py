@@ -22,13 +22,16 @@ from planners.collide import (
     Body,
     collides,
     group_manager,
-    pieces_body,
+    hulls_body,
     removal_length,
+    rigid_inverse,
+    shrunk_hulls,
     sweep_clear,
     translation,
 )
 from planners.fixtures import Fixture, FixtureError, build_fixture, fixture_depth
 from planners.grasps import Grasp, collision_free_grasps, flipped, gripper_body
+from planners.motion import path_states
 from planners.parts import PartGeom
 from planners.robot import PandaArm, seed_list
 from planners.stability import simulate_held
@@ -43,6 +46,9 @@ CONTACT_MARGIN_M = 0.003
 WAYPOINT_M = 0.005
 MAX_JOINT_JUMP = 0.25
 N_GRASPS = 64
+N_SPREAD = 32
+"""Grasps per part added, beyond the first N_GRASPS, spread over the whole part (:func:`collision_free_grasps`),
+when the search with N_GRASPS fails in every orientation."""
 CHECK_ORDER = ("path", "stability", "dual_arm", "budget")
 MAX_HOLDERS = 4
 GRASP_RETRIES = 3
@@ -82,7 +88,19 @@ class Step:
 class AssemblyProblem:
     """Parts posed in the world (at the assembly area, in one orientation), with the workcell and grasp sets."""
 
-    def __init__(self, parts: list[PartGeom], workcell: Workcell, orientation: np.ndarray, seed: int = 0):
+    def __init__(
+        self,
+        parts: list[PartGeom],
+        workcell: Workcell,
+        orientation: np.ndarray,
+        seed: int = 0,
+        shared: dict | None = None,
+        n_spread: int = 0,
+    ):
+        """``shared``: a dict kept across the orientations tried for one assembly; what does not depend on the
+        orientation (shrunk collision hulls, grasp sets, CAD-frame bodies, fixtures) is computed once into it.
+        ``n_spread``: grasps per part kept beyond the first :data:`N_GRASPS`, spread over the whole part."""
+        shared = {} if shared is None else shared
         self.parts = {p.name: p for p in parts}
         self.names = [p.name for p in parts]
         self.workcell = workcell
@@ -95,16 +113,30 @@ class AssemblyProblem:
         self.T[:3, 3] = workcell.assembly_pose[:3, 3] - self.T[:3, :3] @ centre
         self.world_pieces = {n: [p @ self.T[:3, :3].T + self.T[:3, 3] for p in g.pieces] for n, g in self.parts.items()}
         self.world_verts = {n: np.concatenate(v) for n, v in self.world_pieces.items()}
-        self.bodies = {n: pieces_body(self.world_pieces[n]) for n in self.names}
-        self.cad_bodies = {n: pieces_body(self.parts[n].pieces) for n in self.names}
+        if "hulls" not in shared:
+            shared["hulls"] = {n: shrunk_hulls(self.parts[n].pieces) for n in self.names}
+            shared["cad_bodies"] = {n: hulls_body(shared["hulls"][n]) for n in self.names}
+        self.hulls = shared["hulls"]
+        self.bodies = {n: hulls_body(self.hulls[n], self.T) for n in self.names}
+        self.cad_bodies = shared["cad_bodies"]
         self.volume = {n: float(self.parts[n].mesh.volume) for n in self.names}
         self.com = {n: self.T[:3, :3] @ self.parts[n].mesh.center_mass + self.T[:3, 3] for n in self.names}
         self.pcm = any(p.pieces_source == "coacd" for p in parts)
         self.rng = np.random.default_rng(seed)
-        self.grasps = {
-            n: collision_free_grasps(self.parts[n].mesh, self.cad_bodies[n], np.random.default_rng(seed + k), N_GRASPS)
-            for k, n in enumerate(self.names)
-        }
+        if shared.get("grasps_spread") != n_spread:
+            shared["grasps_spread"] = n_spread
+            shared["grasps"] = {
+                n: collision_free_grasps(
+                    self.parts[n].mesh,
+                    self.cad_bodies[n],
+                    np.random.default_rng(seed + k),
+                    N_GRASPS,
+                    n_spread=n_spread,
+                    prefer=lambda g, mesh=self.parts[n].mesh: fixture_depth(mesh, g) is not None,
+                )
+                for k, n in enumerate(self.names)
+            }
+        self.grasps = shared["grasps"]
         self.table = workcell.table_body()
         self.inserter: PandaArm = workcell.arms["inserter"]
         self.holder: PandaArm = workcell.arms["holder"]
@@ -113,8 +145,11 @@ class AssemblyProblem:
         self._stab_cache: dict = {}
         self._hold_ik: dict = {}
         self._insert_ik: dict = {}
-        self._fixtures: dict = {}
+        self._fixtures: dict = shared.setdefault("fixtures", {})  # CAD frame: the same in every orientation
+        self._fixture_depth: dict = shared.setdefault("fixture_depth", {})
         self._clear_all: dict = {}
+        self._good_m: dict = {}
+        self._states: dict = {}  # insertion paths' check configurations and whether they clear the subassembly
 
     def fixture(self, part: str, k: int) -> Fixture | None:
         """The verified fixture for grasp ``k`` on ``part`` (cached), or None if none holds it stably."""
@@ -122,7 +157,9 @@ class AssemblyProblem:
         if key not in self._fixtures:
             g = self.grasps[part][k]
             try:
-                self._fixtures[key] = build_fixture(part, self.parts[part].mesh, self.parts[part].pieces, g)
+                self._fixtures[key] = build_fixture(
+                    part, self.parts[part].mesh, self.parts[part].pieces, g, hulls=self.hulls[part]
+                )
             except FixtureError:
                 self._fixtures[key] = None
         return self._fixtures[key]
@@ -240,6 +277,75 @@ class AssemblyProblem:
             self._insert_ik[key] = sols
         return self._insert_ik[key]
 
+    def depth(self, part: str, k: int) -> float | None:
+        """Fixture pocket depth for grasp ``k`` on ``part`` (cached; None: no fixture can expose this grasp)."""
+        key = (part, k)
+        if key not in self._fixture_depth:
+            self._fixture_depth[key] = fixture_depth(self.parts[part].mesh, self.grasps[part][k])
+        return self._fixture_depth[key]
+
+    def inserting_grasps(self, part: str, rest: frozenset, direction: np.ndarray, length: float, rest_mgr) -> list[int]:
+        """Grasps on ``part`` (cached per path) whose contacts stay off the other parts and whose gripper clears the
+        rest along the whole straight path; the cheap tests (fixture depth, contact probes) go first."""
+        key = (part, rest, tuple(np.round(direction, 6)), round(length, 6))
+        if key in self._good_m:
+            return self._good_m[key]
+        removal = -direction
+        probe = Body([fcl.Sphere(CONTACT_MARGIN_M)])
+        good = []
+        for k, g in enumerate(self.grasps[part]):
+            if self.depth(part, k) is None:
+                continue
+            contacts = g.contacts @ self.T[:3, :3].T + self.T[:3, 3]
+            if any(collides(probe.set_pose(translation(c)).manager, rest_mgr) for c in contacts):
+                continue
+            gb = gripper_body(self.T @ g.pose, g.finger_opening())
+            ok, _, _ = sweep_clear(gb, rest_mgr, self.T @ g.pose, removal, length, 0.002)
+            if ok:
+                good.append(k)
+        self._good_m[key] = good
+        return good
+
+    def insert_clear(
+        self, part: str, path, target_m: np.ndarray, opening: float, rest: frozenset, rest_mgr, holder_mgr
+    ) -> bool:
+        """The whole insertion joint path, at the configurations the plan check uses (:func:`path_states`): the
+        inserting arm clear of the subassembly, table and holding arm, and the part, where FK puts it, clear of the
+        holding arm and (beyond the touching tolerance) of the subassembly."""
+        part_body = self.bodies[part]
+        key = (id(path), rest)
+        if key not in self._states:
+            to_part = rigid_inverse(target_m)
+            self._states[key] = (path, [(q, self.inserter.fk(q) @ to_part) for q in path_states(path)], None)
+        _, states, rest_ok = self._states[key]
+        try:
+            if rest_ok is None:  # against the subassembly and table: the same for every holding grasp
+                rest_ok = True
+                for q, pose in states:
+                    self.inserter.set_config(q, opening)
+                    part_body.set_pose(pose)
+                    if collides(self.inserter.manager, rest_mgr) or collides(part_body.manager, rest_mgr):
+                        rest_ok = False
+                        break
+                self._states[key] = (path, states, rest_ok)
+            if not rest_ok:
+                return False
+            for q, pose in states:
+                self.inserter.set_config(q, opening)
+                part_body.set_pose(pose)
+                if collides(self.inserter.manager, holder_mgr) or collides(part_body.manager, holder_mgr):
+                    return False
+            return True
+        finally:
+            part_body.set_pose(np.eye(4))
+
+    def regrasp_clear(self, earlier: Step, later: Step) -> bool:
+        """Between two steps whose holding grasps differ, the holding arm moves to ``later``'s grasp while the
+        inserting arm is still at ``earlier``'s inserted configuration: those two must not collide."""
+        self.inserter.set_config(earlier.q_insert[-1], earlier.grasp_m.finger_opening())
+        self.holder.set_config(later.q_hold, later.grasp_h.finger_opening())
+        return not collides(self.holder.manager, self.inserter.manager)
+
     def dual_arm(
         self,
         part: str,
@@ -255,19 +361,7 @@ class AssemblyProblem:
         rest_mgr = self.manager(rest)  # includes the table
         part_body = self.bodies[part]
         removal = -direction  # the disassembly direction
-        # inserting grasps: contacts off the other parts, gripper clear of the rest along the whole path
-        probe = fcl.Sphere(CONTACT_MARGIN_M)
-        good_m = []
-        for k, g in enumerate(self.grasps[part]):
-            if fixture_depth(self.parts[part].mesh, g) is None:
-                continue
-            contacts = g.contacts @ self.T[:3, :3].T + self.T[:3, 3]
-            if any(collides(Body([probe]).set_pose(translation(c)).manager, rest_mgr) for c in contacts):
-                continue
-            gb = gripper_body(self.T @ g.pose, g.finger_opening())
-            ok, _, _ = sweep_clear(gb, rest_mgr, self.T @ g.pose, removal, length, 0.002)
-            if ok:
-                good_m.append(k)
+        good_m = self.inserting_grasps(part, rest, direction, length, rest_mgr)
         if not good_m:
             return None, "no inserting grasp clears the subassembly along the path"
         # holding grasps that clear the *whole* assembly first: they can be kept for every later step (no regrasp)
@@ -280,12 +374,14 @@ class AssemblyProblem:
             holder_order.insert(0, prefer[1])
         reason = "no holding grasp reachable and collision-free"
         root = len(rest) == 1  # the holding arm picks the first part from its fixture with this grasp
+        others_mgr = group_manager([self.bodies[n] for n in rest if n != held])
+        grippers_m = {km: gripper_body(np.eye(4), self.grasps[part][km].finger_opening()) for km in good_m}
         for kh in holder_order[:24]:
             gh = self.grasps[held][kh]
-            if root and fixture_depth(self.parts[held].mesh, gh) is None:
+            if root and self.depth(held, kh) is None:
                 continue
             ghb = gripper_body(self.T @ gh.pose, gh.finger_opening())
-            if collides(ghb.manager, group_manager([self.bodies[n] for n in rest if n != held])):
+            if collides(ghb.manager, others_mgr):
                 continue
             ok, _, _ = sweep_clear(part_body, ghb.manager, np.eye(4), removal, length, 0.002)
             part_body.set_pose(np.eye(4))
@@ -313,9 +409,8 @@ class AssemblyProblem:
                         strict=True,
                     ):
                         self.inserter.set_config(q, gm.finger_opening())
-                        tcp_to_part = w @ np.linalg.inv(target_m)
-                        part_body.set_pose(tcp_to_part)
-                        gbm = gripper_body(w, gm.finger_opening())
+                        part_body.set_pose(w @ rigid_inverse(target_m))
+                        gbm = grippers_m[km].set_pose(w)
                         if (
                             collides(self.inserter.manager, rest_mgr)
                             or collides(self.inserter.manager, holder_mgr)
@@ -330,6 +425,8 @@ class AssemblyProblem:
                         ok, reason = False, "no fixture holds the part stably for a reachable inserting grasp"
                     if ok and root and self.fixture(held, kh) is None:
                         ok, reason = False, "no fixture holds the first part stably for the holding grasp"
+                    if ok:
+                        ok = self.insert_clear(part, path, target_m, gm.finger_opening(), rest, rest_mgr, holder_mgr)
                     if ok:
                         return (km, path, target_m, kh, q_h, target_h), ""
                     reason = "the inserting arm collides with the subassembly or the holding arm"
@@ -349,8 +446,10 @@ class AssemblyProblem:
         return sorted(state, key=lambda n: (-round(float(self.com[n][2]), 4), self.volume[n], n))
 
     def search(self, budget: int = 400, time_limit: float = 120.0) -> list[Step] | None:
+        """Depth-first search; stops after ``budget`` evaluations or ``time_limit`` CPU seconds of this process
+        (CPU, not wall time: the result then does not depend on what else the machine is running)."""
         t0 = time.time()
-        self._deadline = t0 + time_limit
+        self._deadline = time.process_time() + time_limit
         self._budget = budget
         result = self._dfs(frozenset(self.names), None, 0)
         self.stats.seconds = time.time() - t0
@@ -374,7 +473,7 @@ class AssemblyProblem:
         for part in self.removal_order(state):
             rest = state - {part}
             for removal in self.directions(part, rest):
-                if self.stats.evaluations >= self._budget or time.time() > self._deadline:
+                if self.stats.evaluations >= self._budget or time.process_time() > self._deadline:
                     self._fail(depth, part, "budget", f"{self.stats.evaluations} evaluations")
                     return None
                 self.stats.evaluations += 1
@@ -423,10 +522,18 @@ class AssemblyProblem:
                                     f"regrasp while held by {part}: {s_info.get('falls')} falls",
                                 )
                                 continue
+                            if not self.regrasp_clear(step, prev):
+                                self._fail(
+                                    depth,
+                                    part,
+                                    "dual_arm",
+                                    f"regrasp onto {prev.held}: the holding arm's next grasp hits the inserting arm",
+                                )
+                                continue
                         rest_plan = self._dfs(rest, step, depth + 1)
                         if rest_plan is not None:
                             return [step, *rest_plan]
-                        if self.stats.evaluations >= self._budget or time.time() > self._deadline:
+                        if self.stats.evaluations >= self._budget or time.process_time() > self._deadline:
                             return None
                     if banned:
                         break  # this removal had feasible grasp pairs here; other holders rarely fix the subtree
