@@ -27,6 +27,9 @@ FLOOR_M = 0.005
 FINGER_BELOW_TCP_M = 0.0095
 FINGER_GAP_M = 0.003
 MIN_DEPTH_M = 0.003
+WALL_HELD_MIN_DEPTH_M = 0.02
+"""A part whose centre of mass is not over its own base (a disc on its edge) is accepted only in a pocket at least
+this deep, where the walls hold it upright; the drop test then decides."""
 MAX_DROP_SETTLE_M = 0.004
 PICK_TCP_ROTATION = np.diag([1.0, -1.0, -1.0])
 """TCP orientation at every pick (world): approach straight down, fingers closing along world y."""
@@ -94,8 +97,11 @@ def build_fixture(
     depth = fixture_depth(mesh, grasp)
     if depth is None:
         raise FixtureError(f"{part}: the planned grasp is too close to the part's bottom for a fixture pocket")
-    if not stands_on_base(mesh, grasp):
-        raise FixtureError(f"{part}: turned for this grasp, the part's centre of mass is not over its base")
+    if not stands_on_base(mesh, grasp) and depth < WALL_HELD_MIN_DEPTH_M:
+        raise FixtureError(
+            f"{part}: turned for this grasp, the part's centre of mass is not over its base and the pocket "
+            f"({depth * 1e3:.1f} mm) is too shallow for its walls to hold it upright"
+        )
     rot = fixture_orientation(grasp)
     verts = np.asarray(mesh.vertices) @ rot.T
     lo, hi = verts.min(axis=0), verts.max(axis=0)

@@ -139,8 +139,9 @@ def collision_free_grasps(
     ``own`` is the part's shrunk pieces at the same frame as ``mesh``. The first ``n_keep`` are spread over 8 mm
     cells of the TCP position, nearest the centroid first. Then up to ``n_spread`` more are spread over the whole
     part and over approach directions: one per 8 mm cell of the contacts' midpoint per round, each cell cycling
-    over its approach directions (45-degree classes), the classes with a grasp ``prefer(grasp)`` accepts first
-    (the planner prefers grasps a fixture can expose); they give a long part grasps near its ends.
+    over its approach directions (45-degree classes), best ``prefer(grasp)`` score first (a number, or None for
+    the last; the planner scores a grasp by the fixture pocket that can expose it, so deeper is better); they
+    give a long part grasps near its ends.
     """
     candidates = antipodal_candidates(mesh, rng, n_points=n_points)
     centre = np.asarray(mesh.center_mass)
@@ -162,8 +163,13 @@ def collision_free_grasps(
     for classes in spread.values():
         subs = list(classes.values())
         if prefer is not None:
-            subs = [[g for g in q if prefer(g)] + [g for g in q if not prefer(g)] for q in subs]
-            subs.sort(key=lambda q: not prefer(q[0]))  # stable: classes with a preferred grasp first
+            score = {id(g): prefer(g) for q in subs for g in q}
+
+            def rank(g: Grasp, score: dict = score) -> float:
+                return -np.inf if score[id(g)] is None else float(score[id(g)])
+
+            subs = [sorted(q, key=rank, reverse=True) for q in subs]  # stable: generation order among equals
+            subs.sort(key=lambda q: rank(q[0]), reverse=True)  # the class with the best-scored grasp first
         rotations.append(subs)
     return keep + _round_robin(rotations, own, n_spread, {id(g) for g in keep})
 

@@ -171,8 +171,10 @@ class MotionPlanner:
     def descent(self, arm: PandaArm, tcp_grasp: np.ndarray, seeds, valid, tries: int = 8) -> list[np.ndarray] | None:
         """Straight-down approach to a grasp: IK at the grasp, then up to the pre-grasp, returned top-down. IK
         solutions from the given seeds and then from random ones are tried until one is collision-free with a
-        collision-free straight line up."""
-        candidates = [*seeds, *(self.rng.uniform(arm.lower, arm.upper) for _ in range(tries))]
+        collision-free straight line up. The random seeds come from a fixed generator, so a descent's outcome does
+        not depend on what was planned before it (:func:`check_descents` tests exactly what the plan will do)."""
+        rng = np.random.default_rng(0)
+        candidates = [*seeds, *(rng.uniform(arm.lower, arm.upper) for _ in range(tries))]
         reason = f"{arm.name}: grasp pose out of reach"
         for seed in candidates:
             q = arm.ik(tcp_grasp, [seed])

@@ -132,7 +132,7 @@ class AssemblyProblem:
                     np.random.default_rng(seed + k),
                     N_GRASPS,
                     n_spread=n_spread,
-                    prefer=lambda g, mesh=self.parts[n].mesh: fixture_depth(mesh, g) is not None,
+                    prefer=lambda g, mesh=self.parts[n].mesh: fixture_depth(mesh, g),
                 )
                 for k, n in enumerate(self.names)
             }
