@@ -16,8 +16,8 @@ from planners.check import PlanCheckError, check_plan
 SHIPPED = [n for n in ASSEMBLY_NAMES if (tasks_dir() / n / "plan.json").is_file()]
 
 
-def test_plans_are_shipped():
-    assert len(SHIPPED) >= 5, SHIPPED
+def test_all_six_plans_are_shipped():
+    assert SHIPPED == list(ASSEMBLY_NAMES)
 
 
 @pytest.mark.parametrize("name", SHIPPED)
