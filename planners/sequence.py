@@ -421,15 +421,18 @@ class AssemblyProblem:
                             break
                     part_body.set_pose(np.eye(4))
                     self.holder.set_config(q_h, gh.finger_opening())
+                    if not ok:
+                        reason = "the inserting arm collides with the subassembly or the holding arm"
                     if ok and self.fixture(part, km) is None:
                         ok, reason = False, "no fixture holds the part stably for a reachable inserting grasp"
                     if ok and root and self.fixture(held, kh) is None:
                         ok, reason = False, "no fixture holds the first part stably for the holding grasp"
                     if ok:
                         ok = self.insert_clear(part, path, target_m, gm.finger_opening(), rest, rest_mgr, holder_mgr)
+                        if not ok:
+                            reason = "the inserting arm collides with the subassembly or the holding arm"
                     if ok:
                         return (km, path, target_m, kh, q_h, target_h), ""
-                    reason = "the inserting arm collides with the subassembly or the holding arm"
         return None, reason
 
     # --- search ------------------------------------------------------------------------------------------------
