@@ -21,9 +21,10 @@ PLAN_SCHEMA_VERSION = 1
 @dataclass(frozen=True)
 class PlanPart:
     name: str
-    mesh: Path  # absolute path of the part mesh (metres, assembled pose = mesh frame)
+    mesh: Path  # absolute path of the part mesh (assembled pose = mesh frame; multiply by mesh_scale for metres)
     assembled_pose: np.ndarray  # (7,) world pose of the mesh frame when assembled
     mass_kg: float
+    mesh_scale: float = 1.0  # the mesh file's units in metres (1.0 for the shipped assets, 0.001 for mm CAD)
 
 
 @dataclass(frozen=True)
@@ -110,7 +111,13 @@ def load_plan(name_or_path: str | Path) -> Plan:
         raise ValueError(f"{path}: units {doc.get('units')!r}, expected 'm'")
     root = path.parent
     parts = tuple(
-        PlanPart(p["name"], (root / p["mesh"]).resolve(), np.asarray(p["assembled_pose"]), float(p["mass_kg"]))
+        PlanPart(
+            p["name"],
+            (root / p["mesh"]).resolve(),
+            np.asarray(p["assembled_pose"]),
+            float(p["mass_kg"]),
+            float(p.get("mesh_scale", 1.0)),
+        )
         for p in doc["parts"]
     )
     steps = tuple(

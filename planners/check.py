@@ -69,6 +69,7 @@ def check_plan(name_or_path: str | Path, stability: bool = True, fixtures: bool 
     cad_pieces = {}
     for name, p in parts.items():
         mesh = trimesh.load(root / p["mesh"], force="mesh", process=False)
+        mesh.apply_scale(float(p.get("mesh_scale", 1.0)))  # the mesh file's units -> metres
         if name not in groups:
             raise PlanCheckError(f"part {name!r}: no collision pieces in {plan['collision']}")
         try:

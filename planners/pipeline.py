@@ -18,7 +18,7 @@ from mani_assembly.geometry import save_pieces
 from planners.collide import collides, group_manager, hulls_body, pieces_body, rigid_inverse, translation
 from planners.fixtures import Fixture, FixtureError, layout
 from planners.motion import RESOLUTION, path_valid, rrt_connect, seed_ompl, segment_valid
-from planners.parts import PartGeom, load_parts
+from planners.parts import PartGeom, load_parts, unit_scale
 from planners.robot import FINGER_MAX, PandaArm
 from planners.sequence import N_SPREAD, AssemblyProblem, Step
 from planners.workcell import Workcell, load_workcell, matrix_to_pose
@@ -601,6 +601,7 @@ def plan_assembly(
         summary,
         seed,
         wc,
+        unit_scale(units),
     )
     bar.update(1)
     bar.close()
@@ -641,6 +642,7 @@ def _write_plan(
     summary: dict,
     seed: int,
     wc: Workcell,
+    mesh_scale: float = 1.0,
 ) -> None:
     out = out.resolve()
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -680,6 +682,7 @@ def _write_plan(
                 {
                     "name": p.name,
                     "mesh": _relpath(p.mesh_file, out),
+                    "mesh_scale": mesh_scale,
                     "collision_source": p.pieces_source,
                     "assembled_pose": matrix_to_pose(T),
                     "volume_m3": round(float(p.mesh.volume), 12),

@@ -7,6 +7,7 @@ import json
 import shutil
 
 import pytest
+import trimesh
 
 from mani_assembly.cad.assemblies import ASSEMBLY_NAMES
 from mani_assembly.paths import assets_dir, tasks_dir
@@ -54,3 +55,23 @@ def test_corrupted_plan_names_the_failing_step(tmp_path):
     moving = plan["steps"][1]["moving"]
     with pytest.raises(PlanCheckError, match=rf"step 1 \({moving}\): inserter FK is .* off the path"):
         check_plan(tmp_path, stability=False, fixtures=False)
+
+
+def test_bring_your_own_cad_in_mm(tmp_path):
+    """Meshes in millimetres (exact pieces in metres beside them): the plan records the mesh scale, and the plan
+    check, reading the meshes back, passes."""
+    from planners.examples import peg_and_block, write_case
+    from planners.pipeline import plan_assembly
+
+    folder = write_case(tmp_path / "cad", peg_and_block())
+    for f in folder.glob("*.obj"):
+        mesh = trimesh.load(f, force="mesh", process=False)
+        mesh.apply_scale(1000.0)
+        mesh.export(folder / f"{f.stem}.stl")
+        f.unlink()
+    summary = plan_assembly(folder, tmp_path / "plan", units="mm", progress=False)
+    assert summary["sequence"] == ["block", "peg"]
+    plan = json.loads((tmp_path / "plan" / "plan.json").read_text())
+    assert {p["mesh_scale"] for p in plan["parts"]} == {0.001}
+    assert load_plan(tmp_path / "plan").parts[0].mesh_scale == 0.001
+    check_plan(tmp_path / "plan")
