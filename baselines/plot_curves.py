@@ -45,10 +45,10 @@ def plot(runs: list[Path], out: Path) -> None:
             level_ax = level_ax or ax.twinx()
             level_ax.plot(lsteps, level, "--", color=line.get_color(), label=f"{run.name}: curriculum lower bound")
             level_ax.set_ylabel("curriculum lower bound (fraction of the path)")
-            level_ax.set_ylim(0, 1)
+            level_ax.set_ylim(-0.03, 1.03)
     ax.set_xlabel("environment steps")
     ax.set_ylabel("training success (last 100 episodes)")
-    ax.set_ylim(0, 1)
+    ax.set_ylim(-0.03, 1.03)  # a run stuck at 0 stays visible above the axis
     ax.grid(alpha=0.3)
     ax.legend(loc="upper left", fontsize=8)
     if level_ax is not None:
