@@ -2,8 +2,8 @@
 
 Both envs run in the same process, ``obs_mode="state"``, sparse reward, one CPU env each, with end-effector pose
 control on both sides (ManiSkill: ``pd_ee_delta_pose``; ours: object delta poses turned into joint targets by our
-pinocchio IK for the Panda, exact joint targets for the free gripper), random actions, reset on episode end. Rounds are interleaved so
-that machine noise hits every env alike; we report medians and the ratio ours/theirs.
+pinocchio IK for the Panda, exact joint targets for the free gripper), random actions, reset on episode end.
+Rounds are interleaved so that machine noise hits every env alike; we report medians and the ratio ours/theirs.
 """
 
 from __future__ import annotations
