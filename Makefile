@@ -8,9 +8,9 @@ demo: bootstrap
 	.venv/bin/mani-assembly demo
 
 test: bootstrap
-	.venv/bin/ruff check mani_assembly planners tests
+	.venv/bin/ruff check mani_assembly planners baselines leaderboard tests
 	.venv/bin/python -m pytest -q tests
 
 lint: bootstrap
-	.venv/bin/ruff check mani_assembly planners tests
-	.venv/bin/ruff format --check mani_assembly planners tests
+	.venv/bin/ruff check mani_assembly planners baselines leaderboard tests
+	.venv/bin/ruff format --check mani_assembly planners baselines leaderboard tests

@@ -21,15 +21,17 @@ def test_wheel_installs_outside_the_repo_and_makes_an_env(tmp_path):
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
     python = venv / "bin" / "python"
-    # the heavy dependencies come from this venv's site-packages through a .pth file (its own .pth files, such as
-    # our editable install, are not processed there, so the repo stays invisible)
+    # the heavy dependencies come from this venv's site-packages through a .pth file: its site-packages and the
+    # folders its own .pth files add inside it (pinocchio's cmeel prefix), but not the repo our editable install adds
     site = subprocess.run(
         [str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
         check=True,
         capture_output=True,
         text=True,
     ).stdout.strip()
-    Path(site, "deps.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
+    purelib = sysconfig.get_paths()["purelib"]
+    deps = [p for p in sys.path if p.startswith(purelib)]
+    Path(site, "deps.pth").write_text("\n".join(deps) + "\n")
     subprocess.run([str(python), "-m", "pip", "install", "-q", "--no-deps", str(wheel)], check=True)
     script = textwrap.dedent(
         """
