@@ -134,27 +134,9 @@ def seed_list(rng: np.random.Generator, arm: PandaArm, first: list[np.ndarray], 
     return [*first, NEUTRAL_Q, *(rng.uniform(arm.lower, arm.upper) for _ in range(n_random))]
 
 
-def gripper_body_in_tcp(finger: float) -> tuple[list[fcl.CollisionGeometry], list[np.ndarray]]:
-    """The hand and finger collision shapes with their poses in the TCP frame, fingers opened ``finger`` (m) each."""
-    model, geom, shapes = _model()
-    data = model.createData()
-    gdata = pin.GeometryData(geom)
-    q = np.concatenate([NEUTRAL_Q, [finger, finger]])
-    pin.framesForwardKinematics(model, data, q)
-    pin.updateGeometryPlacements(model, data, geom, gdata, q)
-    tcp_inv = np.linalg.inv(_mat(data.oMf[model.getFrameId(TCP_FRAME)]))
-    out_shapes, out_poses = [], []
-    for i, obj in enumerate(geom.geometryObjects):
-        if obj.name.startswith(HAND_LINKS):
-            out_shapes.append(shapes[i])
-            out_poses.append(tcp_inv @ _mat(gdata.oMg[i]))
-    return out_shapes, out_poses
-
-
-@lru_cache(maxsize=8)
-def gripper_points_in_tcp(finger: float) -> np.ndarray:
-    """Vertices (N x 3, TCP frame, m) of the hand's and fingers' collision shapes, fingers opened ``finger`` each:
-    what the hand sweeps, for footprints (fixture layout)."""
+def _hand_objects_in_tcp(finger: float) -> list[tuple[int, object, np.ndarray]]:
+    """``(index, geometry object, pose in the TCP frame)`` of every hand and finger collision object of the Panda
+    model, fingers opened ``finger`` (m) each."""
     model, geom, _ = _model()
     data = model.createData()
     gdata = pin.GeometryData(geom)
@@ -162,15 +144,30 @@ def gripper_points_in_tcp(finger: float) -> np.ndarray:
     pin.framesForwardKinematics(model, data, q)
     pin.updateGeometryPlacements(model, data, geom, gdata, q)
     tcp_inv = np.linalg.inv(_mat(data.oMf[model.getFrameId(TCP_FRAME)]))
+    return [
+        (i, obj, tcp_inv @ _mat(gdata.oMg[i]))
+        for i, obj in enumerate(geom.geometryObjects)
+        if obj.name.startswith(HAND_LINKS)
+    ]
+
+
+def gripper_body_in_tcp(finger: float) -> tuple[list[fcl.CollisionGeometry], list[np.ndarray]]:
+    """The hand and finger collision shapes with their poses in the TCP frame, fingers opened ``finger`` (m) each."""
+    shapes = _model()[2]
+    objects = _hand_objects_in_tcp(finger)
+    return [shapes[i] for i, _, _ in objects], [pose for _, _, pose in objects]
+
+
+@lru_cache(maxsize=8)
+def gripper_points_in_tcp(finger: float) -> np.ndarray:
+    """Vertices (N x 3, TCP frame, m) of the hand's and fingers' collision shapes, fingers opened ``finger`` each:
+    what the hand sweeps, for footprints (fixture layout)."""
     pts = []
-    for i, obj in enumerate(geom.geometryObjects):
-        if not obj.name.startswith(HAND_LINKS):
-            continue
+    for _, obj, m in _hand_objects_in_tcp(finger):
         if obj.meshPath and obj.meshPath.lower().endswith(".stl"):
             local = np.asarray(trimesh.load(obj.meshPath, force="mesh").vertices)
         else:
             h = np.asarray(obj.geometry.halfSide)
             local = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * h
-        m = tcp_inv @ _mat(gdata.oMg[i])
         pts.append(local @ m[:3, :3].T + m[:3, 3])
     return np.concatenate(pts)
