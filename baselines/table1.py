@@ -13,30 +13,28 @@ import argparse
 import json
 from pathlib import Path
 
-from mani_assembly.evaluation.evaluate import format_row
+from mani_assembly.evaluation.evaluate import task_cells
 
 PAPER_MEANS = {"motion_tracking": 0.64, "global": 0.71, "equiv": 0.78, "equiv_guided": 0.89}
 
 
-def label(doc: dict) -> str:
-    """``motion_tracking``, ``global``, ``equiv`` or ``equiv_guided`` (the paper's row this result corresponds to)."""
+def paper_row(doc: dict) -> str | None:
+    """The paper's Table 1 row this result corresponds to (``motion_tracking``, ``global``, ``equiv`` or
+    ``equiv_guided``, from the policy kind or the checkpoint's name); None for the hybrid, which has no paper row."""
     kind, _, path = doc["policy"].partition(":")
+    if kind == "hybrid":
+        return None
     return kind if kind == "motion_tracking" else Path(path).stem
 
 
 def table(docs: list[dict]) -> str:
-    rows = [format_row(d).splitlines() for d in docs]
-    header, rule = rows[0][0], rows[0][1]
-    lines = [header.replace("| mean |", "| mean | paper's mean |"), rule + "---|"]
-    for doc, row in zip(docs, rows, strict=True):
+    names = list(docs[0]["tasks"])
+    lines = ["| policy | " + " | ".join(names) + " | mean | paper's mean |", "|---" * (len(names) + 3) + "|"]
+    for doc in docs:
         episodes = min(t["episodes"] for t in doc["tasks"].values())
-        paper = PAPER_MEANS.get(label(doc))
-        cells = row[2].replace(
-            f"| {doc['policy']} ({doc['robot']}) |", f"| {doc['policy']} ({doc['robot']}, {episodes} ep.) |"
-        )
-        lines.append(
-            cells + (f" {paper:.2f} |" if paper is not None and doc["policy"].split(":")[0] != "hybrid" else " |")
-        )
+        paper = PAPER_MEANS.get(paper_row(doc))
+        cells = [f"{doc['policy']} ({doc['robot']}, {episodes} ep.)", *task_cells(doc), f"{doc['mean_success']:.2f}"]
+        lines.append("| " + " | ".join(cells) + (f" | {paper:.2f} |" if paper is not None else " | |"))
     return "\n".join(lines) + "\n"
 
 
@@ -49,10 +47,11 @@ def main() -> None:
     suites = {d["suite"] for d in docs}
     if len(suites) != 1:
         raise SystemExit(f"results mix suites {sorted(suites)}: one table per suite")
+    markdown = table(docs)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.with_suffix(".md").write_text(table(docs))
+    args.out.with_suffix(".md").write_text(markdown)
     args.out.with_suffix(".json").write_text(json.dumps({"suite": suites.pop(), "rows": docs}, indent=2) + "\n")
-    print(table(docs))
+    print(markdown)
     print(f"wrote {args.out.with_suffix('.md')} and {args.out.with_suffix('.json')}")
 
 

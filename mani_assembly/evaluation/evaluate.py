@@ -164,10 +164,15 @@ def evaluate(
     }
 
 
+def task_cells(results: dict) -> list[str]:
+    """Per task, in order: its success rate and Wilson interval as a table cell, ``0.95 [0.89, 0.98]``."""
+    return [f"{t['success_rate']:.2f} [{t['ci95'][0]:.2f}, {t['ci95'][1]:.2f}]" for t in results["tasks"].values()]
+
+
 def format_row(results: dict) -> str:
     """A Table-1-style markdown header and row: per-task success with its interval, and the mean."""
     names = list(results["tasks"])
-    cells = [f"{t['success_rate']:.2f} [{t['ci95'][0]:.2f}, {t['ci95'][1]:.2f}]" for t in results["tasks"].values()]
+    cells = task_cells(results)
     header = "| policy | " + " | ".join(names) + " | mean |"
     rule = "|---" * (len(names) + 2) + "|"
     row = f"| {results['policy']} ({results['robot']}) | " + " | ".join(cells) + f" | {results['mean_success']:.2f} |"
