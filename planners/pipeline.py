@@ -555,7 +555,8 @@ def plan_assembly(
             fixture_poses = {f.part: o for f, o in zip(ordered, origins, strict=True)}
             mp = MotionPlanner(pb, fixtures, fixture_poses)
             check_descents(pb, steps, mp, root, root_grasp)
-            mp = MotionPlanner(pb, fixtures, fixture_poses)  # a fresh RNG: the plan does not depend on the check
+            # the motions start from a fresh RNG, as from a new planner: the plan does not depend on the check
+            mp.rng, mp.last_collision = np.random.default_rng(0), ""
             setup, per_step, mstats = plan_motions(pb, steps, mp, root, root_grasp, progress)
             break
         except (PlanningError, FixtureError) as exc:
