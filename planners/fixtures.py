@@ -183,6 +183,19 @@ def _overlap(a, b) -> bool:
     return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
 
 
+def _clash(a: tuple, b: tuple, gap: float) -> bool:
+    """Two placed fixtures ``(block rect, hand rect or None, hand's lowest z, part top)`` conflict: their blocks come
+    within ``gap``, or either's descending hand comes within :data:`HAND_MARGIN_M` of the other's block while
+    reaching below the other's part top."""
+    if _overlap(a[0] + np.array([-gap, -gap, gap, gap]), b[0]):
+        return True
+    margin = HAND_MARGIN_M * np.array([-1, -1, 1, 1])
+    for (_, hand, low, _), (block, _, _, top) in ((a, b), (b, a)):
+        if hand is not None and low < top and _overlap(hand + margin, block):
+            return True
+    return False
+
+
 def layout(
     fixtures: list[Fixture],
     centre: np.ndarray,
@@ -223,28 +236,10 @@ def layout(
                 block = np.array([cx - w / 2, cy - d / 2, cx + w / 2, cy + d / 2])
                 if keep_out is not None and _overlap(block, keep_out):
                     continue
-                grown = block + np.array([-gap, -gap, gap, gap])
                 h = None if hand is None else hand[0] + np.array([cx, cy, cx, cy])
-                ok = True
-                for b_o, h_o, low_o, top_o in placed:
-                    if _overlap(grown, b_o):
-                        ok = False
-                    elif (
-                        h is not None
-                        and hand[1] < top_o
-                        and _overlap(h + HAND_MARGIN_M * np.array([-1, -1, 1, 1]), b_o)
-                    ):
-                        ok = False
-                    elif (
-                        h_o is not None
-                        and low_o < top
-                        and _overlap(h_o + HAND_MARGIN_M * np.array([-1, -1, 1, 1]), block)
-                    ):
-                        ok = False
-                    if not ok:
-                        break
-                if ok:
-                    found = (cx, cy, block, h)
+                candidate = (block, h, None if hand is None else hand[1], top)
+                if not any(_clash(candidate, other, gap) for other in placed):
+                    found = (cx, cy, candidate)
                     break
             if found is not None:
                 break
@@ -253,8 +248,8 @@ def layout(
                 f"fixtures do not fit in the pick area {np.round(size, 3).tolist()} m"
                 f"{' beside the assembly' if keep_out else ''} (at {f.part})"
             )
-        cx, cy, block, h = found
-        placed.append((block, h, None if hand is None else hand[1], top))
+        cx, cy, candidate = found
+        placed.append(candidate)
         m = np.eye(4)
         m[:3, 3] = [cx, cy, centre[2]]
         origins.append(m)
