@@ -129,7 +129,7 @@ class NumpyEnv(gym.Wrapper):
 
 def make_env(args: Args, rank: int):
     def thunk():
-        import mani_assembly  # noqa: F401  (registers the task in the worker)
+        import mani_assembly.envs  # noqa: F401  (registers the tasks, as `import mani_skill.envs` does)
         from mani_assembly.wrappers import EquivariantWrapper, GlobalWrapper
 
         torch.set_num_threads(args.torch_threads)

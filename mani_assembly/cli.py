@@ -59,6 +59,16 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
+    if args.imports:
+        from mani_assembly.bench.imports import run_import_benchmark
+
+        result = run_import_benchmark(rounds=args.rounds)
+        if args.json:
+            print(json.dumps(result, indent=2))
+        else:
+            for name, row in result["commands"].items():
+                print(f"{name:>32}: {row['median_s']:.2f} s, {row['ratio']:.2f} x {result['reference']}")
+        return 0
     from mani_assembly.bench.speed import run_speed_benchmark
 
     result = run_speed_benchmark(steps=args.steps, warmup=args.warmup, rounds=args.rounds)
@@ -110,6 +120,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--steps", type=int, default=300, help="timed control steps per env and round")
     bench.add_argument("--warmup", type=int, default=30, help="untimed steps per env before timing")
     bench.add_argument("--rounds", type=int, default=3, help="interleaved rounds; medians are reported")
+    bench.add_argument(
+        "--imports", action="store_true", help="start-up cost of the light entry points, as a ratio to import numpy"
+    )
     bench.set_defaults(func=_cmd_bench)
 
     for name, module, text in (

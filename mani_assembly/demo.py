@@ -9,7 +9,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-import mani_assembly  # noqa: F401  (registers the task)
+import mani_assembly.envs  # noqa: F401  (registers the tasks, as `import mani_skill.envs` does)
 from mani_assembly.control.motion_tracking import MotionTracker
 
 

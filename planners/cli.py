@@ -15,7 +15,7 @@ import sys
 import time
 from pathlib import Path
 
-from mani_assembly.geometry import GeometryError
+from mani_assembly.geometry.errors import GeometryError
 
 USAGE_ERRORS = (ValueError, FileNotFoundError, GeometryError, RuntimeError)
 

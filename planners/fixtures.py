@@ -111,7 +111,8 @@ def build_fixture(
     turned = Manifold(
         Mesh(np.asarray((verts + offset) * 1000.0, dtype=np.float32), np.asarray(mesh.faces, dtype=np.uint32))
     )
-    hole = turned.project().offset(FIXTURE_CLEARANCE_M * 1000.0, JoinType.Round, circular_segments=32)
+    # 32 segments per circle, passed positionally: manifold3d 3 names it circular_segments, manifold3d 4 quality
+    hole = turned.project().offset(FIXTURE_CLEARANCE_M * 1000.0, JoinType.Round, 2.0, 32)
     hole = hole.simplify(0.01)
     (x0, y0, x1, y1) = hole.bounds()
     wall = WALL_M * 1000.0

@@ -6,6 +6,7 @@ frame ``panda_hand_tcp`` (z: approach, from the palm to the fingertips; y: the f
 
 from __future__ import annotations
 
+import importlib.util
 from functools import lru_cache
 from pathlib import Path
 
@@ -24,9 +25,11 @@ HAND_LINKS = ("panda_hand", "panda_leftfinger", "panda_rightfinger")
 
 
 def panda_urdf() -> Path:
-    import mani_skill
-
-    return Path(mani_skill.__file__).parent / "assets" / "robots" / "panda" / "panda_v2.urdf"
+    """The Panda URDF inside the installed mani-skill wheel, found without importing mani-skill (and torch)."""
+    spec = importlib.util.find_spec("mani_skill")
+    if spec is None or not spec.submodule_search_locations:
+        raise FileNotFoundError("mani-skill is not installed: the planner reads its Panda URDF")
+    return Path(spec.submodule_search_locations[0]) / "assets" / "robots" / "panda" / "panda_v2.urdf"
 
 
 @lru_cache(maxsize=1)

@@ -10,12 +10,14 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import sapien
-import sapien.physx as physx
 
-from mani_assembly.sim.config import CONTACT_OFFSET, FRICTION
+from mani_assembly.sim.settings import CONTACT_OFFSET, FRICTION
+
+if TYPE_CHECKING:
+    import sapien
 
 SIM_FREQ = 250
 
@@ -44,17 +46,18 @@ class StabilityResult:
 def _configure(pcm: bool) -> None:
     """PCM off for exact prisms (with PCM on, 5-part stacks of 80-piece bodies explode at 250-2000 Hz: measured on
     the plumber's block and the drone); PCM on for CoACD hulls, which otherwise can miss contact (docs/physics.md)."""
+    import sapien.physx as physx
+
     physx.set_shape_config(contact_offset=CONTACT_OFFSET, rest_offset=0.0)
     physx.set_scene_config(enable_tgs=True, enable_pcm=pcm)
     physx.set_default_material(FRICTION, FRICTION, 0.0)
 
 
-def _pose_matrix(pose: sapien.Pose) -> np.ndarray:
-    return pose.to_transformation_matrix()
-
-
 def build_body(scene: sapien.Scene, pieces: Sequence[np.ndarray], kinematic: bool, density: float) -> sapien.Entity:
     """A rigid body of convex pieces (metres, world frame at identity pose), cooked at 100x."""
+    import sapien
+    import sapien.physx as physx
+
     entity = sapien.Entity()
     body = physx.PhysxRigidDynamicComponent()
     material = physx.get_default_material()
@@ -79,7 +82,12 @@ def simulate_held(
     extra_static: Sequence[Sequence[np.ndarray]] = (),
     pcm: bool = False,
 ) -> StabilityResult:
-    """Simulate the parts (world frame, gravity -z) with ``held`` kinematic; measure how far each free part moved."""
+    """Simulate the parts (world frame, gravity -z) with ``held`` kinematic; measure how far each free part moved.
+
+    SAPIEN is imported here, not at module level, so that planning commands that never simulate stay light.
+    """
+    import sapien
+
     _configure(pcm)
     scene = sapien.Scene()
     scene.set_timestep(1.0 / SIM_FREQ)
@@ -93,10 +101,10 @@ def simulate_held(
     for k in range(steps):
         scene.step()
         if k == max(0, late - 1):
-            mid_pose = {n: _pose_matrix(entities[n].pose) for n in corners}
+            mid_pose = {n: entities[n].pose.to_transformation_matrix() for n in corners}
     disp, late_motion = {}, {}
     for name, verts in corners.items():
-        end = _pose_matrix(entities[name].pose)
+        end = entities[name].pose.to_transformation_matrix()
         moved = verts @ end[:3, :3].T + end[:3, 3]
         mid = verts @ mid_pose[name][:3, :3].T + mid_pose[name][:3, 3]
         disp[name] = float(np.linalg.norm(moved - verts, axis=1).max())

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Install whatever is missing for mani-assembly on a fresh Debian machine; safe to run twice.
 #  1. a Vulkan device (SAPIEN needs one even for physics): Mesa's lavapipe >= 24.3
-#  2. a virtual environment in .venv with the package in editable mode and its dev extras
+#  2. a virtual environment in .venv
+#  3. the locked dependencies (requirements.lock, dev tools included) and the package in editable mode
 # Usage: scripts/bootstrap.sh   (prints nothing much when everything is already there)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -42,10 +43,15 @@ if [ ! -x .venv/bin/python ]; then
   echo "[bootstrap] creating .venv with $PY"
   "$PY" -m venv .venv
 fi
+# 3. exactly the versions in requirements.lock (hashed), installed by the uv version the lock itself pins
 stamp=.venv/.mani-assembly-installed
-if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
-  echo "[bootstrap] installing mani-assembly (editable, dev extras) into .venv"
-  .venv/bin/python -m pip install -q --upgrade pip
-  .venv/bin/python -m pip install -q -e '.[dev]'
+if [ ! -f "$stamp" ] || [ requirements.lock -nt "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
+  echo "[bootstrap] installing the locked dependencies (requirements.lock) into .venv"
+  # uv first, its pinned version and hashes taken from the lock's own entry
+  awk '/^uv==/{on=1} on&&!/^uv==|^ +--hash/{exit} on' requirements.lock > .venv/uv.lock.txt
+  .venv/bin/python -m pip install -q --disable-pip-version-check --require-hashes --no-deps -r .venv/uv.lock.txt
+  .venv/bin/uv pip install -q --python .venv/bin/python --require-hashes -r requirements.lock
+  # the package itself, editable; its build backend (hatchling) is locked too, so no isolated build env
+  .venv/bin/uv pip install -q --python .venv/bin/python --no-deps --no-build-isolation -e .
   touch "$stamp"
 fi

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-import mani_assembly  # noqa: F401
+import mani_assembly.envs  # noqa: F401  (registers the tasks, as `import mani_skill.envs` does)
 
 
 @pytest.fixture(autouse=True)

@@ -1,4 +1,4 @@
-"""The six benchmark assemblies: shipped assets pass the gate, and a rebuild is byte-identical."""
+"""The six benchmark assemblies: shipped assets pass the gate, and a rebuild is byte-identical (against the lock)."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 import trimesh
+from _lock import assert_rebuild_matches
 
 from mani_assembly.cad import DEFAULT_CLEARANCE_M
 from mani_assembly.cad.assemblies import ASSEMBLY_NAMES, build_assembly_assets, get_assembly
@@ -51,5 +52,5 @@ def test_character_of_the_set():
 def test_rebuild_is_byte_identical(tmp_path):
     summary = build_assembly_assets("beams", tmp_path)
     assert summary["parts"] == 5 and summary["min_joint_gap_m"] >= 0.8 * DEFAULT_CLEARANCE_M
-    for rel in ["collision.json", "manifest.json", *(f"parts/{p.name}.obj" for p in get_assembly("beams").parts)]:
-        assert (tmp_path / "beams" / rel).read_bytes() == (assets_dir() / "beams" / rel).read_bytes(), rel
+    rel_paths = ["collision.json", "manifest.json", *(f"parts/{p.name}.obj" for p in get_assembly("beams").parts)]
+    assert_rebuild_matches(assets_dir() / "beams", tmp_path / "beams", rel_paths)

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import hashlib
-
 import numpy as np
 import pytest
+from _lock import assert_rebuild_matches
 from manifold3d import CrossSection
 
 from mani_assembly.cad import DEFAULT_CLEARANCE_M, fmb
@@ -84,10 +83,8 @@ def test_hole_clearance_is_exact():
 def test_rebuild_is_byte_identical(tmp_path):
     build_fmb_assets(tmp_path, pegs=("three_prong", "round"), clearances_mm=(0.5,))
     for name in ("three_prong", "round"):
-        for file in ("peg.json", board_file_name(0.5), "peg.obj", "board.obj"):
-            shipped = (assets_dir() / "fmb" / name / file).read_bytes()
-            rebuilt = (tmp_path / name / file).read_bytes()
-            assert hashlib.sha256(shipped).hexdigest() == hashlib.sha256(rebuilt).hexdigest(), (name, file)
+        files = ["peg.json", board_file_name(0.5), "peg.obj", "board.obj"]
+        assert_rebuild_matches(assets_dir() / "fmb" / name, tmp_path / name, files)
 
 
 def test_unshipped_clearance_is_built_and_gated_in_memory():

@@ -33,13 +33,13 @@ import torch
 from scipy.spatial import ConvexHull
 from tqdm import tqdm
 
-import mani_assembly  # noqa: F401  (registers the env)
+import mani_assembly.envs  # noqa: F401  (registers the tasks, as `import mani_skill.envs` does)
 from mani_assembly.cad.fmb import PEG_NAMES
 from mani_assembly.cad.fmb_assets import load_fmb_asset
 from mani_assembly.control.motion_tracking import MotionTracker, MotionTrackerConfig, believed_object_pose
 from mani_assembly.evaluation.stats import wilson_interval
 from mani_assembly.frames import pose_matrices
-from mani_assembly.sim import config as sim_defaults
+from mani_assembly.sim import settings as sim_defaults
 
 CASES = {"aligned": (0.0, 0.0), "misaligned": (0.001, 1.0)}  # in-hand error: metres, degrees (upper bounds)
 BASE_CONTROL_FREQ = 25  # the tracker's speed and the step budgets are given at this rate and scaled to others

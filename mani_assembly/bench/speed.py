@@ -15,7 +15,7 @@ import gymnasium as gym
 import mani_skill.envs  # noqa: F401
 import numpy as np
 
-import mani_assembly  # noqa: F401
+import mani_assembly.envs  # noqa: F401  (registers the tasks, as `import mani_skill.envs` does)
 
 REFERENCE = "PegInsertionSide-v1 (panda, pd_ee_delta_pose)"
 OURS_PANDA = "FMBPegInsert-v1 (panda)"

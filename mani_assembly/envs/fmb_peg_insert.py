@@ -42,8 +42,8 @@ from mani_assembly.control.admittance import (
 )
 from mani_assembly.control.ik import ArmIK
 from mani_assembly.frames import pose_matrices
-from mani_assembly.sim import build_pieces_actor, contact_sim_config
-from mani_assembly.sim.config import CONTROL_FREQ, SIM_FREQ
+from mani_assembly.sim.actors import build_pieces_actor
+from mani_assembly.sim.config import CONTROL_FREQ, SIM_FREQ, contact_sim_config
 from mani_assembly.sim.contacts import contact_wrench
 
 DEFAULT_ADMITTANCE = AdmittanceConfig()  # the paper's compliance layer is on unless admittance=None
@@ -125,7 +125,7 @@ class FMBPegInsertEnv(BaseEnv):
 
     **Randomizations:**
     - the peg (``peg="all"``): uniform over the 8 pegs at each reconfiguration (CPU, ``reconfiguration_freq=1`` by
-      default), one peg per parallel sub-scene on the GPU;
+      default; on the GPU one peg per parallel sub-scene, untested: see README, GPU: not yet);
     - the board pose (every reset): position uniform in ``board_position_low/high`` (m, robot base frame); hole axis
       tilted from vertical by ``board_tilt_deg`` (uniform, default 0-90 deg) towards an azimuth uniform in
       ``board_azimuth_deg`` (default -45..45 deg about +x, so side insertions push away from the robot); rotation

@@ -80,7 +80,7 @@ def evaluate_task(peg: str, policy: str, episodes: int, robot: str, noise: float
     import torch
     from tqdm import tqdm
 
-    import mani_assembly  # noqa: F401
+    import mani_assembly.envs  # noqa: F401  (registers the tasks, as `import mani_skill.envs` does)
 
     torch.set_num_threads(1)  # one env per process: tiny tensors, extra threads would only spin against the others
     runner = _Runner(policy)

@@ -5,6 +5,7 @@ vertices; units are whatever the caller uses (profiles are drawn in millimetres,
 """
 
 from mani_assembly.geometry.decompose import convex_decomposition_2d, extrude_convex_2d, extrude_region
+from mani_assembly.geometry.errors import GeometryError
 from mani_assembly.geometry.pieces import (
     load_pieces,
     pieces_to_manifold,
@@ -13,7 +14,6 @@ from mani_assembly.geometry.pieces import (
     transform_points,
 )
 from mani_assembly.geometry.verify import (
-    GeometryError,
     PieceDistance,
     check_clearance,
     check_pieces,

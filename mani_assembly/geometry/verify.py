@@ -12,11 +12,8 @@ import fcl
 import numpy as np
 import trimesh
 
+from mani_assembly.geometry.errors import GeometryError
 from mani_assembly.geometry.pieces import pieces_to_manifold, transform_points
-
-
-class GeometryError(ValueError):
-    """A collision asset failed verification; the message names the part, the piece and the measured value."""
 
 
 @dataclass(frozen=True)

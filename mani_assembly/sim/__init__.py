@@ -1,6 +1,9 @@
-"""Simulator-side building blocks shared by every task: convex-piece actors and the contact settings."""
+"""Simulator-side building blocks shared by every task.
 
-from mani_assembly.sim.actors import PiecesActorBuilder, build_pieces_actor
-from mani_assembly.sim.config import CONTACT_SIM_CONFIG, contact_sim_config
+- :mod:`mani_assembly.sim.settings`: the contact settings as plain numbers (no simulator import);
+- :mod:`mani_assembly.sim.config`: ManiSkill's ``SimConfig`` built from them;
+- :mod:`mani_assembly.sim.actors`: actors of exact convex pieces, cooked at 100x;
+- :mod:`mani_assembly.sim.contacts`: contact read-out.
 
-__all__ = ["CONTACT_SIM_CONFIG", "PiecesActorBuilder", "build_pieces_actor", "contact_sim_config"]
+Nothing is imported here, so that ``import mani_assembly.sim.settings`` stays free of SAPIEN and ManiSkill.
+"""

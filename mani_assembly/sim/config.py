@@ -8,13 +8,14 @@ from __future__ import annotations
 
 from mani_skill.utils.structs.types import DefaultMaterialsConfig, SceneConfig, SimConfig
 
-# Chosen from the clearance ladder (docs/physics.md): see there for the measurements behind each number.
-SIM_FREQ = 250
-CONTROL_FREQ = 25
-CONTACT_OFFSET = 0.002
-SOLVER_POSITION_ITERATIONS = 10
-SOLVER_VELOCITY_ITERATIONS = 1
-FRICTION = 0.3
+from mani_assembly.sim.settings import (
+    CONTACT_OFFSET,
+    CONTROL_FREQ,
+    FRICTION,
+    SIM_FREQ,
+    SOLVER_POSITION_ITERATIONS,
+    SOLVER_VELOCITY_ITERATIONS,
+)
 
 
 def contact_sim_config(
