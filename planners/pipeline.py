@@ -4,7 +4,6 @@ and the plan file. ``plan_assembly`` is what ``mani-assembly plan`` runs.
 
 from __future__ import annotations
 
-import json
 import shutil
 import tempfile
 import time
@@ -15,15 +14,23 @@ import numpy as np
 from tqdm import tqdm
 
 from mani_assembly.geometry import save_pieces
+from mani_assembly.plan_format import (
+    fixture_entry,
+    part_entry,
+    plan_document,
+    relpath,
+    segment_entry,
+    step_entry,
+    write_plan,
+)
 from planners.collide import collides, group_manager, hulls_body, pieces_body, rigid_inverse, translation
 from planners.fixtures import Fixture, FixtureError, layout
 from planners.motion import RESOLUTION, path_valid, rrt_connect, seed_ompl, segment_valid
-from planners.parts import PartGeom, load_parts, unit_scale
+from planners.parts import DENSITY_KG_M3, PartGeom, load_parts, unit_scale
 from planners.robot import FINGER_MAX, PandaArm
 from planners.sequence import N_SPREAD, AssemblyProblem, Step
-from planners.workcell import Workcell, load_workcell, matrix_to_pose
+from planners.workcell import Workcell, load_workcell
 
-PLAN_SCHEMA_VERSION = 1
 PREGRASP_M = 0.08
 RETREAT_M = 0.06
 LIFT_EXTRA_M = 0.03
@@ -66,10 +73,6 @@ ORIENTATIONS = (
 
 class PlanningError(RuntimeError):
     """The assembly could not be planned; the message names the deepest node and the check that failed there."""
-
-
-def _r(a: np.ndarray, digits: int = 9) -> list:
-    return (np.round(np.asarray(a, dtype=np.float64), digits) + 0.0).tolist()
 
 
 class MotionPlanner:
@@ -233,22 +236,7 @@ class MotionPlanner:
         return path
 
 
-def _segment(
-    arm: str, kind: str, path, opening: float, carrying: str | None, assembled, waiting, other_q, other_opening: float
-) -> dict:
-    return {
-        "arm": arm,
-        "kind": kind,
-        "finger_opening_m": round(opening, 6),
-        "carrying": carrying,
-        "obstacles": {
-            "assembled": sorted(assembled),
-            "in_fixtures": sorted(waiting),
-            "other_arm_q": _r(other_q),
-            "other_arm_finger_opening_m": round(other_opening, 6),
-        },
-        "q": [_r(q) for q in path],
-    }
+_segment = segment_entry
 
 
 def check_descents(pb: AssemblyProblem, steps: list[Step], mp: MotionPlanner, root: str, root_grasp: np.ndarray):
@@ -461,10 +449,7 @@ def plan_motions(
     return setup, per_step, stats
 
 
-def _relpath(path: Path, start: Path) -> str:
-    import os
-
-    return Path(os.path.relpath(path.resolve(), start.resolve())).as_posix()
+_relpath = relpath
 
 
 def plan_assembly(
@@ -644,6 +629,7 @@ def _write_plan(
     seed: int,
     wc: Workcell,
     mesh_scale: float = 1.0,
+    optional: dict | None = None,
 ) -> None:
     out = out.resolve()
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -669,77 +655,68 @@ def _write_plan(
             tmp / "fixtures" / "collision.json", {f.part: f.pieces for f in fixtures.values()}, {"clearance_m": 0.001}
         )
         T = pb.T
-        plan = {
-            "schema_version": PLAN_SCHEMA_VERSION,
-            "units": "m",
-            "assembly": name,
-            "seed": seed,
-            "workcell": _relpath(wc.source, out),
-            "parts_folder": _relpath(folder, out),
-            "collision": collision_ref,
-            "assembly_orientation": summary["orientation"],
-            "assembly_frame": _r(T),
-            "parts": [
-                {
-                    "name": p.name,
-                    "mesh": _relpath(p.mesh_file, out),
-                    "mesh_scale": mesh_scale,
-                    "collision_source": p.pieces_source,
-                    "assembled_pose": matrix_to_pose(T),
-                    "volume_m3": round(float(p.mesh.volume), 12),
-                    "mass_kg": round(float(p.mesh.volume) * 1200.0, 9),
-                }
-                for p in parts
-            ],
-            "first_part": {
-                "part": root,
-                "grasp": {"arm": "holder", "tcp_in_part": _r(root_grasp)},
-            },
-            "fixtures": [
-                {
-                    "part": f.part,
-                    "stl": f"fixtures/{f.part}.stl",
-                    "pose": matrix_to_pose(fixture_poses[f.part]),
-                    "part_pose": matrix_to_pose(fixture_poses[f.part] @ f.part_in_fixture),
-                    "pocket_depth_m": round(f.depth, 6),
-                    "size_m": _r(f.size, 6),
-                    "drop_settle_m": round(f.drop_settle_m, 6),
-                    "lift_clear": f.lift_clear,
-                }
-                for f in fixtures.values()
-            ],
-            "setup": setup,
-            "steps": [],
-            "summary": summary,
-        }
+        steps_doc = []
         for k, (s, segs) in enumerate(zip(steps, per_step, strict=True)):
             n = len(s.q_insert)
             path = [translation(s.direction * (-s.length * (1 - t))) @ T for t in np.linspace(0, 1, n)]
-            plan["steps"].append(
-                {
-                    "index": k,
-                    "moving": s.part,
-                    "held": s.held,
-                    "assembled": sorted(s.into),
-                    "insertion_direction": _r(s.direction),
-                    "insertion_length_m": round(s.length, 6),
-                    "insertion_path": [matrix_to_pose(m) for m in path],
-                    "grasp_moving": {
-                        "arm": "inserter",
-                        "tcp_in_part": _r(np.linalg.inv(T) @ s.grasp_m_pose),
-                        "width_m": round(s.grasp_m.width, 6),
-                    },
-                    "grasp_held": {
-                        "arm": "holder",
-                        "tcp_in_part": _r(np.linalg.inv(T) @ s.grasp_h_pose),
-                        "width_m": round(s.grasp_h.width, 6),
-                        "q": _r(s.q_hold),
-                    },
-                    "stability": s.stability,
-                    "segments": segs,
-                }
+            steps_doc.append(
+                step_entry(
+                    k,
+                    s.part,
+                    s.held,
+                    s.into,
+                    s.direction,
+                    s.length,
+                    path,
+                    np.linalg.inv(T) @ s.grasp_m_pose,
+                    s.grasp_m.width,
+                    np.linalg.inv(T) @ s.grasp_h_pose,
+                    s.grasp_h.width,
+                    s.q_hold,
+                    s.stability,
+                    segs,
+                )
             )
-        (tmp / "plan.json").write_text(json.dumps(plan, indent=1, sort_keys=True) + "\n")
+        plan = plan_document(
+            assembly=name,
+            seed=seed,
+            workcell=relpath(wc.source, out),
+            parts_folder=relpath(folder, out),
+            collision=collision_ref,
+            orientation=summary["orientation"],
+            assembly_frame=T,
+            parts=[
+                part_entry(
+                    p.name,
+                    relpath(p.mesh_file, out),
+                    mesh_scale,
+                    p.pieces_source,
+                    T,
+                    float(p.mesh.volume),
+                    DENSITY_KG_M3,
+                )
+                for p in parts
+            ],
+            first_part=root,
+            first_grasp=root_grasp,
+            fixtures=[
+                fixture_entry(
+                    f.part,
+                    fixture_poses[f.part],
+                    fixture_poses[f.part] @ f.part_in_fixture,
+                    f.depth,
+                    f.size,
+                    f.drop_settle_m,
+                    f.lift_clear,
+                )
+                for f in fixtures.values()
+            ],
+            setup=setup,
+            steps=steps_doc,
+            summary=summary,
+            **(optional or {}),
+        )
+        write_plan(tmp / "plan.json", plan)
         if out.exists():
             shutil.rmtree(out / "fixtures", ignore_errors=True)
             for f in ("plan.json", "collision.json"):
