@@ -1,8 +1,11 @@
-"""FCL collision for the planner: convex pieces shrunk by a touching tolerance, straight-line path checks.
+"""FCL collision for the planner: exact part meshes and convex pieces, both shrunk by a touching tolerance, and
+straight-line path checks.
 
-Touching is allowed, overlapping is not: every convex piece is shrunk by :data:`TOUCH_TOLERANCE_M` (its faces
-moved inward, exactly, by halfspace intersection), so two parts whose faces touch are 2 x that apart and anything
-that really penetrates deeper than that collides.
+Parts are checked against each other (paths, removals, carried parts) as their exact triangle meshes (FCL BVH, see
+:mod:`mani_assembly.geometry.mesh_bvh`), offset inward by a tolerance that scales with the part's size: holes stay
+holes, touching and sliding faces do not collide, penetration deeper than the two parts' tolerances does. Convex
+pieces (the physics' collision shapes, fixtures, the robot) are shrunk by :data:`TOUCH_TOLERANCE_M` (faces moved
+inward, exactly, by halfspace intersection).
 """
 
 from __future__ import annotations
@@ -12,6 +15,8 @@ from collections.abc import Sequence
 import fcl
 import numpy as np
 from scipy.spatial import ConvexHull, HalfspaceIntersection
+
+from mani_assembly.geometry.mesh_bvh import planning_mesh
 
 TOUCH_TOLERANCE_M = 1e-5
 """Each piece is shrunk by this much (m): penetration up to twice this is treated as touching."""
@@ -67,6 +72,7 @@ class Body:
         self.manager.registerObjects(self.objects)
         self.manager.setup()
         self.pose = np.eye(4)
+        self.tolerance = 0.0  # penetration treated as touching, for exact meshes (:func:`mesh_body`)
         self._plain = all(np.array_equal(m, np.eye(4)) for m in self.locals)  # every geometry at the body origin
 
     def set_pose(self, pose: np.ndarray) -> Body:
@@ -107,6 +113,20 @@ def hulls_body(hulls: Sequence[tuple], transform: np.ndarray | None = None) -> B
 def pieces_body(pieces: Sequence[np.ndarray], tolerance: float = TOUCH_TOLERANCE_M) -> Body:
     """A body of shrunk convex pieces (metres, body frame)."""
     return hulls_body(shrunk_hulls(pieces, tolerance))
+
+
+def mesh_body(
+    vertices: np.ndarray, faces: np.ndarray, transform: np.ndarray | None = None, tolerance: float | None = None
+) -> Body:
+    """A body of one exact triangle mesh (metres; a welded mesh), moved by the rigid ``transform`` into the body
+    frame and offset inward by its penetration tolerance (``body.tolerance``)."""
+    v = np.asarray(vertices, dtype=np.float64)
+    if transform is not None:
+        v = v @ transform[:3, :3].T + transform[:3, 3]
+    model, tol = planning_mesh(v, faces, tolerance)
+    body = Body([model])
+    body.tolerance = tol
+    return body
 
 
 def rigid_inverse(m: np.ndarray) -> np.ndarray:

@@ -6,7 +6,7 @@ when it has a group for every part and each group matches its mesh's volume; oth
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +14,7 @@ import trimesh
 from manifold3d import Manifold, Mesh
 
 from mani_assembly.geometry import GeometryError, check_pieces, load_pieces
+from mani_assembly.geometry.mesh_bvh import penetration_tolerance
 
 UNITS = {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "um": 1e-6, "in": 0.0254, "ft": 0.3048}
 MESH_SUFFIXES = (".obj", ".stl", ".ply")
@@ -35,10 +36,23 @@ class PartGeom:
     pieces: list[np.ndarray]
     mesh_file: Path
     pieces_source: str
+    _welded: tuple | None = field(default=None, repr=False, compare=False)
 
     @property
     def vertices(self) -> np.ndarray:
         return np.concatenate(self.pieces)
+
+    def welded(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(vertices, faces)`` of the mesh with duplicate vertices merged (what the exact BVH checks use)."""
+        if self._welded is None:
+            m = trimesh.Trimesh(np.asarray(self.mesh.vertices), np.asarray(self.mesh.faces), process=False)
+            m.merge_vertices()
+            self._welded = (np.asarray(m.vertices), np.asarray(m.faces))
+        return self._welded
+
+    def tolerance(self) -> float:
+        """Penetration treated as touching for this part (m), from its size (:func:`penetration_tolerance`)."""
+        return penetration_tolerance(self.welded()[0])
 
 
 def unit_scale(units: str) -> float:

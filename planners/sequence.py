@@ -1,8 +1,9 @@
 """Assembly by disassembly (ASAP-style tree search) with path, stability and dual-arm checks.
 
 From the assembled state, a node is the set of parts still assembled. An action removes one part along a straight
-line; it is kept when (1) the **path check** passes (FCL sweep of the part's shrunk pieces, conservative advancement
-with steps below half the joint clearance, touching allowed within the tolerance of :mod:`planners.collide`);
+line; it is kept when (1) the **path check** passes (FCL sweep of the part's exact mesh against the others' exact
+meshes, conservative advancement with blind steps of :data:`PATH_STEP_M`; touching and sliding allowed, penetration
+deeper than the two parts' size-scaled tolerances is not, :mod:`mani_assembly.geometry.mesh_bvh`);
 (2) the **stability check** passes (the remaining parts, held by the holding arm's grasp on one of them, stay put in
 SAPIEN); (3) the **dual-arm check** passes (a grasp pair: the inserting gripper clear of the rest along the whole
 straight-line path and off the section that goes in, the holding gripper clear of everything, both arms reachable by
@@ -22,7 +23,7 @@ from planners.collide import (
     Body,
     collides,
     group_manager,
-    hulls_body,
+    mesh_body,
     removal_length,
     rigid_inverse,
     shrunk_hulls,
@@ -115,9 +116,16 @@ class AssemblyProblem:
         self.world_verts = {n: np.concatenate(v) for n, v in self.world_pieces.items()}
         if "hulls" not in shared:
             shared["hulls"] = {n: shrunk_hulls(self.parts[n].pieces) for n in self.names}
-            shared["cad_bodies"] = {n: hulls_body(shared["hulls"][n]) for n in self.names}
-        self.hulls = shared["hulls"]
-        self.bodies = {n: hulls_body(self.hulls[n], self.T) for n in self.names}
+            shared["tolerance"] = {n: self.parts[n].tolerance() for n in self.names}
+            shared["cad_bodies"] = {
+                n: mesh_body(*self.parts[n].welded(), tolerance=shared["tolerance"][n]) for n in self.names
+            }
+        self.hulls = shared["hulls"]  # convex pieces: fixtures and parts waiting in them
+        self.tolerance = shared["tolerance"]
+        # parts against parts: exact meshes (holes stay holes, touching is not colliding)
+        self.bodies = {
+            n: mesh_body(*self.parts[n].welded(), transform=self.T, tolerance=self.tolerance[n]) for n in self.names
+        }
         self.cad_bodies = shared["cad_bodies"]
         self.volume = {n: float(self.parts[n].mesh.volume) for n in self.names}
         self.com = {n: self.T[:3, :3] @ self.parts[n].mesh.center_mass + self.T[:3, 3] for n in self.names}
@@ -182,7 +190,7 @@ class AssemblyProblem:
                 for obb in ob.objects:
                     res = fcl.DistanceResult()
                     d = fcl.distance(oa, obb, request, res)
-                    if 0 < d < 1e-4:
+                    if 0 < d < 2 * (body.tolerance + ob.tolerance) + 1e-4:
                         n = np.asarray(res.nearest_points[0]) - np.asarray(res.nearest_points[1])
                         if np.linalg.norm(n) > 1e-9:
                             n = n / np.linalg.norm(n)

@@ -42,3 +42,44 @@ def test_removal_length_ignores_what_is_not_ahead():
     assert removal_length(np.concatenate(peg), far, np.array([0, 0, 1.0])) == 0.0
     up = removal_length(np.concatenate(peg), block, np.array([0, 0, 1.0]))
     assert abs(up - 0.018) < 1e-9  # the peg's tip (z = 2 mm) must rise past the block's top (20 mm)
+
+
+def _blind_hole_case(sink_mm: float = 0.0):
+    """A 30 mm cube with a 12 mm blind hole 20 mm deep and a peg of exactly the hole's size (zero clearance: the
+    same 32-gon, faces coincide) sitting ``sink_mm`` deeper than the hole's floor (manifold3d booleans, metres)."""
+    from manifold3d import CrossSection, Manifold
+
+    circle = CrossSection.circle(6.0, 32)
+    block = Manifold.cube([30.0, 30.0, 30.0], center=True) - Manifold.extrude(circle, 20.0).translate([0, 0, -5.0])
+    peg = Manifold.extrude(circle, 30.0).translate([0, 0, -5.0 - sink_mm])
+    out = []
+    for solid in (block, peg):
+        m = solid.scale([1e-3] * 3).to_mesh()
+        out.append((np.asarray(m.vert_properties)[:, :3].astype(np.float64), np.asarray(m.tri_verts)))
+    return out
+
+
+def test_exact_mesh_keeps_a_blind_hole_open_where_a_hull_fills_it():
+    from planners.collide import mesh_body
+
+    (bv, bf), (pv, pf) = _blind_hole_case()
+    block, peg = mesh_body(bv, bf), mesh_body(pv, pf)
+    assert 1e-5 < block.tolerance < 1e-4  # 0.05 % of the 52 mm diagonal
+    fixed = group_manager([block])
+    ok, _, _ = sweep_clear(peg, fixed, np.eye(4), np.array([0, 0, 1.0]), 0.03, 2e-4)
+    assert ok  # touching the hole's walls and floor, sliding out: contact, not collision
+    sideways, _, _ = sweep_clear(peg, fixed, np.eye(4), np.array([1.0, 0, 0]), 0.03, 2e-4)
+    assert not sideways
+    hull = pieces_body([bv])  # one convex hull of the block: the hole is filled
+    assert not sweep_clear(pieces_body([pv]), group_manager([hull]), np.eye(4), np.array([0, 0, 1.0]), 0.03, 2e-4)[0]
+
+
+def test_exact_mesh_rejects_penetration_beyond_the_tolerance():
+    from planners.collide import mesh_body
+
+    (bv, bf), (pv, pf) = _blind_hole_case(sink_mm=0.3)  # the peg 0.3 mm into the hole's floor
+    fixed = group_manager([mesh_body(bv, bf)])
+    assert not sweep_clear(mesh_body(pv, pf), fixed, np.eye(4), np.array([0, 0, 1.0]), 0.03, 2e-4)[0]
+    (bv, bf), (pv, pf) = _blind_hole_case(sink_mm=0.02)  # 20 um: below the two parts' tolerances (~26 + 19 um)
+    fixed = group_manager([mesh_body(bv, bf)])
+    assert sweep_clear(mesh_body(pv, pf), fixed, np.eye(4), np.array([0, 0, 1.0]), 0.03, 2e-4)[0]
