@@ -1,8 +1,7 @@
 """Observation/action wrappers over insertion tasks: the SE(3)-equivariant one and its world-frame ablation.
 
-Both wrap a ManiSkill env that exposes, batched: ``insertion_axis (B, 3)`` (direction the part moves), ``goal_pose
-(B, 7)``, the held part as ``peg`` (``.pose``), ``peg_velocity() -> (B, 6)`` and object delta-pose actions in the
-world frame (``FMBPegInsert-v1`` does; multi-step assemblies will too).
+Both wrap an insertion task (:class:`~mani_assembly.envs.insertion.interface.InsertionTask`: ``FMBPegInsert-v1``,
+``AssemblyStep-v1``), whose actions are object delta poses in the world frame.
 
 - :class:`EquivariantWrapper`: observation = the part's pose (position + 6D rotation) and twist in the insertion
   frame of :mod:`mani_assembly.frames` (15 numbers); no goal, it is the origin. Action = a delta pose of the part in
@@ -101,8 +100,8 @@ class EquivariantWrapper(_InsertionWrapper):
 
     def observation(self) -> torch.Tensor:
         base = self.base
-        pose = world_to_frame_pose(self.frame, base.peg.pose.raw_pose)
-        twist = world_to_frame_twist(self.frame, base.peg_velocity())
+        pose = world_to_frame_pose(self.frame, base.held_part.pose.raw_pose)
+        twist = world_to_frame_twist(self.frame, base.held_part_velocity())
         return torch.cat([_pose_features(pose), twist], dim=1).float()
 
     def to_world_action(self, action: torch.Tensor) -> torch.Tensor:
@@ -119,8 +118,10 @@ class GlobalWrapper(_InsertionWrapper):
 
     def observation(self) -> torch.Tensor:
         base = self.base
-        pose = base.peg.pose.raw_pose
-        return torch.cat([_pose_features(pose), base.peg_velocity(), _pose_features(base.goal_pose)], dim=1).float()
+        pose = base.held_part.pose.raw_pose
+        return torch.cat(
+            [_pose_features(pose), base.held_part_velocity(), _pose_features(base.goal_pose)], dim=1
+        ).float()
 
     def to_world_action(self, action: torch.Tensor) -> torch.Tensor:
         return action

@@ -36,7 +36,7 @@ from tqdm import tqdm
 import mani_assembly.envs  # noqa: F401  (registers the tasks, as `import mani_skill.envs` does)
 from mani_assembly.cad.fmb import PEG_NAMES
 from mani_assembly.cad.fmb_assets import load_fmb_asset
-from mani_assembly.control.motion_tracking import MotionTracker, MotionTrackerConfig, believed_object_pose
+from mani_assembly.control.motion_tracking import MotionTracker, MotionTrackerConfig
 from mani_assembly.evaluation.stats import wilson_interval
 from mani_assembly.frames import pose_matrices
 from mani_assembly.sim import settings as sim_defaults
@@ -181,7 +181,7 @@ def run_cell(
         board = _pose_matrix(u.board_pose[0])
         board_inv = np.linalg.inv(board)
         # the in-hand error seen from the hole: lateral tip offset and tilt of the true peg vs the believed one
-        believed = board_inv @ _pose_matrix(believed_object_pose(u).raw_pose[0])
+        believed = board_inv @ _pose_matrix(u.believed_object_pose().raw_pose[0])
         true = board_inv @ _pose_matrix(u.peg.pose.raw_pose[0])
         offset = float(np.linalg.norm((true[:3, 3] - believed[:3, 3])[:2]))
         tilt = float(np.degrees(np.arccos(np.clip(true[:3, 2] @ believed[:3, 2], -1.0, 1.0))))

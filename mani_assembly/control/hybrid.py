@@ -13,7 +13,7 @@ from collections.abc import Callable
 
 import torch
 
-from mani_assembly.control.motion_tracking import MotionTracker, believed_object_pose, path_progress
+from mani_assembly.control.motion_tracking import MotionTracker, path_progress
 from mani_assembly.control.stuck import StuckConfig, StuckDetector
 from mani_assembly.wrappers import EquivariantWrapper, clip_to_unit_balls
 
@@ -51,7 +51,7 @@ class HybridController:
         if self.detector is None:
             self.detector = StuckDetector(n, self.stuck_config, device=base.device)
             self.mode = torch.full((n,), TRACKING, dtype=torch.long, device=base.device)
-        progress, length = path_progress(base.path_poses, believed_object_pose(base).p)
+        progress, length = path_progress(base.path_poses, base.believed_object_pose().p)
         depth = base.evaluate()["depth"]
         at_goal = progress >= length - 1e-3
         stuck = self.detector.update(progress, at_goal)

@@ -3,9 +3,8 @@
 The tracker knows what a real controller knows: the planned path of the object and the *nominal* grasp, so it
 believes the object is at ``tool pose * nominal grasp``. It moves a target along the path at a constant speed, never
 more than ``max_lead`` ahead of the believed progress (so a blocked part is pushed with a bounded force, not wound
-up), and commands the object delta that brings the believed pose to the target. Works on any env that exposes
-``path_poses (B, K, 7)``, ``nominal_grasp (B, 7)``, ``agent.tcp.pose`` and object delta actions scaled by
-``action_pos_scale`` / ``action_rot_scale`` (``FMBPegInsert-v1`` does).
+up), and commands the object delta that brings the commanded pose to the target. Works on any insertion task
+(:class:`~mani_assembly.envs.insertion.interface.InsertionTask`).
 """
 
 from __future__ import annotations
@@ -18,7 +17,6 @@ from mani_skill.utils.geometry.rotation_conversions import (
     quaternion_multiply,
     quaternion_to_axis_angle,
 )
-from mani_skill.utils.structs.pose import Pose
 
 
 @dataclass
@@ -29,11 +27,6 @@ class MotionTrackerConfig:
     """Largest distance the target may run ahead of the believed progress along the path (m)."""
     overshoot: float = 0.005
     """How far past the path's end the target goes, to keep pressing the part home (m)."""
-
-
-def believed_object_pose(env) -> Pose:
-    """The object pose the controller believes: the tool pose composed with the nominal grasp."""
-    return env.agent.tcp.pose * Pose.create(env.nominal_grasp)
 
 
 def path_progress(path: torch.Tensor, position: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -57,7 +50,7 @@ class MotionTracker:
     def __call__(self, env) -> torch.Tensor:
         cfg = self.config
         path = env.path_poses
-        believed = believed_object_pose(env)
+        believed = env.believed_object_pose()
         progress, length = path_progress(path, believed.p)
         if self._target_s is None or self._target_s.shape[0] != path.shape[0]:
             self._target_s = progress.clamp(min=0.0)
@@ -67,7 +60,7 @@ class MotionTracker:
         direction = (end - start) / length[:, None].clamp(min=1e-9)
         target_p = start + direction * self._target_s[:, None]
         target_q = path[:, -1, 3:]
-        reference = env.command_reference() if hasattr(env, "command_reference") else believed
+        reference = env.command_reference()
         dp = (target_p - reference.p) / env.action_pos_scale
         drot = quaternion_to_axis_angle(quaternion_multiply(target_q, quaternion_invert(reference.q)))
         # translation and rotation each scaled down uniformly when they saturate, keeping their directions
