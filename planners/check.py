@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
+from scipy.spatial import ConvexHull
 
 from mani_assembly.geometry import check_pieces, load_pieces
 from mani_assembly.geometry.mesh_bvh import penetration_tolerance
@@ -30,6 +31,9 @@ POSE_TOL_M = 1e-4
 ROT_TOL_RAD = 1e-3
 PIECE_VOLUME_TOLERANCE = 0.05
 """Collision pieces must fill their mesh's volume within this fraction (exact pieces: 1e-12; gated CoACD: 0.05)."""
+CLEARANCE_VOLUME_TOLERANCE = 0.05
+"""With ``clearance_m``: against ``V - clearance / 2 x (the pieces' summed surface area)``, the first-order volume of
+pieces each shrunk by half the clearance (exact pieces shrink on their shared inner faces too)."""
 
 
 class PlanCheckError(RuntimeError):
@@ -105,7 +109,12 @@ def check_plan(name_or_path: str | Path, stability: bool = True, fixtures: bool 
         if name not in groups:
             raise PlanCheckError(f"part {name!r}: no collision pieces in {plan.collision}")
         try:
-            check_pieces(name, groups[name], float(mesh.volume), volume_tolerance=PIECE_VOLUME_TOLERANCE)
+            if plan.clearance_m:  # pieces shrunk by half the clearance: they fill less than the mesh
+                area = sum(ConvexHull(q).area for q in groups[name])  # every piece shrinks, inner faces too
+                reference = float(mesh.volume) - 0.5 * plan.clearance_m * area
+                check_pieces(name, groups[name], reference, volume_tolerance=CLEARANCE_VOLUME_TOLERANCE)
+            else:
+                check_pieces(name, groups[name], float(mesh.volume), volume_tolerance=PIECE_VOLUME_TOLERANCE)
         except ValueError as exc:
             raise PlanCheckError(f"part {name!r}: collision pieces do not match its mesh: {exc}") from exc
         if _pose_error(pose_to_matrix(p.assembled_pose), T)[0] > POSE_TOL_M:

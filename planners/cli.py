@@ -1,6 +1,6 @@
 """``mani-assembly plan ...``: plan your own assembly, rebuild the six shipped plans, or check a plan.
 
-mani-assembly plan <mesh-folder> --units mm --out <dir> [--base PART] [--seed 0]
+mani-assembly plan <mesh-folder> --units mm --out <dir> [--poses poses.json] [--clearance 0.5] [--base PART]
 mani-assembly plan --all [--jobs 2]          # the six shipped assemblies -> tasks/<assembly>/
 mani-assembly plan check <plan-dir|plan.json|assembly> [...]
 """
@@ -24,8 +24,21 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="mani-assembly plan", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    p.add_argument("folder", nargs="?", help="folder of part meshes (OBJ/STL/PLY) in the assembled pose")
-    p.add_argument("--units", default="m", help="units of the meshes: m, cm, mm, um, in, ft (default m)")
+    p.add_argument("folder", nargs="?", help="folder of part meshes (OBJ/STL/PLY), assembled or part-local + --poses")
+    p.add_argument("--units", default="m", help="units of the meshes (and poses): mm, cm, m, in (default m)")
+    p.add_argument(
+        "--poses",
+        help="JSON: part -> 4x4 matrix or {xyz, quat [qw, qx, qy, qz]} placing part-local meshes "
+        "(default: poses.json in the folder, if there)",
+    )
+    p.add_argument(
+        "--clearance",
+        type=float,
+        help="per-side gap (mm) the physics collision pieces keep at every mating pair; visual meshes stay as "
+        "designed (default 0.5 for CoACD pieces, 0 for exact pieces from a collision.json)",
+    )
+    p.add_argument("--repair", action="store_true", help="let trimesh close meshes that are not watertight")
+    p.add_argument("--cache", help="folder for cached CoACD pieces (default ~/.cache/mani-assembly/coacd)")
     p.add_argument("--out", help="output folder for plan.json and fixtures/ (default tasks/<name>)")
     p.add_argument("--name", help="assembly name (default: the folder's name, or its parent's for .../parts)")
     p.add_argument("--base", help="part the holding arm holds throughout (optional)")
@@ -41,7 +54,8 @@ def _parser() -> argparse.ArgumentParser:
 def _plan_one(args: tuple) -> dict:
     from planners.pipeline import plan_assembly
 
-    folder, out, units, name, base, seed, budget, time_limit, progress = args
+    folder, out, units, name, base, seed, budget, time_limit, progress, *extra = args
+    options = extra[0] if extra else {}
     try:
         return plan_assembly(
             folder,
@@ -53,6 +67,7 @@ def _plan_one(args: tuple) -> dict:
             budget=budget,
             time_limit=time_limit,
             progress=progress,
+            **options,
         )
     except USAGE_ERRORS as exc:
         return {"assembly": name, "error": str(exc)}
@@ -61,7 +76,7 @@ def _plan_one(args: tuple) -> dict:
 def _print_summary(rows: list[dict]) -> None:
     print(
         f"{'assembly':<14} {'parts':>5} {'evals':>6} {'stab':>5} {'dual':>5} {'rrt':>4} {'search s':>9} "
-        f"{'total s':>8}  sequence"
+        f"{'total s':>8} {'CPU s':>7} {'x ref':>6}  sequence"
     )
     for r in rows:
         if "error" in r:
@@ -70,9 +85,16 @@ def _print_summary(rows: list[dict]) -> None:
         s = r["seconds"]
         print(
             f"{r['assembly']:<14} {r['parts']:>5} {r['evaluations']:>6} {r['stability_sims']:>5} "
-            f"{r['dual_arm_checks']:>5} {r['rrt_calls']:>4} {s['search']:>9.1f} {s['total']:>8.1f}  "
+            f"{r['dual_arm_checks']:>5} {r['rrt_calls']:>4} {s['search']:>9.1f} {s['total']:>8.1f} "
+            f"{r['cpu_seconds']['total']:>7.1f} {r.get('reference_ratio', float('nan')):>6.0f}  "
             f"{' > '.join(r['sequence'])}"
         )
+        for g in r.get("collision_gate", []):
+            print(
+                f"{'':<14} collision {g['part']}: {g['pieces']} CoACD pieces (threshold {g['threshold']}, "
+                f"{g['tries']} tries, {g['cpu_seconds']:.1f} CPU s{', cached' if g['cached'] else ''}), "
+                f"min gap {g['min_gap_m'] * 1e3:.3f} mm, volume {100 * g['volume_error']:.2f} % off"
+            )
 
 
 def _check(argv: list[str]) -> int:
@@ -130,7 +152,15 @@ def main(argv: list[str] | None = None) -> int:
     folder = Path(args.folder)
     name = args.name or (folder.resolve().parent.name if folder.name == "parts" else folder.resolve().name)
     out = Path(args.out) if args.out else tasks_dir() / name
-    row = _plan_one((folder, out, args.units, name, args.base, args.seed, args.budget, args.time_limit, not args.quiet))
+    options = {
+        "poses": args.poses,
+        "repair": args.repair,
+        "clearance": None if args.clearance is None else args.clearance * 1e-3,
+        "cache_dir": Path(args.cache) if args.cache else None,
+    }
+    row = _plan_one(
+        (folder, out, args.units, name, args.base, args.seed, args.budget, args.time_limit, not args.quiet, options)
+    )
     _print_summary([row])
     if "error" in row:
         return 2

@@ -6,9 +6,12 @@ when it has a group for every part and each group matches its mesh's volume; oth
 
 from __future__ import annotations
 
+import json
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import fcl
 import numpy as np
 import trimesh
 from manifold3d import Manifold, Mesh
@@ -36,6 +39,7 @@ class PartGeom:
     pieces: list[np.ndarray]
     mesh_file: Path
     pieces_source: str
+    posed: bool = False  # placed by a poses file (the mesh file is part-local)
     _welded: tuple | None = field(default=None, repr=False, compare=False)
 
     @property
@@ -61,24 +65,99 @@ def unit_scale(units: str) -> float:
     return UNITS[units]
 
 
-def read_mesh(path: Path, scale: float) -> trimesh.Trimesh:
-    """Read one mesh (OBJ/STL/PLY) without merging vertices, scaled to metres; must be non-empty and watertight."""
+def read_mesh(path: Path, scale: float, part: str | None = None, repair: bool = False) -> trimesh.Trimesh:
+    """Read one mesh (OBJ/STL/PLY) without merging vertices, scaled to metres; must be non-empty and watertight.
+
+    A mesh with open edges is refused, naming the file, the part and the number of open edges; with ``repair``,
+    trimesh's repair (merge vertices, fix winding and normals, fill holes) is tried first and the mesh refused only
+    if it is still open."""
+    who = f"{path} (part {part or path.stem!r})"
     try:
         mesh = trimesh.load(path, force="mesh", process=False)
     except Exception as exc:  # trimesh raises many types on bad files
-        raise PlanInputError(f"{path}: cannot be read as a mesh ({exc})") from exc
-    if len(mesh.faces) == 0 or len(mesh.vertices) == 0:
-        raise PlanInputError(f"{path}: the mesh is empty (no faces)")
+        raise PlanInputError(f"{who}: cannot be read as a mesh ({type(exc).__name__}: {exc})") from exc
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0 or len(mesh.vertices) == 0:
+        raise PlanInputError(f"{who}: the mesh is empty (no faces)")
     if not mesh.is_watertight:
         merged = mesh.copy()
         merged.merge_vertices()
+        if not merged.is_watertight and repair:
+            trimesh.repair.fix_winding(merged)
+            trimesh.repair.fix_normals(merged)
+            trimesh.repair.fill_holes(merged)
         if not merged.is_watertight:
-            raise PlanInputError(f"{path}: the mesh is not watertight (it has open edges); close it before planning")
+            open_edges = int(len(trimesh.grouping.group_rows(merged.edges_sorted, require_count=1)))
+            hint = (
+                "trimesh's repair (--repair) could not close it; close it in your CAD"
+                if repair
+                else "re-export it closed, or run with --repair to let trimesh fill the holes"
+            )
+            raise PlanInputError(f"{who}: the mesh is not watertight ({open_edges} open edges); {hint}")
         mesh = merged
     mesh = trimesh.Trimesh(np.asarray(mesh.vertices) * scale, np.asarray(mesh.faces), process=False)
     if mesh.volume <= 0:
-        raise PlanInputError(f"{path}: the mesh has no volume ({mesh.volume:.3g} m^3); are its faces inside out?")
+        raise PlanInputError(f"{who}: the mesh has no volume ({mesh.volume:.3g} m^3); are its faces inside out?")
     return mesh
+
+
+PLAUSIBLE_SIZE_M = (0.002, 1.0)
+"""A part's largest extent a two-Panda workcell can handle; outside it, the units are probably wrong."""
+
+
+def units_warning(name: str, extent_m: float, units: str) -> str | None:
+    """A warning when a part's largest extent (m, as read with ``units``) is implausible and another unit would make
+    it plausible (a mm model read as metres is 1000 x too big), else None."""
+    lo, hi = PLAUSIBLE_SIZE_M
+    if lo <= extent_m <= hi:
+        return None
+    raw = extent_m / UNITS[units]
+    fits = [u for u in ("mm", "cm", "m", "in") if u != units and lo <= raw * UNITS[u] <= hi]
+    if not fits:
+        return None
+    return (
+        f"part {name!r} is {extent_m:.4g} m across with --units {units}; with --units {fits[0]} it would be "
+        f"{raw * UNITS[fits[0]]:.4g} m: check the units"
+    )
+
+
+def read_poses(path: Path, names: list[str], scale: float) -> dict[str, np.ndarray]:
+    """A poses file: JSON ``{part: 4x4}`` or ``{part: {"xyz": [x, y, z], "quat": [qw, qx, qy, qz]}}`` (optionally
+    under a top-level ``"parts"`` key), translations in the meshes' units; returns part -> 4x4 in metres (part-local
+    mesh frame -> assembled pose). Every part must have a pose; errors name the file and the part."""
+    from mani_assembly.plan_format import pose_to_matrix
+
+    try:
+        doc = json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise PlanInputError(f"{path}: cannot read the poses file ({exc})") from exc
+    doc = doc.get("parts", doc) if isinstance(doc, dict) else doc
+    if not isinstance(doc, dict):
+        raise PlanInputError(f"{path}: expected an object mapping part names to poses")
+    missing = [n for n in names if n not in doc]
+    extra = [n for n in doc if n not in names]
+    if missing or extra:
+        raise PlanInputError(f"{path}: poses for {extra or 'no unknown parts'} without meshes; missing for {missing}")
+    out = {}
+    for n in names:
+        v = doc[n]
+        try:
+            if isinstance(v, dict):
+                xyz, quat = np.asarray(v["xyz"], dtype=np.float64), np.asarray(v["quat"], dtype=np.float64)
+                if xyz.shape != (3,) or quat.shape != (4,) or np.linalg.norm(quat) < 1e-9:
+                    raise ValueError("xyz must be 3 numbers and quat 4 (qw, qx, qy, qz), not all zero")
+                m = pose_to_matrix([*xyz, *quat])
+            else:
+                m = np.asarray(v, dtype=np.float64)
+                if m.shape != (4, 4):
+                    raise ValueError(f"a 4x4 matrix expected, got shape {m.shape}")
+                if not np.allclose(m[:3, :3] @ m[:3, :3].T, np.eye(3), atol=1e-6) or np.linalg.det(m[:3, :3]) < 0:
+                    raise ValueError("the rotation is not orthonormal and right-handed")
+        except (KeyError, TypeError, ValueError) as exc:
+            raise PlanInputError(f"{path}: part {n!r}: bad pose ({exc})") from exc
+        m = m.copy()
+        m[:3, 3] *= scale
+        out[n] = m
+    return out
 
 
 def to_manifold(mesh: trimesh.Trimesh) -> Manifold:
@@ -86,7 +165,9 @@ def to_manifold(mesh: trimesh.Trimesh) -> Manifold:
 
 
 def check_overlaps(parts: list[PartGeom]) -> int:
-    """Raise if two parts overlap in the assembled pose (which pair, how deep); returns the pairs checked."""
+    """Raise if two parts overlap in the assembled pose (which pair, the overlap's volume and depth); returns the pairs
+    checked. Touching is not overlapping: an intersection no deeper than the two parts' penetration tolerances
+    (:mod:`mani_assembly.geometry.mesh_bvh`; tessellation of mating curved faces) is accepted."""
     solids = [to_manifold(p.mesh) for p in parts]
     checked = 0
     for i, a in enumerate(parts):
@@ -102,6 +183,8 @@ def check_overlaps(parts: list[PartGeom]) -> int:
             if vol > OVERLAP_TOLERANCE_M3:
                 box = np.asarray(inter.bounding_box())
                 depth = float((box[3:] - box[:3]).min())
+                if depth <= a.tolerance() + b.tolerance():
+                    continue
                 raise PlanInputError(
                     f"parts {a.name!r} ({a.mesh_file.name}) and {b.name!r} ({b.mesh_file.name}) overlap in the "
                     f"assembled pose: {vol * 1e9:.3f} mm^3, {depth * 1e3:.3f} mm deep"
@@ -118,33 +201,146 @@ def _collision_file(folder: Path, names: list[str]) -> Path | None:
     return None
 
 
-def load_parts(folder: str | Path, units: str = "m", coacd_threshold: float = 0.02) -> list[PartGeom]:
-    """Read and validate every mesh in ``folder`` (sorted by name); raises :class:`PlanInputError` on bad input."""
-    from mani_assembly.geometry.coacd import coacd_pieces
+class PlanInputWarning(UserWarning):
+    """Planner input that is probably wrong but can be planned (units that look off by a factor)."""
+
+
+def shrink_pieces(name: str, pieces: list[np.ndarray], offset: float) -> list[np.ndarray]:
+    """Every convex piece with its faces moved inward by ``offset`` (m): the physics keeps 2 x offset between parts
+    that touch in the CAD. A piece too thin for that (a sliver of an exact decomposition) is shrunk by half as much,
+    and so on, so that it keeps a volume."""
+    from planners.collide import shrink_convex
+
+    out = []
+    for p in pieces:
+        d = offset
+        while True:
+            try:
+                out.append(shrink_convex(p, d))
+                break
+            except ValueError:
+                d /= 2
+                if d < 1e-7:
+                    out.append(np.asarray(p))
+                    break
+    return out
+
+
+def neighbours(part: PartGeom, parts: list[PartGeom], margin: float) -> list[PartGeom]:
+    """The other parts whose bounding boxes come within ``margin`` (m) of this one's."""
+    lo, hi = part.mesh.bounds
+    return [
+        o
+        for o in parts
+        if o is not part and not (np.any(o.mesh.bounds[0] > hi + margin) or np.any(o.mesh.bounds[1] < lo - margin))
+    ]
+
+
+def load_parts(
+    folder: str | Path,
+    units: str = "m",
+    poses: str | Path | None = None,
+    repair: bool = False,
+    clearance: float | None = None,
+    cache_dir: Path | None = None,
+    report: list | None = None,
+) -> list[PartGeom]:
+    """Read and validate every mesh in ``folder`` (sorted by name); raises :class:`PlanInputError` on bad input.
+
+    ``poses``: a poses file (:func:`read_poses`) placing part-local meshes (default: ``poses.json`` in the folder, if
+    there). Collision pieces: the exact ones of a ``collision.json`` beside the meshes (or one folder up) when it has
+    a matching group for every part, else CoACD through the gate (:func:`gated_coacd_pieces`). ``clearance`` (m, per
+    side): the gap the physics pieces keep at every mating pair; default :data:`DEFAULT_CLEARANCE_M` for CoACD
+    pieces and 0 for exact ones (their clearance is designed in). ``report`` collects the gate's numbers per part.
+    """
+    from mani_assembly.cad import DEFAULT_CLEARANCE_M
+    from mani_assembly.geometry.coacd import gated_coacd_pieces
+    from mani_assembly.geometry.mesh_bvh import bvh_model, inward_offset
 
     folder = Path(folder)
     scale = unit_scale(units)
     if not folder.is_dir():
         raise PlanInputError(f"{folder}: not a folder of part meshes")
     files = sorted(p for p in folder.iterdir() if p.suffix.lower() in MESH_SUFFIXES)
+    if not files:
+        raise PlanInputError(f"{folder}: the folder has no part meshes ({', '.join(MESH_SUFFIXES)}): nothing to plan")
     if len(files) < 2:
         raise PlanInputError(f"{folder}: needs at least 2 part meshes ({', '.join(MESH_SUFFIXES)}), found {len(files)}")
     names = [f.stem for f in files]
     if len(set(names)) != len(names):
         raise PlanInputError(f"{folder}: two meshes share a name: {sorted(names)}")
-    meshes = {f.stem: read_mesh(f, scale) for f in files}
+    meshes = {f.stem: read_mesh(f, scale, f.stem, repair) for f in files}
+    if poses is None and (folder / "poses.json").is_file():
+        poses = folder / "poses.json"
+    placed = read_poses(Path(poses), names, scale) if poses is not None else {}
+    for n, m in placed.items():
+        meshes[n] = trimesh.Trimesh(
+            np.asarray(meshes[n].vertices) @ m[:3, :3].T + m[:3, 3], np.asarray(meshes[n].faces), process=False
+        )
+    largest = max(meshes, key=lambda n: float(meshes[n].extents.max()))
+    message = units_warning(largest, float(meshes[largest].extents.max()), units)
+    if message:
+        warnings.warn(message, PlanInputWarning, stacklevel=2)
     collision = _collision_file(folder, names)
     groups = load_pieces(collision)[0] if collision else {}
-    parts = []
+    parts: list[PartGeom] = []
+    pending = []
     for f in files:
         mesh = meshes[f.stem]
         if f.stem in groups:
+            pieces = groups[f.stem]
+            if f.stem in placed:
+                t = placed[f.stem]
+                pieces = [q @ t[:3, :3].T + t[:3, 3] for q in pieces]
             try:
-                check_pieces(f"{collision}: {f.stem}", groups[f.stem], float(mesh.volume))
-                parts.append(PartGeom(f.stem, mesh, groups[f.stem], f, f"{collision.name}"))
+                check_pieces(f"{collision}: {f.stem}", pieces, float(mesh.volume))
+                parts.append(PartGeom(f.stem, mesh, pieces, f, f"{collision.name}", f.stem in placed))
                 continue
             except GeometryError:
                 pass  # pieces do not match this mesh (other units?): decompose it afresh
-        parts.append(PartGeom(f.stem, mesh, coacd_pieces(str(f), mesh, threshold=coacd_threshold), f, "coacd"))
+        parts.append(PartGeom(f.stem, mesh, [], f, "coacd", f.stem in placed))
+        pending.append(parts[-1])
     check_overlaps(parts)
+    gap = float(DEFAULT_CLEARANCE_M if clearance is None and pending else (clearance or 0.0))
+    for part in parts:
+        if part.pieces_source != "coacd" and gap > 0:
+            part.pieces = shrink_pieces(part.name, part.pieces, gap / 2)
+            part.pieces_source += f"+clearance {gap * 1e3:g} mm"
+    for part in pending:
+        v, f_ = part.welded()
+        near = neighbours(part, parts, max(gap, 1e-3))
+        if gap > 0:  # decompose the mesh offset inward by half the clearance; keep 0.8 x that to the others' meshes
+            decompose = trimesh.Trimesh(inward_offset(v, f_, gap / 2), f_, process=False)
+            others = {o.name: fcl.CollisionObject(bvh_model(*o.welded())) for o in near}
+            touch = 0.0
+        else:  # touching allowed: pieces shrunk by this part's tolerance against the others' planning meshes
+            decompose = trimesh.Trimesh(v, f_, process=False)
+            others = {
+                o.name: fcl.CollisionObject(bvh_model(inward_offset(*o.welded(), o.tolerance()), o.welded()[1]))
+                for o in near
+            }
+            touch = part.tolerance()
+        reference = float(part.mesh.volume) - 0.5 * gap * float(part.mesh.area)
+        try:
+            pieces, gate = gated_coacd_pieces(
+                f"{part.mesh_file} (part {part.name!r})",
+                part.mesh,
+                decompose,
+                others,
+                gap / 2,
+                reference,
+                cache_dir=cache_dir,
+                touch_tolerance=touch,
+            )
+        except GeometryError as exc:
+            raise PlanInputError(str(exc)) from exc
+        part.pieces = pieces
+        part.pieces_source = "coacd" + (f"+clearance {gap * 1e3:g} mm" if gap > 0 else "")
+        if report is not None:
+            report.append(gate)
     return parts
+
+
+def expected_pieces_volume(volume: float, area: float, clearance: float) -> float:
+    """The volume physics pieces fill when shrunk by half the clearance: ``V - clearance / 2 x A`` (first order)."""
+    return volume - 0.5 * clearance * area

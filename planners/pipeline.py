@@ -463,18 +463,36 @@ def plan_assembly(
     time_limit: float = 300.0,
     workcell: str | Path | None = None,
     progress: bool = True,
+    poses: str | Path | None = None,
+    repair: bool = False,
+    clearance: float | None = None,
+    cache_dir: Path | None = None,
+    reference: bool = True,
 ) -> dict[str, Any]:
     """Plan the assembly whose part meshes are in ``folder``; write ``out/plan.json`` and ``out/fixtures/``.
 
+    ``poses``, ``repair``, ``clearance``: see :func:`planners.parts.load_parts`. With ``reference``, the fixed
+    reference workload (:func:`planners.reference.reference_cpu_seconds`) is timed first in this process, and the
+    summary gives the planning cost as a ratio to it as well as in CPU seconds.
     Writes into a temporary folder beside ``out`` and renames it into place, so nothing half-written is left.
     Returns a summary (timings, evaluations, checks).
     """
+    ref_cpu = None
+    if reference:
+        from planners.reference import reference_cpu_seconds
+
+        ref_cpu = reference_cpu_seconds()
     t0, c0 = time.time(), time.process_time()
     folder, out = Path(folder), Path(out)
     name = name or (folder.parent.name if folder.name == "parts" else folder.name)
     seed_ompl(seed)
     bar = tqdm(total=5, desc=f"plan {name}", disable=not progress)
-    parts = load_parts(folder, units)
+    gate: list = []
+    t_parts = time.process_time()
+    parts = load_parts(folder, units, poses=poses, repair=repair, clearance=clearance, cache_dir=cache_dir, report=gate)
+    t_parts = time.process_time() - t_parts
+    if poses is None and (folder / "poses.json").is_file():
+        poses = folder / "poses.json"
     part_names = [p.name for p in parts]
     if base is not None and base not in part_names:
         raise PlanningError(f"base part {base!r} is not one of: {', '.join(part_names)}")
@@ -569,8 +587,25 @@ def plan_assembly(
             "search": round(c_search, 2),
             "motion": round(c_motion, 2),
             "total": round(time.process_time() - c0, 2),
+            "parts": round(t_parts, 2),
         },
     }
+    if gate:
+        summary["collision_gate"] = [
+            {
+                "part": g.part,
+                "threshold": g.threshold,
+                "pieces": g.pieces,
+                "cpu_seconds": round(g.seconds, 2),
+                "min_gap_m": round(g.min_gap, 7),
+                "volume_error": round(g.volume_error, 4),
+                "tries": g.tries,
+                "cached": g.cached,
+            }
+            for g in gate
+        ]
+    if ref_cpu is not None:
+        summary["reference_cpu_seconds"] = round(ref_cpu, 3)
     _write_plan(
         out,
         name,
@@ -588,12 +623,28 @@ def plan_assembly(
         seed,
         wc,
         unit_scale(units),
+        {
+            "clearance_m": clearance_m(parts, clearance),
+            "poses_file": None if poses is None else relpath(poses, out),
+            "units_in": units,
+        },
     )
     bar.update(1)
     bar.close()
     summary["seconds"]["total"] = round(time.time() - t0, 2)
     summary["cpu_seconds"]["total"] = round(time.process_time() - c0, 2)
+    if ref_cpu is not None:
+        summary["reference_ratio"] = round(summary["cpu_seconds"]["total"] / ref_cpu, 2)
     return summary
+
+
+def clearance_m(parts: list[PartGeom], clearance: float | None) -> float | None:
+    """The clearance the physics pieces were shrunk for (None: the pieces are the meshes' own)."""
+    from mani_assembly.cad import DEFAULT_CLEARANCE_M
+
+    if not any("clearance" in p.pieces_source for p in parts):
+        return None
+    return float(DEFAULT_CLEARANCE_M if clearance is None else clearance)
 
 
 def _root_of(steps: list[Step], names: list[str]) -> str:
@@ -637,9 +688,10 @@ def _write_plan(
     tmp.chmod(0o755)
     try:
         (tmp / "fixtures").mkdir()
-        collision_source = {p.pieces_source for p in parts}
-        if collision_source == {"coacd"} or "coacd" in collision_source:
-            save_pieces(tmp / "collision.json", {p.name: p.pieces for p in parts}, {"source": "coacd"})
+        own = [p for p in parts if "coacd" in p.pieces_source or "clearance" in p.pieces_source or p.posed]
+        if own:  # pieces made (or moved) here: written beside the plan
+            sources = sorted({p.pieces_source for p in parts})
+            save_pieces(tmp / "collision.json", {p.name: p.pieces for p in parts}, {"source": ", ".join(sources)})
             collision_ref = "collision.json"
         else:
             collision_ref = (
@@ -651,6 +703,14 @@ def _write_plan(
                 collision_ref = _relpath(folder.parent / "collision.json", out)
         for f in fixtures.values():
             f.mesh.export(tmp / "fixtures" / f"{f.part}.stl")
+        mesh_refs, scales = {}, {}
+        for p in parts:
+            if p.posed:  # part-local meshes placed by a poses file: written out assembled, in metres
+                (tmp / "parts").mkdir(exist_ok=True)
+                p.mesh.export(tmp / "parts" / f"{p.name}.stl")
+                mesh_refs[p.name], scales[p.name] = f"parts/{p.name}.stl", 1.0
+            else:
+                mesh_refs[p.name], scales[p.name] = relpath(p.mesh_file, out), mesh_scale
         save_pieces(
             tmp / "fixtures" / "collision.json", {f.part: f.pieces for f in fixtures.values()}, {"clearance_m": 0.001}
         )
@@ -688,8 +748,8 @@ def _write_plan(
             parts=[
                 part_entry(
                     p.name,
-                    relpath(p.mesh_file, out),
-                    mesh_scale,
+                    mesh_refs[p.name],
+                    scales[p.name],
                     p.pieces_source,
                     T,
                     float(p.mesh.volume),
@@ -719,6 +779,8 @@ def _write_plan(
         write_plan(tmp / "plan.json", plan)
         if out.exists():
             shutil.rmtree(out / "fixtures", ignore_errors=True)
+            if (tmp / "parts").is_dir():
+                shutil.rmtree(out / "parts", ignore_errors=True)
             for f in ("plan.json", "collision.json"):
                 (out / f).unlink(missing_ok=True)
             out.mkdir(exist_ok=True)

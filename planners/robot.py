@@ -15,7 +15,7 @@ import numpy as np
 import pinocchio as pin
 import trimesh
 
-from planners.collide import fcl_convex, fcl_transform
+from planners.collide import fcl_convex
 
 ARM_DOF = 7
 TCP_FRAME = "panda_hand_tcp"
@@ -73,6 +73,12 @@ class PandaArm:
         self.link_index = [i for i, n in enumerate(names) if not n.startswith("panda_link0")]
         self.hand_index = {i for i in self.link_index if names[i].startswith(HAND_LINKS)}
         self.objects = [fcl.CollisionObject(shapes[i]) for i in self.link_index]
+        # a copy of the model with the base pose folded into the first joint's placement: FK then gives the links'
+        # world poses directly (no 4x4 products and conversions in Python, per link and configuration)
+        self.world_model = self.model.copy()
+        self.world_model.jointPlacements[1] = _se3(self.base) * self.world_model.jointPlacements[1]
+        self.world_data = self.world_model.createData()
+        self._placed = list(zip(self.objects, self.link_index, strict=True))
         self.manager = fcl.DynamicAABBTreeCollisionManager()
         self.manager.registerObjects(self.objects)
         self.manager.setup()
@@ -92,10 +98,12 @@ class PandaArm:
         if self._posed is not None and np.array_equal(qf, self._posed):
             return self  # already posed there
         self._posed = qf
-        pin.forwardKinematics(self.model, self.data, qf)
-        pin.updateGeometryPlacements(self.model, self.data, self.geom, self.geom_data, qf)
-        for obj, i in zip(self.objects, self.link_index, strict=True):
-            obj.setTransform(fcl_transform(self.base @ _mat(self.geom_data.oMg[i])))
+        pin.forwardKinematics(self.world_model, self.world_data, qf)
+        pin.updateGeometryPlacements(self.world_model, self.world_data, self.geom, self.geom_data, qf)
+        placements = self.geom_data.oMg
+        for obj, i in self._placed:
+            m = placements[i]
+            obj.setTransform(fcl.Transform(m.rotation, m.translation))
         self.manager.update()
         return self
 

@@ -50,6 +50,8 @@ N_GRASPS = 64
 N_SPREAD = 32
 """Grasps per part added, beyond the first N_GRASPS, spread over the whole part (:func:`collision_free_grasps`),
 when the search with N_GRASPS fails in every orientation."""
+UPWARD_Z = 0.2
+"""An insertion whose direction rises more than this (z component, world) counts as upward: tried last."""
 CHECK_ORDER = ("path", "stability", "dual_arm", "budget")
 MAX_HOLDERS = 4
 GRASP_RETRIES = 3
@@ -129,7 +131,7 @@ class AssemblyProblem:
         self.cad_bodies = shared["cad_bodies"]
         self.volume = {n: float(self.parts[n].mesh.volume) for n in self.names}
         self.com = {n: self.T[:3, :3] @ self.parts[n].mesh.center_mass + self.T[:3, 3] for n in self.names}
-        self.pcm = any(p.pieces_source == "coacd" for p in parts)
+        self.pcm = any("coacd" in p.pieces_source for p in parts)
         self.rng = np.random.default_rng(seed)
         if shared.get("grasps_spread") != n_spread:
             shared["grasps_spread"] = n_spread
@@ -456,6 +458,13 @@ class AssemblyProblem:
         """Top parts first (they go in last), then the smaller ones."""
         return sorted(state, key=lambda n: (-round(float(self.com[n][2]), 4), self.volume[n], n))
 
+    def actions(self, state: frozenset) -> list[tuple[str, np.ndarray]]:
+        """The (part, removal direction) pairs of a node in the order tried: gravity-friendly first (every insertion
+        that is not upward, part by part in :meth:`removal_order`), then the upward insertions (a removal pointing
+        down by more than :data:`UPWARD_Z`), which both arms can do but a person would avoid."""
+        pairs = [(part, d) for part in self.removal_order(state) for d in self.directions(part, state - {part})]
+        return [p for p in pairs if p[1][2] >= -UPWARD_Z] + [p for p in pairs if p[1][2] < -UPWARD_Z]
+
     def search(self, budget: int = 400, time_limit: float = 120.0) -> list[Step] | None:
         """Depth-first search; stops after ``budget`` evaluations or ``time_limit`` CPU seconds of this process
         (CPU, not wall time: the result then does not depend on what else the machine is running)."""
@@ -481,71 +490,70 @@ class AssemblyProblem:
     def _dfs(self, state: frozenset, prev: Step | None, depth: int) -> list[Step] | None:
         if len(state) == 1:
             return []
-        for part in self.removal_order(state):
+        for part, removal in self.actions(state):
             rest = state - {part}
-            for removal in self.directions(part, rest):
-                if self.stats.evaluations >= self._budget or time.process_time() > self._deadline:
-                    self._fail(depth, part, "budget", f"{self.stats.evaluations} evaluations")
-                    return None
-                self.stats.evaluations += 1
-                ok, length = self.path_clear(part, rest, removal)
-                if not ok:
-                    self._fail(depth, part, "path", f"blocked along {np.round(removal, 3).tolist()}")
+            if self.stats.evaluations >= self._budget or time.process_time() > self._deadline:
+                self._fail(depth, part, "budget", f"{self.stats.evaluations} evaluations")
+                return None
+            self.stats.evaluations += 1
+            ok, length = self.path_clear(part, rest, removal)
+            if not ok:
+                self._fail(depth, part, "path", f"blocked along {np.round(removal, 3).tolist()}")
+                continue
+            length += APPROACH_M
+            for held in self.holder_candidates(rest, prev.held if prev else None):
+                stable, info = self.stable(rest, held)
+                if not stable:
+                    self._fail(depth, part, "stability", f"held by {held}, {info.get('falls')} falls")
                     continue
-                length += APPROACH_M
-                for held in self.holder_candidates(rest, prev.held if prev else None):
-                    stable, info = self.stable(rest, held)
-                    if not stable:
-                        self._fail(depth, part, "stability", f"held by {held}, {info.get('falls')} falls")
-                        continue
-                    prefer = (prev.held, self.grasps[prev.held].index(prev.grasp_h)) if prev else None
-                    banned: set[int] = set()
-                    for _ in range(GRASP_RETRIES):
-                        found, reason = self.dual_arm(part, -removal, length, rest, held, prefer, frozenset(banned))
-                        if found is None:
-                            self._fail(depth, part, "dual_arm", f"held by {held}: {reason}")
-                            break
-                        km, path, target_m, kh, q_h, target_h = found
-                        banned.add(kh)
-                        step = Step(
-                            part,
-                            -removal,
-                            length,
-                            rest,
-                            held,
-                            self.grasps[part][km],
-                            target_m,
-                            path,
-                            self.grasps[held][kh],
-                            target_h,
-                            q_h,
-                            info,
-                        )
-                        if prev is not None and (prev.held != held or prev.grasp_h is not step.grasp_h):
-                            # between this step and the next (prev), the holding arm regrasps while the inserting
-                            # arm keeps this part: the subassembly must stay put held by it
-                            s_ok, s_info = self.stable(state, part)
-                            if not s_ok:
-                                self._fail(
-                                    depth,
-                                    part,
-                                    "stability",
-                                    f"regrasp while held by {part}: {s_info.get('falls')} falls",
-                                )
-                                continue
-                            if not self.regrasp_clear(step, prev):
-                                self._fail(
-                                    depth,
-                                    part,
-                                    "dual_arm",
-                                    f"regrasp onto {prev.held}: the holding arm's next grasp hits the inserting arm",
-                                )
-                                continue
-                        rest_plan = self._dfs(rest, step, depth + 1)
-                        if rest_plan is not None:
-                            return [step, *rest_plan]
-                        if self.stats.evaluations >= self._budget or time.process_time() > self._deadline:
-                            return None
-                    if banned:
-                        break  # this removal had feasible grasp pairs here; other holders rarely fix the subtree
+                prefer = (prev.held, self.grasps[prev.held].index(prev.grasp_h)) if prev else None
+                banned: set[int] = set()
+                for _ in range(GRASP_RETRIES):
+                    found, reason = self.dual_arm(part, -removal, length, rest, held, prefer, frozenset(banned))
+                    if found is None:
+                        self._fail(depth, part, "dual_arm", f"held by {held}: {reason}")
+                        break
+                    km, path, target_m, kh, q_h, target_h = found
+                    banned.add(kh)
+                    step = Step(
+                        part,
+                        -removal,
+                        length,
+                        rest,
+                        held,
+                        self.grasps[part][km],
+                        target_m,
+                        path,
+                        self.grasps[held][kh],
+                        target_h,
+                        q_h,
+                        info,
+                    )
+                    if prev is not None and (prev.held != held or prev.grasp_h is not step.grasp_h):
+                        # between this step and the next (prev), the holding arm regrasps while the inserting
+                        # arm keeps this part: the subassembly must stay put held by it
+                        s_ok, s_info = self.stable(state, part)
+                        if not s_ok:
+                            self._fail(
+                                depth,
+                                part,
+                                "stability",
+                                f"regrasp while held by {part}: {s_info.get('falls')} falls",
+                            )
+                            continue
+                        if not self.regrasp_clear(step, prev):
+                            self._fail(
+                                depth,
+                                part,
+                                "dual_arm",
+                                f"regrasp onto {prev.held}: the holding arm's next grasp hits the inserting arm",
+                            )
+                            continue
+                    rest_plan = self._dfs(rest, step, depth + 1)
+                    if rest_plan is not None:
+                        return [step, *rest_plan]
+                    if self.stats.evaluations >= self._budget or time.process_time() > self._deadline:
+                        return None
+                if banned:
+                    break  # this removal had feasible grasp pairs here; other holders rarely fix the subtree
         return None

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import trimesh
@@ -22,14 +24,57 @@ def test_unknown_units(tmp_path):
 def test_non_watertight_and_empty_meshes(tmp_path):
     folder = write_case(tmp_path / "a", peg_and_block())
     box = trimesh.creation.box(extents=[0.01, 0.01, 0.01])
+    box.apply_translation([0.1, 0.0, 0.005])  # beside the block
     open_box = trimesh.Trimesh(box.vertices, box.faces[:-2])
     open_box.export(folder / "lid.stl")
-    with pytest.raises(PlanInputError, match=r"lid\.stl: the mesh is not watertight"):
+    with pytest.raises(
+        PlanInputError, match=r"lid\.stl \(part 'lid'\): the mesh is not watertight \(\d+ open edges\); .*--repair"
+    ):
         load_parts(folder, "m")
+    parts = load_parts(folder, "m", repair=True, clearance=0.0)  # trimesh fills the missing square: one CoACD hull
+    assert {p.name for p in parts} == {"block", "peg", "lid"} and parts[1].mesh.is_watertight
     (folder / "lid.stl").unlink()
     (folder / "void.obj").write_text("# nothing\n")
-    with pytest.raises(PlanInputError, match=r"void\.obj"):
+    with pytest.raises(PlanInputError, match=r"void\.obj \(part 'void'\)"):
         load_parts(folder, "m")
+    (folder / "void.obj").write_bytes(b"\x00\xff garbage")
+    with pytest.raises(PlanInputError, match=r"void\.obj \(part 'void'\)"):
+        load_parts(folder, "m")
+
+
+def test_empty_folder(tmp_path):
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(PlanInputError, match=r"empty: the folder has no part meshes"):
+        load_parts(tmp_path / "empty", "mm")
+
+
+def test_units_that_look_wrong_warn():
+    from planners.parts import units_warning
+
+    assert units_warning("base", 0.06, "m") is None
+    assert "with --units mm it would be 0.06 m" in units_warning("base", 60.0, "m")
+    assert "--units m" in units_warning("base", 0.00006, "mm")
+    assert units_warning("base", 5000.0, "m") is None  # no unit makes it plausible: nothing to suggest
+
+
+def test_poses_file_errors_name_the_file_and_part(tmp_path):
+    from planners.parts import read_poses
+
+    f = tmp_path / "poses.json"
+    f.write_text(json.dumps({"a": np.eye(4).tolist(), "b": {"xyz": [1, 2, 3], "quat": [0, 0, 0, 0]}}))
+    with pytest.raises(PlanInputError, match=r"poses\.json: part 'b': bad pose \(xyz must be 3 numbers"):
+        read_poses(f, ["a", "b"], 1e-3)
+    f.write_text(json.dumps({"parts": {"a": np.eye(4).tolist()}}))
+    with pytest.raises(PlanInputError, match=r"poses\.json: .*missing for \['b'\]"):
+        read_poses(f, ["a", "b"], 1e-3)
+    m = np.eye(4)
+    m[:3, :3] *= 2
+    f.write_text(json.dumps({"a": m.tolist(), "b": np.eye(4).tolist()}))
+    with pytest.raises(PlanInputError, match=r"part 'a': bad pose \(the rotation is not orthonormal"):
+        read_poses(f, ["a", "b"], 1e-3)
+    f.write_text(json.dumps({"a": {"xyz": [10, 0, 0], "quat": [0, 0, 0, 1]}, "b": np.eye(4).tolist()}))
+    poses = read_poses(f, ["a", "b"], 1e-3)
+    assert np.allclose(poses["a"][:3, 3], [0.01, 0, 0]) and np.allclose(poses["a"][:3, :3], np.diag([-1, -1, 1]))
 
 
 def test_overlapping_parts_name_the_pair_and_depth(tmp_path):

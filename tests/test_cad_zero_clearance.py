@@ -1,0 +1,30 @@
+"""Bring-your-own CAD as CAD exports give it: the shipped assemblies exported with zero clearance, in part-local
+frames with a poses file, in mm; planned with exact-mesh path checks and physics pieces that keep a clearance."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from mani_assembly.tasks import load_plan
+from planners.check import check_plan
+from planners.examples import export_zero_clearance
+from planners.parts import load_parts
+from planners.pipeline import plan_assembly
+
+
+@pytest.mark.parametrize("name", ["plumber_block", "beams"])
+def test_zero_clearance_part_local_mm_export_plans_and_checks(tmp_path, name):
+    folder = export_zero_clearance(name, tmp_path / "cad", seed=1, with_pieces=True)
+    poses = json.loads((folder / "poses.json").read_text())["parts"]
+    assert not np.allclose(np.asarray(next(iter(poses.values())))[:3, :3], np.eye(3))  # really part-local
+    parts = load_parts(folder, "mm", clearance=0.0005)  # poses.json found beside the meshes
+    assert all(p.posed and "clearance 0.5 mm" in p.pieces_source for p in parts)
+    summary = plan_assembly(folder, tmp_path / "plan", units="mm", clearance=0.0005, progress=False, reference=False)
+    plan = load_plan(tmp_path / "plan")
+    assert plan.clearance_m == 0.0005 and plan.raw["poses_file"] == "../cad/poses.json"
+    assert all(p.mesh.parent == tmp_path / "plan" / "parts" and p.mesh_scale == 1.0 for p in plan.parts)
+    assert len(summary["sequence"]) == len(parts)
+    check_plan(tmp_path / "plan", stability=False, fixtures=False)
