@@ -59,6 +59,19 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
+    if args.planner:
+        from mani_assembly.bench.planner import run_planner_benchmark
+
+        result = run_planner_benchmark()
+        if args.json:
+            print(json.dumps(result, indent=2))
+        else:
+            for name, row in result["assemblies"].items():
+                print(
+                    f"{name:>16}: {row['cpu_seconds']['total']:.1f} CPU s ({row['wall_seconds']:.1f} s wall), "
+                    f"{row['ratio']:.0f} x the reference ({row['reference_cpu_seconds']:.3f} CPU s)"
+                )
+        return 0
     if args.imports:
         from mani_assembly.bench.imports import run_import_benchmark
 
@@ -122,6 +135,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--rounds", type=int, default=3, help="interleaved rounds; medians are reported")
     bench.add_argument(
         "--imports", action="store_true", help="start-up cost of the light entry points, as a ratio to import numpy"
+    )
+    bench.add_argument(
+        "--planner", action="store_true", help="planning CPU seconds, as a ratio to a fixed reference workload"
     )
     bench.set_defaults(func=_cmd_bench)
 
