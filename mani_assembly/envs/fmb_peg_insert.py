@@ -82,6 +82,7 @@ class FMBPegInsertEnv(InsertionEnv):
     """
 
     TASK_ID = "FMBPegInsert-v1"
+    HELD_NAME = "peg"
 
     def __init__(
         self,

@@ -1,11 +1,16 @@
 """``mani-assembly evaluate``: success rates per task with Wilson 95 % intervals, ManiSkill's protocol.
 
+Suites: ``fmb`` (the 8 pegs of ``FMBPegInsert-v1``), one assembly (``beams``, ``drone``, ...: every step of its plan
+as ``AssemblyStep-v1``, tasks named ``<assembly>/<step>``) and ``assemblies`` (every step of the six).
+
 Protocol: one CPU env per task, no partial resets,
 episodes seeded ``0 .. episodes-1`` and run to the time limit (terminations ignored), reporting ``success_once``
 (success at any step: the rate we rank by) and ``success_at_end``. The JSON written here is the results format
-the leaderboard will consume (``schema_version`` 1). ManiSkill's protocol also reconfigures at every reset: in
-``FMBPegInsert-v1`` a reconfiguration only re-draws the peg (everything else is drawn at each reset from the
-seed), and a task here is one peg, so ``reconfiguration_freq=0`` gives the same episodes at a third of the cost.
+the leaderboard consumes (``schema_version`` 1). ManiSkill's protocol also reconfigures at every reset: in our tasks
+a reconfiguration only re-draws the peg or the step (everything else is drawn at each reset from the seed), and a
+task here is one peg or one step, so ``reconfiguration_freq=0`` gives the same episodes at a third of the cost.
+For assembly suites the results also give, per assembly, the pooled success over its steps and the product of the
+per-step rates (the whole-assembly success that independent steps would give).
 """
 
 from __future__ import annotations
@@ -16,13 +21,14 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from datetime import datetime, timezone
+from functools import lru_cache
 from pathlib import Path
 
 from mani_assembly.cad.fmb import PEG_NAMES
 from mani_assembly.evaluation.stats import wilson_interval
 
 RESULTS_SCHEMA_VERSION = 1
-SUITES = {"fmb": PEG_NAMES}
+ASSEMBLY_NAMES = ("beams", "stool", "plumber_block", "gamepad", "toy_car", "drone")
 POLICY_KINDS = ("motion_tracking", "ppo:<checkpoint>", "hybrid:<checkpoint>")
 PAPER_MOTION_TRACKING = {  # Table 1 of the paper, for the printed comparison
     "rectangle": 0.72,
@@ -74,8 +80,28 @@ def _make_controller(policy: str) -> _Runner:
     return _Runner(policy)
 
 
-def evaluate_task(peg: str, policy: str, episodes: int, robot: str, noise: float, max_steps: int | None) -> dict:
-    """Run ``episodes`` seeded episodes of one peg; returns counts (picklable, for worker processes)."""
+@lru_cache(maxsize=1)
+def suites() -> dict[str, tuple[str, ...]]:
+    """Every suite and its task names: ``fmb`` (pegs), each shipped assembly (``<assembly>/<step>``), ``assemblies``."""
+    from mani_assembly.tasks import load_plan
+
+    out: dict[str, tuple[str, ...]] = {"fmb": tuple(PEG_NAMES)}
+    for name in ASSEMBLY_NAMES:
+        out[name] = tuple(f"{name}/{s.index}" for s in load_plan(name).steps)
+    out["assemblies"] = tuple(t for name in ASSEMBLY_NAMES for t in out[name])
+    return out
+
+
+def task_env(task: str) -> tuple[str, dict]:
+    """The env id and keyword arguments of one task: a peg name, or ``<assembly>/<step>``."""
+    if "/" in task:
+        assembly, _, step = task.partition("/")
+        return "AssemblyStep-v1", {"assembly": assembly, "step": int(step)}
+    return "FMBPegInsert-v1", {"peg": task}
+
+
+def evaluate_task(task: str, policy: str, episodes: int, robot: str, noise: float, max_steps: int | None) -> dict:
+    """Run ``episodes`` seeded episodes of one task; returns counts (picklable, for worker processes)."""
     import gymnasium as gym
     import torch
     from tqdm import tqdm
@@ -84,21 +110,22 @@ def evaluate_task(peg: str, policy: str, episodes: int, robot: str, noise: float
 
     torch.set_num_threads(1)  # one env per process: tiny tensors, extra threads would only spin against the others
     runner = _Runner(policy)
+    env_id, task_kwargs = task_env(task)
     env = runner.wrap(
         gym.make(
-            "FMBPegInsert-v1",
-            peg=peg,
+            env_id,
+            **task_kwargs,
             robot_uids=robot,
             pose_noise_pos=0.004 * noise,
             pose_noise_rot_deg=4.0 * noise,
-            reconfiguration_freq=0,  # one peg per task: reconfiguring would rebuild the same scene
+            reconfiguration_freq=0,  # one peg or step per task: reconfiguring would rebuild the same scene
         )
     )
-    horizon = max_steps or gym.spec("FMBPegInsert-v1").max_episode_steps
+    horizon = max_steps or gym.spec(env_id).max_episode_steps
     state, act = runner.controller()
     once = at_end = 0
     start = time.perf_counter()
-    for seed in tqdm(range(episodes), desc=f"{policy.split(':')[0]} {peg}", unit="episode", leave=False):
+    for seed in tqdm(range(episodes), desc=f"{policy.split(':')[0]} {task}", unit="episode", leave=False):
         obs, _ = env.reset(seed=seed)
         if state is not None:
             state.reset()
@@ -109,27 +136,32 @@ def evaluate_task(peg: str, policy: str, episodes: int, robot: str, noise: float
         once += int(hit)
         at_end += int(bool(info["success"][0]))
     env.close()
-    return {"peg": peg, "once": once, "at_end": at_end, "episodes": episodes, "wall_s": time.perf_counter() - start}
+    return {"task": task, "once": once, "at_end": at_end, "episodes": episodes, "wall_s": time.perf_counter() - start}
 
 
 def evaluate(
     policy: str = "motion_tracking",
     suite: str = "fmb",
     episodes: int = 100,
-    robot: str = "panda",
+    robot: str | None = None,
     noise: float = 1.0,
     workers: int = 2,
     max_steps: int | None = None,
     tasks: list[str] | None = None,
 ) -> dict:
-    """Evaluate ``policy`` on every task of ``suite`` (or the listed ``tasks`` of it); returns the results document."""
-    if suite not in SUITES:
-        raise ValueError(f"suite {suite!r} is not one of: {', '.join(SUITES)}")
+    """Evaluate ``policy`` on every task of ``suite`` (or the listed ``tasks`` of it); returns the results document.
+
+    ``robot`` defaults to the Panda for ``fmb`` and to the floating Panda gripper for the assembly suites.
+    """
+    known = suites()
+    if suite not in known:
+        raise ValueError(f"suite {suite!r} is not one of: {', '.join(known)}")
+    robot = robot or ("panda" if suite == "fmb" else "floating_panda_gripper")
     _make_controller(policy)  # fail early on an unknown policy
-    unknown = [t for t in tasks or () if t not in SUITES[suite]]
+    unknown = [t for t in tasks or () if t not in known[suite]]
     if unknown:
-        raise ValueError(f"unknown task(s) {', '.join(unknown)} in suite {suite!r}; valid: {', '.join(SUITES[suite])}")
-    tasks = list(tasks or SUITES[suite])
+        raise ValueError(f"unknown task(s) {', '.join(unknown)} in suite {suite!r}; valid: {', '.join(known[suite])}")
+    tasks = list(tasks or known[suite])
     start = time.perf_counter()
     args = [(t, policy, episodes, robot, noise, max_steps) for t in tasks]
     if workers > 1:
@@ -140,7 +172,7 @@ def evaluate(
     results = {}
     for row in rows:
         rate = row["once"] / row["episodes"]
-        results[row["peg"]] = {
+        results[row["task"]] = {
             "success_rate": rate,
             "episodes": row["episodes"],
             "successes": row["once"],
@@ -150,18 +182,41 @@ def evaluate(
             "wall_time_s": round(row["wall_s"], 1),
         }
     mean = sum(r["success_rate"] for r in results.values()) / len(results)
-    return {
+    doc = {
         "schema_version": RESULTS_SCHEMA_VERSION,
         "suite": suite,
         "policy": policy,
         "robot": robot,
         "pose_noise": {"position_m": 0.004 * noise, "rotation_deg": 4.0 * noise},
-        "protocol": "one peg per task, no partial resets, seeds 0..episodes-1, full horizon",
+        "protocol": "one peg or step per task, no partial resets, seeds 0..episodes-1, full horizon",
         "mean_success": mean,
         "tasks": results,
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "wall_time_s": round(time.perf_counter() - start, 1),
     }
+    if suite != "fmb":
+        doc["assemblies"] = assembly_summaries(results)
+    return doc
+
+
+def assembly_summaries(tasks: dict) -> dict:
+    """Per assembly: mean per-step success (Table 2's number), pooled success with its Wilson interval, and the
+    product of the per-step rates (whole-assembly success if the steps were independent)."""
+    out: dict[str, dict] = {}
+    for name in dict.fromkeys(t.partition("/")[0] for t in tasks):
+        rows = [r for t, r in tasks.items() if t.partition("/")[0] == name]
+        wins, n = sum(r["successes"] for r in rows), sum(r["episodes"] for r in rows)
+        product = 1.0
+        for r in rows:
+            product *= r["success_rate"]
+        out[name] = {
+            "steps": len(rows),
+            "mean_step_success": sum(r["success_rate"] for r in rows) / len(rows),
+            "pooled_success": wins / n,
+            "ci95": list(wilson_interval(wins, n)),
+            "product_of_steps": product,
+        }
+    return out
 
 
 def task_cells(results: dict) -> list[str]:
@@ -182,9 +237,11 @@ def format_row(results: dict) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="mani-assembly evaluate", description=__doc__)
     parser.add_argument("--policy", default="motion_tracking", help=f"one of: {', '.join(POLICY_KINDS)}")
-    parser.add_argument("--suite", default="fmb", help=f"one of: {', '.join(SUITES)}")
+    parser.add_argument("--suite", default="fmb", help="fmb, assemblies, or one assembly (beams, drone, ...)")
     parser.add_argument("--episodes", type=int, default=100, help="episodes per task (seeds 0..N-1)")
-    parser.add_argument("--robot", default="panda", help="panda, floating_panda_gripper or xarm7")
+    parser.add_argument(
+        "--robot", default=None, help="panda, floating_panda_gripper or xarm7 (default: panda for fmb, else floating)"
+    )
     parser.add_argument("--noise", type=float, default=1.0, help="fraction of the 4 mm / 4 deg in-hand error")
     parser.add_argument("--workers", type=int, default=2, help="worker processes (one env each)")
     parser.add_argument("--max-steps", type=int, default=None, help="episode horizon (default: the env's limit)")

@@ -25,6 +25,7 @@ def contact_sim_config(
     solver_position_iterations: int = SOLVER_POSITION_ITERATIONS,
     solver_velocity_iterations: int = SOLVER_VELOCITY_ITERATIONS,
     friction: float = FRICTION,
+    enable_pcm: bool = True,
     **sim_kwargs,
 ) -> SimConfig:
     """ManiSkill ``SimConfig`` for millimetre-clearance insertion (TGS, PCM on, small contact offset, rest 0)."""
@@ -36,7 +37,7 @@ def contact_sim_config(
             rest_offset=0.0,
             solver_position_iterations=solver_position_iterations,
             solver_velocity_iterations=solver_velocity_iterations,
-            enable_pcm=True,
+            enable_pcm=enable_pcm,
             enable_tgs=True,
         ),
         default_materials_config=DefaultMaterialsConfig(

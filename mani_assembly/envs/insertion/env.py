@@ -56,6 +56,7 @@ class InsertionEnv(BaseEnv):
     SUPPORTED_ROBOTS = ["panda", "floating_panda_gripper", "xarm7"]
     SUPPORTED_REWARD_MODES = ("sparse", "dense", "normalized_dense", "none")
     TASK_ID = "InsertionEnv"
+    HELD_NAME = "part"  # observation keys: <name>_pose, <name>_vel
     agent: Any
     held_part: Actor
 
@@ -310,8 +311,10 @@ class InsertionEnv(BaseEnv):
     def _get_obs_extra(self, info: dict):
         return dict(
             tcp_pose=self.agent.tcp.pose.raw_pose,
-            peg_pose=self.held_part.pose.raw_pose,
-            peg_vel=self.held_part_velocity(),
+            **{
+                f"{self.HELD_NAME}_pose": self.held_part.pose.raw_pose,
+                f"{self.HELD_NAME}_vel": self.held_part_velocity(),
+            },
             goal_pose=self.goal_pose,
             insertion_axis=self.insertion_axis,
             nominal_grasp=self.nominal_grasp,

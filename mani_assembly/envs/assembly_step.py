@@ -1,0 +1,469 @@
+"""AssemblyStep-v1: one insertion step of a planned multi-part assembly, the assembled parts held fixed.
+
+The scene is read from a plan (``tasks/<assembly>/plan.json`` or a user's plan folder) through the plan reader and
+from its collision pieces; nothing is planned at run time. The insertion itself is the shared insertion core of
+:mod:`mani_assembly.envs.insertion`, exactly as for ``FMBPegInsert-v1``, so policies trained on the pegs run here
+unchanged (Table 2 of the paper: zero-shot transfer).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+import sapien
+import torch
+import trimesh
+from mani_skill import logger
+from mani_skill.sensors.camera import CameraConfig
+from mani_skill.utils import sapien_utils
+from mani_skill.utils.building.ground import build_ground
+from mani_skill.utils.registration import register_env
+from mani_skill.utils.structs.pose import Pose
+from scipy.spatial.transform import Rotation
+
+from mani_assembly.cad import DEFAULT_CLEARANCE_M
+from mani_assembly.envs.insertion.arms import ObstacleBox
+from mani_assembly.envs.insertion.env import DEFAULT_ADMITTANCE, InsertionEnv
+from mani_assembly.envs.insertion.sampling import (
+    GRASP,
+    PLACEMENT,
+    episode_rng,
+    quat_from_matrix,
+    random_rotation,
+    tilted_placement,
+)
+from mani_assembly.frames import pose_matrices
+from mani_assembly.geometry import load_pieces, transform_points
+from mani_assembly.geometry.joints import convex_manager, engaged_length, leading_feature_frame, pieces_collide
+from mani_assembly.geometry.verify import _fcl_convex
+from mani_assembly.sim.actors import build_pieces_actor
+from mani_assembly.sim.config import contact_sim_config
+from mani_assembly.sim.settings import CONTACT_OFFSET
+from mani_assembly.tasks import Plan, load_plan, resolve_plan_path
+
+SUCCESS_DEPTH = 0.01  # m: the paper's 1 cm of insertion, or the joint's engaged length less 1 mm if shorter
+SUCCESS_DEPTH_MARGIN = 0.001
+SUCCESS_LATERAL = 0.002  # m off the insertion axis: inside the joint, not beside it
+SUCCESS_ANGLE_DEG = 10.0
+CONTACT_OFFSET_PER_CLEARANCE = 0.4  # contact offset (m) per metre of clearance: 0.2 mm at 0.5 mm
+REACH_WAYPOINTS = 6
+MAX_PLACEMENT_DRAWS = 50
+MAX_GRASP_DRAWS = 20
+PART_COLORS = [(0.85, 0.45, 0.15), (0.25, 0.45, 0.75), (0.35, 0.65, 0.35), (0.75, 0.7, 0.3), (0.6, 0.4, 0.7)]
+# The Panda hand as boxes in the tool frame (z: palm to fingertips, y: the fingers' closing axis), metres:
+# (centre, half extents). The palm ends 38 mm behind the TCP; each finger is 20 x 20 x 54 mm.
+PALM_BOX = (np.array([0.0, 0.0, -0.07]), np.array([0.03, 0.1, 0.032]))
+FINGER_HALF = np.array([0.01, 0.01, 0.027])
+FINGER_Z = -0.018
+
+
+def _matrix(pose: np.ndarray) -> np.ndarray:
+    return pose_matrices(torch.as_tensor(np.asarray(pose, dtype=np.float64))[None])[0].numpy()
+
+
+def _pose7(m: np.ndarray) -> np.ndarray:
+    return np.concatenate([m[:3, 3], quat_from_matrix(m[:3, :3])])
+
+
+def _box_piece(centre: np.ndarray, half: np.ndarray) -> np.ndarray:
+    corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64)
+    return centre + corners * half
+
+
+def hand_pieces(finger_opening: float) -> list[np.ndarray]:
+    """The Panda hand's palm and fingers as convex boxes in the tool frame, fingers ``finger_opening`` (m) apart."""
+    y = 0.5 * finger_opening + FINGER_HALF[1]
+    return [
+        _box_piece(*PALM_BOX),
+        _box_piece(np.array([0.0, y, FINGER_Z]), FINGER_HALF),
+        _box_piece(np.array([0.0, -y, FINGER_Z]), FINGER_HALF),
+    ]
+
+
+@dataclass(frozen=True)
+class StepScene:
+    """Everything one step needs, in the plan's world frame (metres), computed once per (plan, step)."""
+
+    index: int
+    moving: str
+    assembled: tuple[str, ...]
+    part_pieces: tuple[np.ndarray, ...]  # the moving part's pieces in its reference frame
+    part_mesh: trimesh.Trimesh  # its visual mesh in its reference frame
+    fixed_pieces: dict[str, list[np.ndarray]]  # per assembled part, pieces in the plan world
+    fixed_meshes: dict[str, trimesh.Trimesh]  # per assembled part, visual mesh in the plan world
+    goal: np.ndarray  # 4x4: the reference frame at the goal (plan world); z against the insertion direction
+    engaged_m: float  # how far the part travels inside its joint
+    tcp_in_part: np.ndarray  # 4x4: the planned grasp, tool frame in the reference frame
+    finger_opening_m: float
+
+
+def _mesh_in(path: Path, scale: float, matrix: np.ndarray) -> trimesh.Trimesh:
+    mesh = trimesh.load(path, force="mesh", process=False)
+    mesh.apply_scale(scale)
+    mesh.apply_transform(matrix)
+    return mesh
+
+
+def collision_path(plan: Plan) -> Path:
+    """The plan's collision pieces file (``collision`` is relative to the plan folder)."""
+    collision = (plan.path.parent / plan.raw["collision"]).resolve()
+    if not collision.is_file():
+        raise FileNotFoundError(f"{plan.path}: collision pieces {plan.raw['collision']!r} not found ({collision})")
+    return collision
+
+
+@lru_cache(maxsize=64)
+def step_scene(plan_path: str, index: int) -> StepScene:
+    """Load and derive one step of a plan: pieces, meshes, the joint frame at the leading feature, engaged length."""
+    plan = load_plan(plan_path)
+    step = plan.steps[index]
+    collision = collision_path(plan)
+    groups, _ = load_pieces(collision)
+    missing = [n for n in (step.moving, *step.assembled) if n not in groups]
+    if missing:
+        raise ValueError(f"{collision}: no collision pieces for part(s) {missing} of plan {plan.name!r}")
+    mesh_pose = {p.name: _matrix(p.assembled_pose) for p in plan.parts}
+    moving_world = [transform_points(p, mesh_pose[step.moving]) for p in groups[step.moving]]
+    fixed = {n: [transform_points(p, mesh_pose[n]) for p in groups[n]] for n in step.assembled}
+    direction = np.asarray(step.insertion_direction, dtype=np.float64)
+    goal = leading_feature_frame(np.concatenate(moving_world), direction)
+    max_length = float(np.linalg.norm(step.insertion_path[-1, :3] - step.insertion_path[0, :3]))
+    engaged = engaged_length(moving_world, [q for n in step.assembled for q in fixed[n]], direction, max_length)
+    to_ref = np.linalg.inv(goal)
+    part = plan.part(step.moving)
+    raw = plan.raw["steps"][index]
+    return StepScene(
+        index=index,
+        moving=step.moving,
+        assembled=tuple(step.assembled),
+        part_pieces=tuple(transform_points(p, to_ref) for p in moving_world),
+        part_mesh=_mesh_in(part.mesh, part.mesh_scale, to_ref @ mesh_pose[step.moving]),
+        fixed_pieces=fixed,
+        fixed_meshes={n: _mesh_in(plan.part(n).mesh, plan.part(n).mesh_scale, mesh_pose[n]) for n in step.assembled},
+        goal=goal,
+        engaged_m=engaged,
+        tcp_in_part=to_ref @ mesh_pose[step.moving] @ np.asarray(step.grasp_moving),
+        finger_opening_m=float(raw["grasp_moving"].get("width_m", 0.04)),
+    )
+
+
+def _shipped_assemblies() -> list[str]:
+    from mani_assembly.paths import tasks_dir
+
+    root = tasks_dir()
+    return sorted(d.name for d in root.iterdir() if (d / "plan.json").is_file()) if root.is_dir() else []
+
+
+def resolve_step_plan(assembly: str | None, plan: str | Path | None) -> Plan:
+    """The plan of ``assembly`` (a shipped name) or ``plan`` (a folder or plan.json); clear errors otherwise."""
+    if (assembly is None) == (plan is None):
+        raise ValueError("AssemblyStep-v1: give exactly one of assembly=<name> or plan=<plan folder>")
+    if assembly is not None:
+        shipped = _shipped_assemblies()
+        if assembly not in shipped:
+            raise ValueError(f"assembly {assembly!r} is not one of: {', '.join(shipped)}")
+        return load_plan(assembly)
+    return load_plan(resolve_plan_path(plan))
+
+
+@register_env("AssemblyStep-v1", max_episode_steps=100)
+class AssemblyStepEnv(InsertionEnv):
+    """
+    **Task Description:**
+    One insertion step of a planned multi-part assembly (the six benchmark assemblies, or a user's plan). The parts
+    already assembled at that step stand in their assembled poses, fixed (kinematic: the holding arm comes with
+    ``Assembly-v1``); a robot holds the moving part by the planned grasp and must insert it along the planned
+    insertion path. The grasp is rigid as in ``FMBPegInsert-v1`` (a locked D6 joint; the part does not collide with
+    the robot holding it), the controller knows only the nominal grasp, and actions are object delta poses in the
+    world frame through the same admittance layer. Collision comes from the shipped exact convex pieces
+    (``assets/<assembly>/collision.json``).
+
+    The held part's frame (``held_part.pose``) is its **joint frame**, not its mesh origin: z points against the
+    insertion direction, the origin is the centre of the part's leading feature (the vertices within 1 mm of its most
+    advanced point along the insertion direction: a peg's tip face, the tips of every peg of a multi-peg part), so
+    that rotation actions turn the part about the point where it meets the joint, as for a peg. At the goal it
+    coincides with the step's goal frame; the x axis is fixed by the insertion direction alone.
+
+    **Randomizations:**
+    - the step (``step="all"``): uniform over the plan's steps at each reconfiguration (``reconfiguration_freq=1``
+      by default for ``"all"``); a fixed ``step=k`` never changes;
+    - the assembly pose (every reset): the step's goal frame is placed like the FMB board: position uniform in
+      ``position_low/high`` (m), insertion axis tilted from vertical by ``tilt_deg`` (default 0-90 deg, so side
+      insertions occur) towards an azimuth uniform in ``azimuth_deg``, rotation about it uniform in +-``roll_deg``;
+      the whole assembly moves rigidly with it. For arms on the CPU the pose is redrawn until the arm can follow the
+      path (IK chained along it, within 1 mm / 1 deg, inside the joint limits, its skeleton clear of the ground and of
+      the assembled parts' boxes); ``options["assembly_pose"]`` sets the pose of the plan's world frame instead;
+    - the nominal grasp (every reset): the planned grasp rotated about the tool point by an angle uniform in
+      [0, ``grasp_angle_deg``] (30 deg) about a random axis, redrawn (up to 20 times, then the plan's own grasp) until
+      the hand (palm and finger boxes) is clear of the assembled parts at the start and at the goal;
+    - the in-hand error (every reset): as in ``FMBPegInsert-v1``, up to ``pose_noise_pos`` (4 mm) and
+      ``pose_noise_rot_deg`` (4 deg);
+    - the pre-insertion distance (every reset): uniform in ``pre_insertion_range`` (default 10-20 mm, inside the 20 mm
+      approach the planner checked) before the joint's entry; the start on the path as in ``FMBPegInsert-v1``
+      (``reset_mode="guided"``).
+    A reset without a seed draws a new instance, reproducibly from the first seed.
+
+    **Success Conditions:**
+    - ``depth >= min(10 mm, engaged - 1 mm)``: the joint frame's origin has travelled that far past the joint's entry
+      along the insertion axis, where ``engaged`` is how far the part travels inside its joint (measured on the
+      pieces: backing out, the distance at which the part first stands 1 mm clear of every assembled part);
+    - ``lateral <= 2 mm`` off the insertion axis (inside the joint, not beside it);
+    - the part's orientation within 10 deg of its assembled orientation.
+    The part is rigid, so a multi-peg step (the gamepad's shell) succeeds only with every peg in its hole.
+
+    **Rewards:** as ``FMBPegInsert-v1`` (``sparse`` default, ``dense``, ``normalized_dense``).
+    """
+
+    TASK_ID = "AssemblyStep-v1"
+
+    def __init__(
+        self,
+        *args,
+        assembly: str | None = None,
+        plan: str | Path | None = None,
+        step: int | str = 0,
+        robot_uids: str = "floating_panda_gripper",
+        pre_insertion_range: tuple[float, float] = (0.01, 0.02),
+        position_low: tuple[float, float, float] = (0.45, -0.15, 0.15),
+        position_high: tuple[float, float, float] = (0.60, 0.15, 0.30),
+        tilt_deg: tuple[float, float] = (0.0, 90.0),
+        azimuth_deg: tuple[float, float] = (-45.0, 45.0),
+        roll_deg: float = 45.0,
+        admittance=DEFAULT_ADMITTANCE,
+        reconfiguration_freq: int | None = None,
+        **kwargs,
+    ):
+        """``assembly``: a shipped assembly (beams, stool, plumber_block, gamepad, toy_car, drone), or ``plan``: a
+        plan folder or plan.json (bring-your-own CAD); ``step``: a step index or ``"all"``. The insertion knobs are
+        those of :class:`InsertionEnv`."""
+        self.plan = resolve_step_plan(assembly, plan)
+        n_steps = len(self.plan.steps)
+        if step != "all" and (
+            isinstance(step, bool) or not isinstance(step, int | np.integer) or not 0 <= step < n_steps
+        ):
+            raise ValueError(
+                f"step {step!r} is not a step of {self.plan.name!r}: one of 0..{n_steps - 1} or 'all' "
+                f"({', '.join(f'{s.index}: {s.moving}' for s in self.plan.steps)})"
+            )
+        self.step_choice = step
+        self.collision_meta = load_pieces(collision_path(self.plan))[1]
+        self.position_low = np.asarray(position_low, dtype=np.float64)
+        self.position_high = np.asarray(position_high, dtype=np.float64)
+        self.tilt = np.deg2rad(tilt_deg)
+        self.azimuth = np.deg2rad(azimuth_deg)
+        self.roll = np.deg2rad(roll_deg)
+        if reconfiguration_freq is None:
+            reconfiguration_freq = 1 if step == "all" else 0
+        super().__init__(
+            *args,
+            robot_uids=robot_uids,
+            pre_insertion_range=pre_insertion_range,
+            admittance=admittance,
+            reconfiguration_freq=reconfiguration_freq,
+            **kwargs,
+        )
+
+    @property
+    def _default_sim_config(self):
+        """The peg task's settings, except the contact offset and PCM (measured on the gamepad's shell and the
+        drone's propellers, docs/physics.md): a rim passing a rim at the clearance gets a ghost contact whenever the
+        pair's contact distance (twice the offset) exceeds the gap, so the offset stays below half the clearance; and
+        PCM off, as the clearance probe found right for exact prisms (PCM on for CoACD hulls, which can miss
+        contact without it)."""
+        exact = self.collision_meta.get("source", "").startswith("exact")
+        clearance = float(self.collision_meta.get("clearance_m") or DEFAULT_CLEARANCE_M)
+        return contact_sim_config(
+            sim_freq=self._sim_freq,
+            control_freq=self._control_freq,
+            contact_offset=min(CONTACT_OFFSET, CONTACT_OFFSET_PER_CLEARANCE * clearance),
+            enable_pcm=not exact,
+        )
+
+    @property
+    def _default_human_render_camera_configs(self):
+        pose = sapien_utils.look_at(eye=[0.95, -0.45, 0.55], target=[0.5, 0.0, 0.25])
+        return CameraConfig("render_camera", pose=pose, width=512, height=384, fov=0.8, near=0.01, far=10)
+
+    # ------------------------------------------------------------------ loading
+    def _load_scene(self, options: dict):
+        build_ground(self.scene, floor_width=4, altitude=0.0)
+        if self.step_choice == "all":
+            rng = np.random.default_rng(int(self._episode_seed[0]) if self._episode_seed is not None else 0)
+            index = int(rng.integers(0, len(self.plan.steps)))
+        else:
+            index = int(self.step_choice)
+        self.step_index = index
+        self.step_spec = step_scene(str(self.plan.path), index)
+        far = sapien.Pose(p=[0.0, 0.0, -1.0])
+        self.fixed_parts = {}
+        self._fixed_origin = {}  # each assembled part's actor frame in the plan world: at its pieces' centre
+        for k, name in enumerate(self.step_spec.assembled):
+            pieces = self.step_spec.fixed_pieces[name]
+            centre = 0.5 * (
+                np.min([p.min(axis=0) for p in pieces], axis=0) + np.max([p.max(axis=0) for p in pieces], axis=0)
+            )
+            origin = np.eye(4)
+            origin[:3, 3] = centre
+            self._fixed_origin[name] = origin
+            self.fixed_parts[name] = build_pieces_actor(
+                self.scene,
+                f"fixed_{name}",
+                [p - centre for p in pieces],
+                body_type="kinematic",
+                color=PART_COLORS[(k + 1) % len(PART_COLORS)],
+                initial_pose=far,
+            )
+        self.held_part = build_pieces_actor(
+            self.scene,
+            f"part_{self.step_spec.moving}",
+            list(self.step_spec.part_pieces),
+            density=1000.0,
+            color=PART_COLORS[0],
+            initial_pose=far,
+        )
+        self._attach_held_part()
+        self._set_collision_filters([self.held_part])
+        engaged = self.step_spec.engaged_m
+        self.insertion.success_depth[:] = max(1e-4, min(SUCCESS_DEPTH, engaged - SUCCESS_DEPTH_MARGIN))
+        self.insertion.success_lateral[:] = SUCCESS_LATERAL
+        self.insertion.success_angle[:] = np.deg2rad(SUCCESS_ANGLE_DEG)
+        self._finger_half = torch.full((self.num_envs,), 0.5 * self.step_spec.finger_opening_m, device=self.device)
+        self.assembly_pose = torch.zeros((self.num_envs, 7), device=self.device)
+        self._fixed_manager = None  # FCL broad phase of the assembled parts, for the hand screen (built on first use)
+
+    def finger_half_width(self) -> torch.Tensor:
+        return self._finger_half
+
+    # ------------------------------------------------------------------ episodes
+    def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
+        b = len(env_idx)
+        seeds = [int(self._episode_seed[int(i)]) for i in env_idx.tolist()]
+        draws = self.draw_grasp_noise_and_path(seeds, options)
+        grasps = np.stack([self._clear_grasp(s) for s in seeds])
+        start_qpos = None
+        given = options.get("assembly_pose")
+        if given is not None:
+            world = np.broadcast_to(np.asarray(given, dtype=np.float64).reshape(-1, 7), (b, 7)).copy()
+            world[:, 3:] /= np.linalg.norm(world[:, 3:], axis=1, keepdims=True)
+            goals = np.stack([_matrix(w) @ self.step_spec.goal for w in world])
+        else:
+            picks = [self._sample_reachable_goal(s, g, p) for s, g, p in zip(seeds, grasps, draws["pre"])]
+            goals = np.stack([p[0] for p in picks])
+            start_qpos = picks[0][1] if b == 1 else None
+        placement = [g @ np.linalg.inv(self.step_spec.goal) for g in goals]  # plan world -> our world
+        self.assembly_pose[env_idx] = torch.as_tensor(np.stack([_pose7(m) for m in placement]), dtype=torch.float32)
+        for name, actor in self.fixed_parts.items():
+            poses = np.stack([_pose7(m @ self._fixed_origin[name]) for m in placement])
+            actor.set_pose(Pose.create(torch.as_tensor(poses, dtype=torch.float32, device=self.device)))
+        goal7 = np.stack([_pose7(g) for g in goals])
+        axis = -goals[:, :3, 2]
+
+        def replan():
+            qpos, why = self._plan_arm_path(goals[0], grasps[0], float(draws["pre"][0]))
+            if qpos is None:
+                logger.warning(f"AssemblyStep-v1: the {self.robot_uids} cannot follow the path ({why})")
+            return qpos
+
+        self.set_task_instance(
+            env_idx,
+            goal7,
+            axis,
+            np.full(b, self.step_spec.engaged_m),
+            grasps,
+            draws,
+            self._finger_half[env_idx],
+            start_qpos=start_qpos,
+            replan=replan,
+        )
+
+    def _clear_grasp(self, seed: int) -> np.ndarray:
+        """The planned grasp turned about the tool point by draws of the grasp stream (the first is the one every
+        insertion task draws) until the hand stays clear of the assembled parts at the start and at the goal; after
+        ``MAX_GRASP_DRAWS`` misses, the planned grasp itself (the planner checked it)."""
+        planned = self.step_spec.tcp_in_part
+        rng = episode_rng(seed, GRASP)
+        for _ in range(MAX_GRASP_DRAWS):
+            grasp = planned.copy()
+            grasp[:3, :3] = Rotation.from_rotvec(random_rotation(rng, self.grasp_angle)).as_matrix() @ planned[:3, :3]
+            if self._hand_clear(grasp):
+                return _pose7(grasp)
+        return _pose7(planned)
+
+    def _hand_clear(self, tcp_in_part: np.ndarray) -> bool:
+        """Palm and finger boxes apart from every assembled part, with the part at its goal and 20 mm before it."""
+        if self._fixed_manager is None:
+            fixed = [p for n in self.step_spec.assembled for p in self.step_spec.fixed_pieces[n]]
+            self._fixed_manager = convex_manager(fixed)
+            self._hand_objects = [_fcl_convex(p) for p in hand_pieces(self.step_spec.finger_opening_m)]
+        for back in (0.0, self.step_spec.engaged_m + 0.02):
+            part = self.step_spec.goal.copy()
+            part[:3, 3] += part[:3, 2] * back
+            if pieces_collide(self._hand_objects, part @ tcp_in_part, self._fixed_manager):
+                return False
+        return True
+
+    def _sample_goal(self, rng: np.random.Generator) -> np.ndarray:
+        pose = tilted_placement(rng, self.position_low, self.position_high, self.tilt, self.azimuth, self.roll)
+        return _matrix(pose)
+
+    def _sample_reachable_goal(
+        self, seed: int, grasp: np.ndarray, pre: float
+    ) -> tuple[np.ndarray, torch.Tensor | None]:
+        """Draw goal-frame placements until the arm can follow the path (CPU arms); the free gripper takes the first."""
+        rng = episode_rng(seed, PLACEMENT)
+        if not self.arm.screens_reach or self.num_envs != 1:
+            return self._sample_goal(rng), None
+        reasons: dict[str, int] = {}
+        for _ in range(MAX_PLACEMENT_DRAWS):
+            goal = self._sample_goal(rng)
+            qpos, why = self._plan_arm_path(goal, grasp, pre)
+            if qpos is not None:
+                return goal, qpos
+            reasons[why] = reasons.get(why, 0) + 1
+        raise RuntimeError(
+            f"AssemblyStep-v1: no reachable placement of {self.plan.name} step {self.step_index} for "
+            f"{self.robot_uids} in {MAX_PLACEMENT_DRAWS} draws (seed {seed}, rejections {reasons}); "
+            "narrow position_low/high or tilt_deg"
+        )
+
+    def _plan_arm_path(self, goal: np.ndarray, grasp: np.ndarray, pre: float) -> tuple[torch.Tensor | None, str]:
+        """Can the arm track the straight path from ``pre`` before the entry to the goal? (``plan_path``)"""
+        f32 = dict(dtype=torch.float32, device=self.device)
+        tcp_in_part = Pose.create(torch.as_tensor(grasp, **f32)[None])
+        goal_q = torch.as_tensor(quat_from_matrix(goal[:3, :3]), **f32)[None]
+        up = goal[:3, 2]
+        offsets = np.linspace(self.step_spec.engaged_m + float(pre), 0.0, REACH_WAYPOINTS)
+        tcps = [
+            Pose.create_from_pq(torch.as_tensor(goal[:3, 3] + up * o, **f32)[None], goal_q) * tcp_in_part
+            for o in offsets
+        ]
+        placement = goal @ np.linalg.inv(self.step_spec.goal)
+        boxes = []
+        for name in self.step_spec.assembled:
+            pts = np.concatenate(self.step_spec.fixed_pieces[name])
+            lo, hi = pts.min(axis=0), pts.max(axis=0)
+            pose = torch.as_tensor(_pose7(placement), **f32)[None]
+            boxes.append(
+                ObstacleBox(
+                    "assembly", pose, torch.as_tensor(0.5 * (lo + hi), **f32), torch.as_tensor(0.5 * (hi - lo), **f32)
+                )
+            )
+        return self.arm.plan_path(tcps, boxes)
+
+    # ------------------------------------------------------------------ reset info
+    def reset(self, seed=None, options=None):
+        obs, info = super().reset(seed=seed, options=options)
+        info.update(
+            assembly=self.plan.name,
+            step=self.step_index,
+            moving=self.step_spec.moving,
+            assembly_pose=self.assembly_pose.clone(),
+            engaged_length=self.step_spec.engaged_m,
+        )
+        return obs, info
+
+
+__all__ = ["AssemblyStepEnv", "StepScene", "hand_pieces", "step_scene"]
