@@ -52,6 +52,8 @@ CONTACT_OFFSET_PER_CLEARANCE = 0.4  # contact offset (m) per metre of clearance:
 REACH_WAYPOINTS = 6
 MAX_PLACEMENT_DRAWS = 50
 MAX_GRASP_DRAWS = 20
+HAND_CHECKS = 16  # poses along the path at which the hand is screened
+HAND_MARGIN = 0.002  # m the hand's boxes are grown by for the screen
 PART_COLORS = [(0.85, 0.45, 0.15), (0.25, 0.45, 0.75), (0.35, 0.65, 0.35), (0.75, 0.7, 0.3), (0.6, 0.4, 0.7)]
 # The Panda hand as boxes in the tool frame (z: palm to fingertips, y: the fingers' closing axis), metres:
 # (centre, half extents). The palm ends 38 mm behind the TCP; each finger is 20 x 20 x 54 mm.
@@ -73,13 +75,15 @@ def _box_piece(centre: np.ndarray, half: np.ndarray) -> np.ndarray:
     return centre + corners * half
 
 
-def hand_pieces(finger_opening: float) -> list[np.ndarray]:
-    """The Panda hand's palm and fingers as convex boxes in the tool frame, fingers ``finger_opening`` (m) apart."""
-    y = 0.5 * finger_opening + FINGER_HALF[1]
+def hand_pieces(finger_opening: float, margin: float = HAND_MARGIN) -> list[np.ndarray]:
+    """The Panda hand's palm and fingers as convex boxes in the tool frame, fingers ``finger_opening`` (m) apart,
+    grown by ``margin`` on every side (the fingers' inner faces stay on the part)."""
+    y = 0.5 * finger_opening + FINGER_HALF[1] + 0.5 * margin
+    finger = FINGER_HALF + np.array([margin, 0.5 * margin, margin])
     return [
-        _box_piece(*PALM_BOX),
-        _box_piece(np.array([0.0, y, FINGER_Z]), FINGER_HALF),
-        _box_piece(np.array([0.0, -y, FINGER_Z]), FINGER_HALF),
+        _box_piece(PALM_BOX[0], PALM_BOX[1] + margin),
+        _box_piece(np.array([0.0, y, FINGER_Z]), finger),
+        _box_piece(np.array([0.0, -y, FINGER_Z]), finger),
     ]
 
 
@@ -198,7 +202,7 @@ class AssemblyStepEnv(InsertionEnv):
       the assembled parts' boxes); ``options["assembly_pose"]`` sets the pose of the plan's world frame instead;
     - the nominal grasp (every reset): the planned grasp rotated about the tool point by an angle uniform in
       [0, ``grasp_angle_deg``] (30 deg) about a random axis, redrawn (up to 20 times, then the plan's own grasp) until
-      the hand (palm and finger boxes) is clear of the assembled parts at the start and at the goal;
+      the hand (palm and finger boxes) is clear (by 2 mm) of the assembled parts at 16 poses along the path;
     - the in-hand error (every reset): as in ``FMBPegInsert-v1``, up to ``pose_noise_pos`` (4 mm) and
       ``pose_noise_rot_deg`` (4 deg);
     - the pre-insertion distance (every reset): uniform in ``pre_insertion_range`` (default 10-20 mm, inside the 20 mm
@@ -393,12 +397,13 @@ class AssemblyStepEnv(InsertionEnv):
         return _pose7(planned)
 
     def _hand_clear(self, tcp_in_part: np.ndarray) -> bool:
-        """Palm and finger boxes apart from every assembled part, with the part at its goal and 20 mm before it."""
+        """Palm and finger boxes apart from every assembled part, with the part at ``HAND_CHECKS`` poses along its
+        path, from the goal to 20 mm before the joint's entry."""
         if self._fixed_manager is None:
             fixed = [p for n in self.step_spec.assembled for p in self.step_spec.fixed_pieces[n]]
             self._fixed_manager = convex_manager(fixed)
             self._hand_objects = [_fcl_convex(p) for p in hand_pieces(self.step_spec.finger_opening_m)]
-        for back in (0.0, self.step_spec.engaged_m + 0.02):
+        for back in np.linspace(0.0, self.step_spec.engaged_m + 0.02, HAND_CHECKS):
             part = self.step_spec.goal.copy()
             part[:3, 3] += part[:3, 2] * back
             if pieces_collide(self._hand_objects, part @ tcp_in_part, self._fixed_manager):
