@@ -61,6 +61,9 @@ def fcl_transform(matrix: np.ndarray | None) -> fcl.Transform:
     return fcl.Transform(np.asarray(matrix[:3, :3], dtype=np.float64), np.asarray(matrix[:3, 3], dtype=np.float64))
 
 
+_SCRATCH = fcl.Transform()
+
+
 class Body:
     """A rigid set of FCL geometries with one pose (4x4, world); geometries are given in the body frame."""
 
@@ -80,22 +83,32 @@ class Body:
         if np.array_equal(pose, self.pose):
             return self  # already there: the broadphase is up to date
         self.pose = pose.copy()
+        tf = _SCRATCH  # filled in place (python-fcl's Transform(R, t) constructor is the slow part); objects copy it
         if self._plain:
-            tf = fcl_transform(self.pose)
+            tf.setRotation(self.pose[:3, :3])
+            tf.setTranslation(self.pose[:3, 3])
             for obj in self.objects:
                 obj.setTransform(tf)
         else:
             for obj, local in zip(self.objects, self.locals, strict=True):
-                obj.setTransform(fcl_transform(self.pose @ local))
+                m = self.pose @ local
+                tf.setRotation(m[:3, :3])
+                tf.setTranslation(m[:3, 3])
+                obj.setTransform(tf)
         self.manager.update()
         return self
 
 
 def shrunk_hulls(pieces: Sequence[np.ndarray], tolerance: float = TOUCH_TOLERANCE_M) -> list[tuple]:
-    """``(vertices, faces)`` of every piece's convex hull, shrunk by ``tolerance`` (computed once, reused)."""
+    """``(vertices, faces)`` of every piece's convex hull, shrunk by ``tolerance`` (computed once, reused); a sliver
+    thinner than twice that (left by shrinking an exact decomposition for a clearance) is kept as it is."""
     out = []
     for p in pieces:
-        verts, faces, _ = convex_hull(shrink_convex(p, tolerance))
+        try:
+            p = shrink_convex(p, tolerance)
+        except ValueError:
+            pass
+        verts, faces, _ = convex_hull(p)
         out.append((verts, faces))
     return out
 
