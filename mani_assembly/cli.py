@@ -90,7 +90,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     else:
         for name, row in result["envs"].items():
             print(f"{name:>40}: {row['steps_per_s']:.1f} control steps/s")
-        print(f"ratio ours(panda)/theirs = {result['ratio']:.2f}, floating gripper = {result['ratio_floating']:.2f}")
+        print(
+            f"ratio ours(panda)/theirs = {result['ratio']:.2f}, floating gripper = {result['ratio_floating']:.2f}, "
+            f"AssemblyStep-v1 = {result['ratio_assembly_step']:.2f}"
+        )
     return 0
 
 

@@ -81,3 +81,59 @@ def test_every_committed_submission_is_valid():
     docs, errors = board.load_submissions(ROOT / "leaderboard" / "submissions")
     assert errors == []
     assert docs, "the baselines' results should be on the board"
+
+
+def assembly_results(rate_of, episodes: int = 50) -> dict:
+    from mani_assembly.evaluation.evaluate import assembly_summaries, suites
+
+    tasks = {}
+    for t in suites()["assemblies"]:
+        k = rate_of(t)
+        tasks[t] = {
+            "success_rate": k / episodes,
+            "episodes": episodes,
+            "successes": k,
+            "ci95": list(wilson_interval(k, episodes)),
+        }
+    return {
+        "schema_version": RESULTS_SCHEMA_VERSION,
+        "suite": "assemblies",
+        "policy": "motion_tracking",
+        "robot": "floating_panda_gripper",
+        "pose_noise": {"position_m": 0.004, "rotation_deg": 4.0},
+        "mean_success": sum(t["success_rate"] for t in tasks.values()) / len(tasks),
+        "tasks": tasks,
+        "assemblies": assembly_summaries(tasks),
+    }
+
+
+def test_the_assembly_suite_is_checked_ranked_and_rendered_per_assembly():
+    strong = assembly_results(lambda t: 45)
+    weak = assembly_results(lambda t: 10 if t.startswith("drone") else 40)
+    assert board.check_results(strong) == [] and board.check_results(weak) == []
+    del weak["tasks"]["drone/3"]
+    assert any("tasks missing from suite 'assemblies': drone/3" in e for e in board.check_results(weak))
+    weak = assembly_results(lambda t: 10 if t.startswith("drone") else 40)
+    text = board.render([("strong", strong), ("weak", weak)])
+    section = text[text.index("## assemblies") :]
+    assert "| beams | stool | plumber_block | gamepad | toy_car | drone |" in section.replace(
+        "| # | entry | robot ", ""
+    )
+    assert section.index("strong") < section.index("weak")
+    assert "| 2 | weak | floating_panda_gripper | 0.80 | 0.80 | 0.80 | 0.80 | 0.80 | 0.20 |" in section
+
+
+def test_assembly_summaries_pool_the_steps_and_multiply_their_rates():
+    from mani_assembly.evaluation.evaluate import assembly_summaries
+
+    tasks = {
+        "beams/0": {"success_rate": 0.5, "successes": 5, "episodes": 10},
+        "beams/1": {"success_rate": 1.0, "successes": 10, "episodes": 10},
+        "drone/0": {"success_rate": 0.2, "successes": 2, "episodes": 10},
+    }
+    out = assembly_summaries(tasks)
+    assert out["beams"]["mean_step_success"] == pytest.approx(0.75)
+    assert out["beams"]["pooled_success"] == pytest.approx(0.75)
+    assert out["beams"]["product_of_steps"] == pytest.approx(0.5)
+    assert out["beams"]["ci95"] == pytest.approx(list(wilson_interval(15, 20)))
+    assert out["drone"]["steps"] == 1

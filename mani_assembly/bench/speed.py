@@ -1,4 +1,6 @@
-"""``mani-assembly bench``: control steps/s of FMBPegInsert-v1 against ManiSkill's PegInsertionSide-v1.
+"""``mani-assembly bench``: control steps/s of FMBPegInsert-v1 and AssemblyStep-v1 against ManiSkill's
+PegInsertionSide-v1 (the assembly step: the drone's south propeller onto its arm, with the hub, the four arms and the
+north propeller fixed).
 
 Both envs run in the same process, ``obs_mode="state"``, sparse reward, one CPU env each, with end-effector pose
 control on both sides (ManiSkill: ``pd_ee_delta_pose``; ours: object delta poses turned into joint targets by our
@@ -20,6 +22,7 @@ import mani_assembly.envs  # noqa: F401  (registers the tasks, as `import mani_s
 REFERENCE = "PegInsertionSide-v1 (panda, pd_ee_delta_pose)"
 OURS_PANDA = "FMBPegInsert-v1 (panda)"
 OURS_FLOATING = "FMBPegInsert-v1 (floating_panda_gripper)"
+OURS_STEP = "AssemblyStep-v1 (drone step 5, floating_panda_gripper)"
 
 
 def _make_envs() -> dict[str, gym.Env]:
@@ -33,6 +36,14 @@ def _make_envs() -> dict[str, gym.Env]:
         OURS_FLOATING: gym.make(
             "FMBPegInsert-v1",
             peg="hexagon",
+            robot_uids="floating_panda_gripper",
+            obs_mode="state",
+            reward_mode="sparse",
+        ),
+        OURS_STEP: gym.make(
+            "AssemblyStep-v1",
+            assembly="drone",
+            step=5,
             robot_uids="floating_panda_gripper",
             obs_mode="state",
             reward_mode="sparse",
@@ -73,4 +84,5 @@ def run_speed_benchmark(steps: int = 300, warmup: int = 30, rounds: int = 3, see
         "reference": REFERENCE,
         "ratio": medians[OURS_PANDA] / medians[REFERENCE],
         "ratio_floating": medians[OURS_FLOATING] / medians[REFERENCE],
+        "ratio_assembly_step": medians[OURS_STEP] / medians[REFERENCE],
     }

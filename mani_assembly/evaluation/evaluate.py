@@ -100,8 +100,20 @@ def task_env(task: str) -> tuple[str, dict]:
     return "FMBPegInsert-v1", {"peg": task}
 
 
-def evaluate_task(task: str, policy: str, episodes: int, robot: str, noise: float, max_steps: int | None) -> dict:
-    """Run ``episodes`` seeded episodes of one task; returns counts (picklable, for worker processes)."""
+def evaluate_task(
+    task: str,
+    policy: str,
+    episodes: int,
+    robot: str,
+    noise: float,
+    max_steps: int | None,
+    until_success: bool = False,
+) -> dict:
+    """Run ``episodes`` seeded episodes of one task; returns counts (picklable, for worker processes).
+
+    ``until_success`` ends an episode at its first success (``success_once`` is then known; ``success_at_end`` is
+    not measured): the same rate we rank by, for a fraction of the CPU when most episodes succeed early.
+    """
     import gymnasium as gym
     import torch
     from tqdm import tqdm
@@ -133,6 +145,8 @@ def evaluate_task(task: str, policy: str, episodes: int, robot: str, noise: floa
         for _ in range(horizon):
             obs, _, _, _, info = env.step(act(env, obs))
             hit = hit or bool(info["success"][0])
+            if hit and until_success:
+                break
         once += int(hit)
         at_end += int(bool(info["success"][0]))
     env.close()
@@ -148,6 +162,7 @@ def evaluate(
     workers: int = 2,
     max_steps: int | None = None,
     tasks: list[str] | None = None,
+    until_success: bool = False,
 ) -> dict:
     """Evaluate ``policy`` on every task of ``suite`` (or the listed ``tasks`` of it); returns the results document.
 
@@ -163,7 +178,7 @@ def evaluate(
         raise ValueError(f"unknown task(s) {', '.join(unknown)} in suite {suite!r}; valid: {', '.join(known[suite])}")
     tasks = list(tasks or known[suite])
     start = time.perf_counter()
-    args = [(t, policy, episodes, robot, noise, max_steps) for t in tasks]
+    args = [(t, policy, episodes, robot, noise, max_steps, until_success) for t in tasks]
     if workers > 1:
         with ProcessPoolExecutor(max_workers=workers) as pool:
             rows = list(pool.map(evaluate_task, *zip(*args)))
@@ -178,7 +193,7 @@ def evaluate(
             "successes": row["once"],
             "ci95": list(wilson_interval(row["once"], row["episodes"])),
             "success_once": rate,
-            "success_at_end": row["at_end"] / row["episodes"],
+            "success_at_end": None if until_success else row["at_end"] / row["episodes"],
             "wall_time_s": round(row["wall_s"], 1),
         }
     mean = sum(r["success_rate"] for r in results.values()) / len(results)
@@ -188,7 +203,9 @@ def evaluate(
         "policy": policy,
         "robot": robot,
         "pose_noise": {"position_m": 0.004 * noise, "rotation_deg": 4.0 * noise},
-        "protocol": "one peg or step per task, no partial resets, seeds 0..episodes-1, full horizon",
+        "protocol": "one peg or step per task, no partial resets, seeds 0..episodes-1, "
+        + ("episodes end at their first success" if until_success else "full horizon"),
+        "horizon": max_steps or "env limit",
         "mean_success": mean,
         "tasks": results,
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
@@ -246,12 +263,25 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=2, help="worker processes (one env each)")
     parser.add_argument("--max-steps", type=int, default=None, help="episode horizon (default: the env's limit)")
     parser.add_argument("--tasks", default=None, help="comma-separated subset of the suite's tasks (default: all)")
+    parser.add_argument(
+        "--until-success",
+        action="store_true",
+        help="end each episode at its first success (success_once as usual; success_at_end not measured)",
+    )
     parser.add_argument("--out", default=None, help="write the results JSON here")
     args = parser.parse_args(argv)
     tasks = [t for t in args.tasks.split(",") if t] if args.tasks else None
     try:
         results = evaluate(
-            args.policy, args.suite, args.episodes, args.robot, args.noise, args.workers, args.max_steps, tasks
+            args.policy,
+            args.suite,
+            args.episodes,
+            args.robot,
+            args.noise,
+            args.workers,
+            args.max_steps,
+            tasks,
+            args.until_success,
         )
     except ValueError as error:
         print(f"mani-assembly evaluate: {error}", file=sys.stderr)

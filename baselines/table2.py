@@ -1,0 +1,121 @@
+"""Table 2 (zero-shot transfer to the six assemblies) from ``mani-assembly evaluate --suite assemblies`` results.
+
+    python baselines/table2.py runs/eval/table2_motion_tracking.json runs/eval/table2_global.json \
+        runs/eval/table2_equiv.json runs/eval/table2_equiv_guided.json --out baselines/table2
+
+Writes ``<out>.md``: per assembly the mean per-step success (the paper's "success rate per assembly step") with the
+Wilson 95 % interval of the pooled episodes, the paper's number beside it, and the product of the per-step rates
+(the whole-assembly success that independent steps would give); then every step's rate. ``<out>.json`` holds the
+unchanged results documents and the paper's table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from mani_assembly.evaluation.evaluate import ASSEMBLY_NAMES, assembly_summaries
+
+# Table 2 of the paper: mean (+- std over steps) success per assembly step, zero-shot after training on FMB pegs
+PAPER = {
+    "motion_tracking": {
+        "beams": 0.73,
+        "stool": 0.68,
+        "plumber_block": 0.77,
+        "gamepad": 0.84,
+        "toy_car": 0.68,
+        "drone": 0.75,
+    },
+    "global": {"beams": 0.64, "stool": 0.50, "plumber_block": 0.45, "gamepad": 0.78, "toy_car": 0.42, "drone": 0.81},
+    "equiv": {"beams": 0.75, "stool": 0.78, "plumber_block": 0.78, "gamepad": 0.89, "toy_car": 0.73, "drone": 0.87},
+    "equiv_guided": {
+        "beams": 0.93,
+        "stool": 0.99,
+        "plumber_block": 0.89,
+        "gamepad": 0.92,
+        "toy_car": 0.80,
+        "drone": 0.86,
+    },
+}
+LABELS = {"motion_tracking": "Motion Tracking", "global": "Global", "equiv": "Equiv", "equiv_guided": "Equiv + Guided"}
+
+
+def method(doc: dict) -> str:
+    """``motion_tracking``, ``global``, ``equiv`` or ``equiv_guided`` (from the policy kind or checkpoint name)."""
+    kind, _, path = doc["policy"].partition(":")
+    return kind if kind == "motion_tracking" else (Path(path).stem if kind == "ppo" else f"hybrid_{Path(path).stem}")
+
+
+def tables(docs: list[dict], paper_columns: bool = True) -> str:
+    """The markdown tables; ``paper_columns=False`` leaves the paper's numbers out (another protocol, e.g. no noise)."""
+    names = [a for a in ASSEMBLY_NAMES if any(t.startswith(a + "/") for t in docs[0]["tasks"])]
+    episodes = min(t["episodes"] for d in docs for t in d["tasks"].values())
+    robot = docs[0]["robot"]
+    noise = docs[0]["pose_noise"]
+    lines = [
+        f"Zero-shot, {robot}, in-hand error {noise['position_m'] * 1000:.0f} mm / {noise['rotation_deg']:.0f} deg, "
+        f"{episodes} episodes per step (seeds 0..{episodes - 1}), horizon 100 control steps. Cell: mean per-step "
+        "success [Wilson 95 % of the pooled episodes] (paper); product: the product of the per-step rates.",
+        "",
+        "| method | " + " | ".join(names) + " | mean |",
+        "|---" * (len(names) + 2) + "|",
+    ]
+    for doc in docs:
+        summary = assembly_summaries(doc["tasks"])
+        paper = PAPER.get(method(doc), {}) if paper_columns else {}
+        cells = []
+        for a in names:
+            s = summary[a]
+            ref = f" ({paper[a]:.2f})" if a in paper else ""
+            cells.append(f"{s['mean_step_success']:.2f} [{s['ci95'][0]:.2f}, {s['ci95'][1]:.2f}]{ref}")
+        mean = sum(summary[a]["mean_step_success"] for a in names) / len(names)
+        paper_mean = f" ({sum(paper.values()) / len(paper):.2f})" if paper else ""
+        lines.append(
+            f"| {LABELS.get(method(doc), method(doc))} | " + " | ".join(cells) + f" | {mean:.2f}{paper_mean} |"
+        )
+    lines += ["", "Product of the per-step rates (whole-assembly success if steps were independent):", ""]
+    lines += ["| method | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]
+    for doc in docs:
+        summary = assembly_summaries(doc["tasks"])
+        lines.append(
+            f"| {LABELS.get(method(doc), method(doc))} | "
+            + " | ".join(f"{summary[a]['product_of_steps']:.2f}" for a in names)
+            + " |"
+        )
+    tasks = list(docs[0]["tasks"])
+    lines += [
+        "",
+        "Per step (success [Wilson 95 %]):",
+        "",
+        "| step | " + " | ".join(LABELS.get(method(d), method(d)) for d in docs) + " |",
+    ]
+    lines.append("|---" * (len(docs) + 1) + "|")
+    for t in tasks:
+        cells = [
+            f"{d['tasks'][t]['success_rate']:.2f} [{d['tasks'][t]['ci95'][0]:.2f}, {d['tasks'][t]['ci95'][1]:.2f}]"
+            for d in docs
+        ]
+        lines.append(f"| {t} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("results", nargs="+", type=Path, help="results JSON files (suite assemblies or one assembly)")
+    parser.add_argument("--out", type=Path, required=True, help="output path without suffix")
+    parser.add_argument("--no-paper", action="store_true", help="leave out the paper's numbers (another protocol)")
+    args = parser.parse_args()
+    docs = [json.loads(p.read_text()) for p in args.results]
+    if len({d["suite"] for d in docs}) != 1 or docs[0]["suite"] == "fmb":
+        raise SystemExit("give results of one assembly suite (assemblies or one assembly), not fmb or a mix")
+    markdown = tables(docs, paper_columns=not args.no_paper)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.with_suffix(".md").write_text(markdown)
+    args.out.with_suffix(".json").write_text(json.dumps({"paper": PAPER, "rows": docs}, indent=2) + "\n")
+    print(markdown)
+    print(f"wrote {args.out.with_suffix('.md')} and {args.out.with_suffix('.json')}")
+
+
+if __name__ == "__main__":
+    main()
