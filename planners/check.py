@@ -14,7 +14,6 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
-from scipy.spatial import ConvexHull
 
 from mani_assembly.geometry import check_pieces, load_pieces
 from mani_assembly.geometry.mesh_bvh import penetration_tolerance
@@ -32,8 +31,9 @@ ROT_TOL_RAD = 1e-3
 PIECE_VOLUME_TOLERANCE = 0.05
 """Collision pieces must fill their mesh's volume within this fraction (exact pieces: 1e-12; gated CoACD: 0.05)."""
 CLEARANCE_VOLUME_TOLERANCE = 0.05
-"""With ``clearance_m``: against ``V - clearance / 2 x (the pieces' summed surface area)``, the first-order volume of
-pieces each shrunk by half the clearance (exact pieces shrink on their shared inner faces too)."""
+"""With ``clearance_m``: against ``V - clearance / 2 x A`` (the mesh's volume and area), the first-order volume of
+pieces whose faces on the part's surface moved in by half the clearance (:func:`planners.parts.shrink_pieces`; CoACD
+decomposes the mesh offset inward by as much)."""
 
 
 class PlanCheckError(RuntimeError):
@@ -110,8 +110,7 @@ def check_plan(name_or_path: str | Path, stability: bool = True, fixtures: bool 
             raise PlanCheckError(f"part {name!r}: no collision pieces in {plan.collision}")
         try:
             if plan.clearance_m:  # pieces shrunk by half the clearance: they fill less than the mesh
-                area = sum(ConvexHull(q).area for q in groups[name])  # every piece shrinks, inner faces too
-                reference = float(mesh.volume) - 0.5 * plan.clearance_m * area
+                reference = float(mesh.volume) - 0.5 * plan.clearance_m * float(mesh.area)
                 check_pieces(name, groups[name], reference, volume_tolerance=CLEARANCE_VOLUME_TOLERANCE)
             else:
                 check_pieces(name, groups[name], float(mesh.volume), volume_tolerance=PIECE_VOLUME_TOLERANCE)

@@ -38,7 +38,18 @@ def _parser() -> argparse.ArgumentParser:
         "designed (default 0.5 for CoACD pieces, 0 for exact pieces from a collision.json)",
     )
     p.add_argument("--repair", action="store_true", help="let trimesh close meshes that are not watertight")
+    p.add_argument(
+        "--gravity-pass",
+        action="store_true",
+        help="first search every orientation with upward insertions forbidden; fall back to the full search "
+        "(where upward insertions are tried last at each node) if that finds nothing",
+    )
     p.add_argument("--cache", help="folder for cached CoACD pieces (default ~/.cache/mani-assembly/coacd)")
+    p.add_argument(
+        "--coacd-seconds",
+        type=float,
+        help="CPU seconds CoACD's refinement may spend on one part before it stops with an error (default 60)",
+    )
     p.add_argument("--out", help="output folder for plan.json and fixtures/ (default tasks/<name>)")
     p.add_argument("--name", help="assembly name (default: the folder's name, or its parent's for .../parts)")
     p.add_argument("--base", help="part the holding arm holds throughout (optional)")
@@ -157,6 +168,8 @@ def main(argv: list[str] | None = None) -> int:
         "repair": args.repair,
         "clearance": None if args.clearance is None else args.clearance * 1e-3,
         "cache_dir": Path(args.cache) if args.cache else None,
+        "coacd_seconds": args.coacd_seconds,
+        "gravity_pass": args.gravity_pass,
     }
     row = _plan_one(
         (folder, out, args.units, name, args.base, args.seed, args.budget, args.time_limit, not args.quiet, options)

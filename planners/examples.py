@@ -88,8 +88,8 @@ def _random_rotation(rng: np.random.Generator) -> np.ndarray:
 def write_part_local(folder: Path, solids_mm: dict, seed: int = 0, pieces_mm: dict | None = None) -> Path:
     """Write solids (manifold3d, mm, assembled pose) as a CAD export does: one STL per part in its own frame (centred
     on its bounding box, turned by a seeded random rotation), in mm, and ``poses.json`` (part -> 4x4, mm) that puts
-    each back in the assembly. ``pieces_mm``: exact convex pieces (mm, assembled) to ship as ``collision.json``
-    (metres, part-local frames), as a user with exact pieces would."""
+    each back in the assembly. ``pieces_mm``: exact convex pieces (mm, assembled) of some or all parts to ship as
+    ``collision.json`` (metres, part-local frames), as a user with exact pieces would."""
     rng = np.random.default_rng(seed)
     folder.mkdir(parents=True, exist_ok=True)
     poses, local_pieces = {}, {}
@@ -102,7 +102,7 @@ def write_part_local(folder: Path, solids_mm: dict, seed: int = 0, pieces_mm: di
         local = trimesh.Trimesh(mesh.vertices @ inv[:3, :3].T + inv[:3, 3], mesh.faces, process=False)
         local.export(folder / f"{name}.stl")
         poses[name] = np.round(pose, 12).tolist()
-        if pieces_mm is not None:
+        if pieces_mm is not None and name in pieces_mm:
             local_pieces[name] = [(q @ inv[:3, :3].T + inv[:3, 3]) * 1e-3 for q in pieces_mm[name]]
     (folder / "poses.json").write_text(json.dumps({"units": "mm", "parts": poses}, indent=1) + "\n")
     if pieces_mm is not None:
@@ -122,26 +122,89 @@ def export_zero_clearance(name: str, folder: Path, seed: int = 0, with_pieces: b
     return write_part_local(folder, solids, seed, pieces)
 
 
-def bracket_assembly(segments: int = 48) -> dict:
-    """A small assembly modelled the way a CAD user would (manifold3d booleans, mm, zero clearance), not by our
-    generator: a base plate with two blind holes, a U-channel resting on it, an L-bracket whose foot
-    slides into the channel's slot, and two headed pins in the blind holes. Concave parts throughout; every hole is
-    exactly its pin's size (the same ``segments``-gon)."""
+def _bracket_design(segments: int) -> dict:
+    """The bracket assembly as a CAD user draws it: per part, the solid (boxes and cylinders, mm, combined by
+    booleans) and a function giving the same geometry as exact convex pieces (boxes, extruded 2D regions)."""
     from manifold3d import CrossSection, Manifold
+
+    from mani_assembly.geometry import extrude_region
+
+    def corners(x0, y0, z0, x1, y1, z1):
+        return np.array([[x, y, z] for x in (x0, x1) for y in (y0, y1) for z in (z0, z1)], dtype=np.float64)
+
+    def extruded(*regions):
+        return lambda: [q for region, lo, hi in regions for q in extrude_region(region, lo, hi)]
 
     def box(x0, y0, z0, x1, y1, z1):
         return Manifold.cube([x1 - x0, y1 - y0, z1 - z0]).translate([x0, y0, z0])
 
-    def cylinder(r, z0, z1, x=0.0, y=0.0):
-        return Manifold.extrude(CrossSection.circle(r, segments), z1 - z0).translate([x, y, z0])
+    def circle(r, x=0.0, y=0.0):
+        return CrossSection.circle(r, segments).translate([x, y])
 
-    holes = (-38.0, 38.0)
-    plate = box(-50, -25, 0, 50, 25, 12)
+    def cylinder(r, z0, z1, x=0.0, y=0.0):
+        return Manifold.extrude(circle(r, x, y), z1 - z0).translate([0.0, 0.0, z0])
+
+    def square(x0, y0, x1, y1):
+        return CrossSection.square([x1 - x0, y1 - y0]).translate([x0, y0])
+
+    # room for two Panda hands (about 64 mm across) between the pins, the bracket's flange and the holding grasp
+    holes = (-100.0, 100.0)
+    plate = box(-120, -25, 0, 120, 25, 12)
     for x in holes:
         plate = plate - cylinder(4.0, 4.0, 12.0, x)  # blind: 8 mm deep, 4 mm of floor
-    channel = box(-25, -15, 12, 25, 15, 32) - box(-25, -10, 17, 25, 10, 32)  # U: 5 mm base and walls, open upward
-    bracket = box(-20, -10, 17, 20, 10, 25) + box(12, -10, 25, 20, 10, 60)  # L: foot in the slot, flange up
-    solids = {"plate": plate, "channel": channel, "bracket": bracket}
+    # exact pieces of the drilled layer: the plate less a 12 mm square around each hole, and each square less its
+    # hole (decomposed alone, the square keeps its pieces >= 2 mm thick: no slivers fanning out to the plate's corners)
+    drilled = [square(-120, -25, 120, 25)]
+    for x in holes:
+        drilled[0] = drilled[0] - square(x - 6, -6, x + 6, 6)
+        drilled.append(square(x - 6, -6, x + 6, 6) - circle(4.0, x))
+    u_boxes = ((-70, -15, 12, -20, 15, 17), (-70, -15, 17, -20, -10, 32), (-70, 10, 17, -20, 15, 32))
+    l_boxes = ((-65, -10, 17, -25, 10, 25), (-65, -10, 25, -57, 10, 60))
+    design = {
+        "plate": (plate, extruded((square(-120, -25, 120, 25), 0.0, 4.0), *((r, 4.0, 12.0) for r in drilled))),
+        # U: 5 mm base and walls, open upward (along x)
+        "channel": (
+            box(-70, -15, 12, -20, 15, 32) - box(-70, -10, 17, -20, 10, 32),
+            lambda: [corners(*b) for b in u_boxes],
+        ),
+        # L: foot in the slot, flange up
+        "bracket": (box(*l_boxes[0]) + box(*l_boxes[1]), lambda: [corners(*b) for b in l_boxes]),
+    }
     for side, x in zip(("left", "right"), holes, strict=True):
-        solids[f"pin_{side}"] = cylinder(4.0, 4.0, 12.0, x) + cylinder(6.0, 12.0, 16.0, x)
-    return solids
+        design[f"pin_{side}"] = (
+            cylinder(4.0, 4.0, 12.0, x) + cylinder(6.0, 12.0, 22.0, x),
+            extruded((circle(4.0, x), 4.0, 12.0), (circle(6.0, x), 12.0, 22.0)),
+        )
+    return design
+
+
+def bracket_assembly(segments: int = 48) -> dict:
+    """A small assembly modelled the way a CAD user would (manifold3d booleans, mm, zero clearance), not by our
+    generator: a base plate with two blind holes, a U-channel resting on it, an L-bracket whose foot slides into the
+    channel's slot, and two headed pins in the blind holes (heads 10 mm tall: a 4 mm head leaves no grasp 3 mm off
+    the plate). Concave parts throughout; every hole is exactly its pin's size (the same ``segments``-gon).
+    Returns part -> manifold3d solid (mm, assembled)."""
+    return {n: solid for n, (solid, _) in _bracket_design(segments).items()}
+
+
+BRACKET_EXACT = ("plate", "pin_left", "pin_right")
+"""Parts of the bracket assembly shipped with exact pieces (CoACD, through the gate, does the channel and the
+bracket). The plate: its blind holes are exactly the pins' size and CoACD's hulls fill them at every threshold
+(measured on a 100 mm version: 11 pieces at 0.05 and 18 at 0.02, both filling the holes; 12 and 16 CPU s). The pins:
+their CoACD hulls pass the gate, but a pin standing in its fixture on them rocks (drop test: 0.25 or 0.8 mm of
+settling for start poses 1 um apart), on the exact pieces it settles 0.251 mm every time."""
+
+
+def bracket_pieces(segments: int = 48, parts=BRACKET_EXACT) -> dict[str, list[np.ndarray]]:
+    """Exact convex pieces (mm, assembled) of ``parts`` of :func:`bracket_assembly` (every part is prismatic), from
+    the same boxes and regions, as a CAD user who can export them would supply them."""
+    design = _bracket_design(segments)
+    return {n: design[n][1]() for n in parts}
+
+
+def export_bracket(folder: Path, seed: int = 0, segments: int = 48, exact=BRACKET_EXACT) -> Path:
+    """The bracket assembly as a CAD export: part-local STLs in mm, ``poses.json``, and ``collision.json`` with exact
+    pieces for the ``exact`` parts only (the planner decomposes the others with CoACD, through the gate)."""
+    solids = bracket_assembly(segments)
+    pieces = bracket_pieces(segments, exact) if exact else None
+    return write_part_local(folder, solids, seed, pieces)

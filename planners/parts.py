@@ -1,7 +1,9 @@
 """The planner's input: a folder of part meshes in the assembled pose, read, unit-converted and validated.
 
 Collision pieces come from a ``collision.json`` beside the meshes (or one folder up, as in ``assets/<assembly>/``)
-when it has a group for every part and each group matches its mesh's volume; otherwise from CoACD (no remesh).
+for every part it has a group for (when the group matches its mesh's volume); the other parts are decomposed by
+CoACD (no remesh), through the gate. A file may give exact pieces for only the parts CoACD cannot do (a part whose
+holes are exactly its pins' size).
 """
 
 from __future__ import annotations
@@ -193,10 +195,11 @@ def check_overlaps(parts: list[PartGeom]) -> int:
 
 
 def _collision_file(folder: Path, names: list[str]) -> Path | None:
+    """The ``collision.json`` beside the meshes (else one folder up) that has a group for at least one part."""
     for candidate in (folder / "collision.json", folder.parent / "collision.json"):
         if candidate.is_file():
             groups, _ = load_pieces(candidate)
-            if all(n in groups for n in names):
+            if any(n in groups for n in names):
                 return candidate
     return None
 
@@ -205,21 +208,42 @@ class PlanInputWarning(UserWarning):
     """Planner input that is probably wrong but can be planned (units that look off by a factor)."""
 
 
-def shrink_pieces(name: str, pieces: list[np.ndarray], offset: float) -> list[np.ndarray]:
+def shrink_pieces(
+    name: str, pieces: list[np.ndarray], offset: float, mesh: trimesh.Trimesh | None = None
+) -> list[np.ndarray]:
     """Every convex piece with its faces moved inward by ``offset`` (m): the physics keeps 2 x offset between parts
-    that touch in the CAD. A piece too thin for that (a sliver of an exact decomposition) is shrunk by half as much,
-    and so on, so that it keeps a volume."""
-    from planners.collide import shrink_convex
+    that touch in the CAD. With the part's ``mesh``, only the faces on its surface move (a face between two pieces
+    stays), so the thin pieces of an exact decomposition around a tessellated hole keep their volume; without it,
+    every face moves. A piece too thin for that is shrunk by half as much, and so on, so that it keeps a volume."""
+    from scipy.spatial import HalfspaceIntersection
+
+    from planners.collide import convex_hull, shrink_convex
 
     out = []
     for p in pieces:
+        moved = None
+        if mesh is not None:
+            verts, _, eq = convex_hull(p)
+            # a face is on the surface if a point just outside its centre is outside the part
+            centres = np.array([verts[np.abs(verts @ e[:3] + e[3]) < 1e-9].mean(axis=0) for e in eq])
+            outside = ~mesh.contains(centres + 1e-6 * eq[:, :3])
+            moved = eq.copy()
+            moved[outside, 3] += offset
         d = offset
         while True:
             try:
-                out.append(shrink_convex(p, d))
+                if moved is None:
+                    out.append(shrink_convex(p, d))
+                else:
+                    interior = verts.mean(axis=0)
+                    if np.any(moved[:, :3] @ interior + moved[:, 3] >= 0):
+                        raise ValueError("thinner than the offset")
+                    out.append(np.asarray(HalfspaceIntersection(moved, interior).intersections))
                 break
-            except ValueError:
+            except (ValueError, RuntimeError):  # scipy's QhullError is a RuntimeError
                 d /= 2
+                if moved is not None:
+                    moved[outside, 3] -= d
                 if d < 1e-7:
                     out.append(np.asarray(p))
                     break
@@ -244,14 +268,17 @@ def load_parts(
     clearance: float | None = None,
     cache_dir: Path | None = None,
     report: list | None = None,
+    coacd_seconds: float | None = None,
 ) -> list[PartGeom]:
     """Read and validate every mesh in ``folder`` (sorted by name); raises :class:`PlanInputError` on bad input.
 
     ``poses``: a poses file (:func:`read_poses`) placing part-local meshes (default: ``poses.json`` in the folder, if
-    there). Collision pieces: the exact ones of a ``collision.json`` beside the meshes (or one folder up) when it has
-    a matching group for every part, else CoACD through the gate (:func:`gated_coacd_pieces`). ``clearance`` (m, per
-    side): the gap the physics pieces keep at every mating pair; default :data:`DEFAULT_CLEARANCE_M` for CoACD
-    pieces and 0 for exact ones (their clearance is designed in). ``report`` collects the gate's numbers per part.
+    there). Collision pieces: the exact ones of a ``collision.json`` beside the meshes (or one folder up) for the parts
+    it has a matching group for, CoACD through the gate (:func:`gated_coacd_pieces`) for the others, each part
+    given ``coacd_seconds`` CPU seconds (default :data:`mani_assembly.geometry.coacd.PART_CPU_SECONDS`).
+    ``clearance`` (m, per side): the gap the physics pieces keep at every mating pair; default
+    :data:`DEFAULT_CLEARANCE_M` for CoACD pieces and 0 for exact ones (their clearance is designed in).
+    ``report`` collects the gate's numbers per part.
     """
     from mani_assembly.cad import DEFAULT_CLEARANCE_M
     from mani_assembly.geometry.coacd import gated_coacd_pieces
@@ -304,7 +331,7 @@ def load_parts(
     gap = float(DEFAULT_CLEARANCE_M if clearance is None and pending else (clearance or 0.0))
     for part in parts:
         if part.pieces_source != "coacd" and gap > 0:
-            part.pieces = shrink_pieces(part.name, part.pieces, gap / 2)
+            part.pieces = shrink_pieces(part.name, part.pieces, gap / 2, part.mesh)
             part.pieces_source += f"+clearance {gap * 1e3:g} mm"
     for part in pending:
         v, f_ = part.welded()
@@ -331,6 +358,7 @@ def load_parts(
                 reference,
                 cache_dir=cache_dir,
                 touch_tolerance=touch,
+                **({} if coacd_seconds is None else {"time_limit": coacd_seconds}),
             )
         except GeometryError as exc:
             raise PlanInputError(str(exc)) from exc

@@ -29,6 +29,7 @@ from planners.motion import RESOLUTION, path_valid, rrt_connect, seed_ompl, segm
 from planners.parts import DENSITY_KG_M3, PartGeom, load_parts, unit_scale
 from planners.robot import FINGER_MAX, PandaArm
 from planners.sequence import N_SPREAD, AssemblyProblem, Step
+from planners.stability import use_pcm
 from planners.workcell import Workcell, load_workcell
 
 PREGRASP_M = 0.08
@@ -468,12 +469,16 @@ def plan_assembly(
     clearance: float | None = None,
     cache_dir: Path | None = None,
     reference: bool = True,
+    coacd_seconds: float | None = None,
+    gravity_pass: bool = False,
 ) -> dict[str, Any]:
     """Plan the assembly whose part meshes are in ``folder``; write ``out/plan.json`` and ``out/fixtures/``.
 
-    ``poses``, ``repair``, ``clearance``: see :func:`planners.parts.load_parts`. With ``reference``, the fixed
-    reference workload (:func:`planners.reference.reference_cpu_seconds`) is timed first in this process, and the
-    summary gives the planning cost as a ratio to it as well as in CPU seconds.
+    ``gravity_pass``: search every orientation without upward insertions first, then (if none plans) the full
+    search; off by default (the six shipped plans were made without it).
+    ``poses``, ``repair``, ``clearance``, ``coacd_seconds``: see :func:`planners.parts.load_parts`. With
+    ``reference``, the fixed reference workload (:func:`planners.reference.reference_cpu_seconds`) is timed first in
+    this process, and the summary gives the planning cost as a ratio to it as well as in CPU seconds.
     Writes into a temporary folder beside ``out`` and renames it into place, so nothing half-written is left.
     Returns a summary (timings, evaluations, checks).
     """
@@ -489,7 +494,16 @@ def plan_assembly(
     bar = tqdm(total=5, desc=f"plan {name}", disable=not progress)
     gate: list = []
     t_parts = time.process_time()
-    parts = load_parts(folder, units, poses=poses, repair=repair, clearance=clearance, cache_dir=cache_dir, report=gate)
+    parts = load_parts(
+        folder,
+        units,
+        poses=poses,
+        repair=repair,
+        clearance=clearance,
+        cache_dir=cache_dir,
+        report=gate,
+        coacd_seconds=coacd_seconds,
+    )
     t_parts = time.process_time() - t_parts
     if poses is None and (folder / "poses.json").is_file():
         poses = folder / "poses.json"
@@ -504,9 +518,12 @@ def plan_assembly(
     shared: dict = {}  # hulls, grasps and fixtures do not depend on the orientation: computed once
     # every orientation with N_GRASPS grasps per part, then (if none worked) with N_SPREAD more spread over each part;
     # the first grasps keep their indices, so the cached fixtures stay valid
-    rounds = [(o, r, 0) for o, r in ORIENTATIONS] + [(o, r, N_SPREAD) for o, r in ORIENTATIONS]
-    for orient_name, rot, n_spread in rounds:
-        pb = AssemblyProblem(parts, wc, rot, seed, shared, n_spread)
+    # first a gravity-friendly pass (no upward insertion anywhere in the sequence, every orientation), then, if it
+    # finds nothing, the search in which upward insertions are only tried last at each node
+    rounds = [(o, r, 0, False) for o, r in ORIENTATIONS] if gravity_pass else []
+    rounds += [(o, r, 0, True) for o, r in ORIENTATIONS] + [(o, r, N_SPREAD, True) for o, r in ORIENTATIONS]
+    for orient_name, rot, n_spread, upward in rounds:
+        pb = AssemblyProblem(parts, wc, rot, seed, shared, n_spread, allow_upward=upward)
         if base is not None:
             pb.holder_candidates = _base_first(pb.holder_candidates, base)
         steps = pb.search(budget=budget, time_limit=max(5.0, time_limit - (time.process_time() - c0)))
@@ -514,6 +531,7 @@ def plan_assembly(
             {
                 "orientation": orient_name,
                 "extra_grasps": n_spread,
+                "upward_allowed": upward,
                 "evaluations": pb.stats.evaluations,
                 "deepest": pb.stats.deepest,
                 "failure": pb.stats.deepest_failure,
@@ -530,8 +548,8 @@ def plan_assembly(
         raise PlanningError(
             f"{name}: no feasible assembly plan. Deepest node: {f.get('depth')} parts removed "
             f"({best['orientation']}); there, part {f.get('part')!r} failed the {f.get('check')} check: "
-            f"{f.get('detail')}. Tried (orientation, extra grasps): "
-            f"{[(a['orientation'], a['extra_grasps']) for a in attempts]}"
+            f"{f.get('detail')}. Tried (orientation, extra grasps, upward insertions allowed): "
+            f"{[(a['orientation'], a['extra_grasps'], a['upward_allowed']) for a in attempts]}"
         )
     t_search, c_search = time.time() - t_search, time.process_time() - c_search
     bar.update(1)
@@ -573,6 +591,7 @@ def plan_assembly(
         "assembly": name,
         "parts": len(parts),
         "orientation": attempts[-1]["orientation"],
+        "upward_insertions_allowed": attempts[-1]["upward_allowed"],
         "sequence": [root] + [s.part for s in steps],
         "evaluations": sum(a["evaluations"] for a in attempts),
         "path_checks": pb.stats.path_checks,
@@ -604,8 +623,12 @@ def plan_assembly(
             }
             for g in gate
         ]
+    # totals (and the ratio to the reference) before writing, so that plan.json records them
+    summary["seconds"]["total"] = round(time.time() - t0, 2)
+    summary["cpu_seconds"]["total"] = round(time.process_time() - c0, 2)
     if ref_cpu is not None:
         summary["reference_cpu_seconds"] = round(ref_cpu, 3)
+        summary["reference_ratio"] = round(summary["cpu_seconds"]["total"] / ref_cpu, 2)
     _write_plan(
         out,
         name,
@@ -631,10 +654,6 @@ def plan_assembly(
     )
     bar.update(1)
     bar.close()
-    summary["seconds"]["total"] = round(time.time() - t0, 2)
-    summary["cpu_seconds"]["total"] = round(time.process_time() - c0, 2)
-    if ref_cpu is not None:
-        summary["reference_ratio"] = round(summary["cpu_seconds"]["total"] / ref_cpu, 2)
     return summary
 
 
@@ -661,6 +680,25 @@ def _base_first(fn, base: str):
         return order
 
     return candidates
+
+
+def _pieces_meta(parts: list[PartGeom], optional: dict | None) -> dict:
+    """``meta`` of the collision.json written beside a plan: where the pieces came from, the clearance they keep and
+    whether the physics should run with PCM (on only when every part is CoACD's, as in the planner's stability check:
+    with exact many-piece bodies in the scene PCM ejects pins from their holes). ``source`` starts with "exact"
+    whenever PCM is off, which is what AssemblyStep-v1 reads today."""
+    pcm = use_pcm([p.pieces_source for p in parts])
+    coacd = sorted(p.name for p in parts if "coacd" in p.pieces_source)
+    exact = sorted(p.name for p in parts if "coacd" not in p.pieces_source)
+    clearance = (optional or {}).get("clearance_m")
+    how = f" (clearance {clearance * 1e3:g} mm)" if clearance else ""
+    if pcm:
+        source = f"coacd{how}"
+    elif coacd:
+        source = f"exact pieces for {', '.join(exact)}; CoACD for {', '.join(coacd)}{how}"
+    else:
+        source = f"exact ({', '.join(sorted({p.pieces_source for p in parts}))})"
+    return {"source": source, "clearance_m": clearance, "pcm": pcm}
 
 
 def _write_plan(
@@ -690,8 +728,7 @@ def _write_plan(
         (tmp / "fixtures").mkdir()
         own = [p for p in parts if "coacd" in p.pieces_source or "clearance" in p.pieces_source or p.posed]
         if own:  # pieces made (or moved) here: written beside the plan
-            sources = sorted({p.pieces_source for p in parts})
-            save_pieces(tmp / "collision.json", {p.name: p.pieces for p in parts}, {"source": ", ".join(sources)})
+            save_pieces(tmp / "collision.json", {p.name: p.pieces for p in parts}, _pieces_meta(parts, optional))
             collision_ref = "collision.json"
         else:
             collision_ref = (

@@ -35,7 +35,7 @@ from planners.grasps import Grasp, collision_free_grasps, flipped, gripper_body
 from planners.motion import path_states
 from planners.parts import PartGeom
 from planners.robot import PandaArm, seed_list
-from planners.stability import simulate_held
+from planners.stability import simulate_held, use_pcm
 from planners.workcell import Workcell
 
 APPROACH_M = 0.02
@@ -99,10 +99,12 @@ class AssemblyProblem:
         seed: int = 0,
         shared: dict | None = None,
         n_spread: int = 0,
+        allow_upward: bool = True,
     ):
         """``shared``: a dict kept across the orientations tried for one assembly; what does not depend on the
         orientation (shrunk collision hulls, grasp sets, CAD-frame bodies, fixtures) is computed once into it.
-        ``n_spread``: grasps per part kept beyond the first :data:`N_GRASPS`, spread over the whole part."""
+        ``n_spread``: grasps per part kept beyond the first :data:`N_GRASPS`, spread over the whole part.
+        ``allow_upward``: False forbids upward insertions (:meth:`actions`)."""
         shared = {} if shared is None else shared
         self.parts = {p.name: p for p in parts}
         self.names = [p.name for p in parts]
@@ -131,7 +133,7 @@ class AssemblyProblem:
         self.cad_bodies = shared["cad_bodies"]
         self.volume = {n: float(self.parts[n].mesh.volume) for n in self.names}
         self.com = {n: self.T[:3, :3] @ self.parts[n].mesh.center_mass + self.T[:3, 3] for n in self.names}
-        self.pcm = any("coacd" in p.pieces_source for p in parts)
+        self.pcm = use_pcm([p.pieces_source for p in parts])
         self.rng = np.random.default_rng(seed)
         if shared.get("grasps_spread") != n_spread:
             shared["grasps_spread"] = n_spread
@@ -151,6 +153,7 @@ class AssemblyProblem:
         self.inserter: PandaArm = workcell.arms["inserter"]
         self.holder: PandaArm = workcell.arms["holder"]
         self.stats = SearchStats()
+        self.allow_upward = allow_upward
         self._path_cache: dict = {}
         self._stab_cache: dict = {}
         self._hold_ik: dict = {}
@@ -461,9 +464,11 @@ class AssemblyProblem:
     def actions(self, state: frozenset) -> list[tuple[str, np.ndarray]]:
         """The (part, removal direction) pairs of a node in the order tried: gravity-friendly first (every insertion
         that is not upward, part by part in :meth:`removal_order`), then the upward insertions (a removal pointing
-        down by more than :data:`UPWARD_Z`), which both arms can do but a person would avoid."""
+        down by more than :data:`UPWARD_Z`), which both arms can do but a person would avoid. With
+        :attr:`allow_upward` False (the planner's first, gravity-friendly pass) upward insertions are not tried."""
         pairs = [(part, d) for part in self.removal_order(state) for d in self.directions(part, state - {part})]
-        return [p for p in pairs if p[1][2] >= -UPWARD_Z] + [p for p in pairs if p[1][2] < -UPWARD_Z]
+        friendly = [p for p in pairs if p[1][2] >= -UPWARD_Z]
+        return friendly if not self.allow_upward else friendly + [p for p in pairs if p[1][2] < -UPWARD_Z]
 
     def search(self, budget: int = 400, time_limit: float = 120.0) -> list[Step] | None:
         """Depth-first search; stops after ``budget`` evaluations or ``time_limit`` CPU seconds of this process

@@ -43,6 +43,13 @@ class StabilityResult:
         return self.displacement_m[name] <= MAX_SETTLE_M and self.late_motion_m[name] <= MAX_LATE_MOTION_M
 
 
+def use_pcm(sources: Sequence[str]) -> bool:
+    """PCM for an assembly whose every part has CoACD pieces (``pieces_source`` per part); off as soon as one part has
+    exact pieces: with an exact many-piece body in the scene (the bracket example's 102-piece plate with CoACD pins)
+    PCM ejects the pins from their holes (measured: 150-300 mm in 0.4 s; without PCM they settle by 0.3 mm)."""
+    return bool(sources) and all("coacd" in s for s in sources)
+
+
 def _configure(pcm: bool) -> None:
     """PCM off for exact prisms (with PCM on, 5-part stacks of 80-piece bodies explode at 250-2000 Hz: measured on
     the plumber's block and the drone); PCM on for CoACD hulls, which otherwise can miss contact (docs/physics.md)."""

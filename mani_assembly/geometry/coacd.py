@@ -32,6 +32,9 @@ GAP_FRACTION = 0.8
 """A piece must keep this fraction of the requested gap to every other part (the FMB asset gate's rule)."""
 VOLUME_TOLERANCE = 0.05
 CACHE_VERSION = 1
+PART_CPU_SECONDS = 60.0
+"""CPU seconds the refinement may spend on one part: no finer threshold is started after this (one CoACD run cannot
+be interrupted, so a part may overrun by its last run)."""
 
 
 def coacd_pieces(
@@ -119,6 +122,7 @@ def gated_coacd_pieces(
     seed: int = 0,
     cache_dir: Path | None = None,
     touch_tolerance: float = 0.0,
+    time_limit: float = PART_CPU_SECONDS,
 ) -> tuple[list[np.ndarray], GateReport]:
     """CoACD pieces of ``decompose`` (``mesh`` itself, or it offset inward by half the clearance) that pass the gate
     against ``others`` (the other parts near it, at the assembled pose, in the same frame).
@@ -126,7 +130,8 @@ def gated_coacd_pieces(
     ``gap``: the distance every piece must keep to every other part, times :data:`GAP_FRACTION` (0: touching allowed
     within ``touch_tolerance``, the two parts' penetration tolerances). ``reference_volume``: what the union of the
     pieces must fill within :data:`VOLUME_TOLERANCE`. Refines through ``thresholds``; raises :class:`GeometryError`
-    naming the part, the part it intrudes into and the depth if none passes. CoACD's output is cached in
+    naming the part, the part it intrudes into and the depth if none passes, or if ``time_limit`` CPU seconds are
+    spent before one does (no finer threshold is started after that). CoACD's output is cached in
     ``cache_dir`` (default :func:`default_cache_dir`) by mesh, threshold and seed; the gate itself always runs.
     """
     cache_dir = default_cache_dir() if cache_dir is None else Path(cache_dir)
@@ -134,6 +139,12 @@ def gated_coacd_pieces(
     t0 = time.process_time()
     failures = []
     for k, threshold in enumerate(thresholds):
+        spent = time.process_time() - t0
+        if k > 0 and spent > time_limit:
+            raise GeometryError(
+                f"{name}: CoACD pieces fail the gate ({'; '.join(failures)}); stopped after {spent:.0f} CPU s "
+                f"(limit {time_limit:g} s per part) without trying thresholds {list(thresholds[k:])}. {_ADVICE}"
+            )
         settings = {"v": CACHE_VERSION, "threshold": threshold, "seed": seed}
         path = cache_dir / f"{_cache_key(decompose, settings)}.json"
         cached = path.is_file()
@@ -166,10 +177,13 @@ def gated_coacd_pieces(
         if volume > VOLUME_TOLERANCE:
             why.append(f"volume {100 * volume:.1f} % off (tolerance {100 * VOLUME_TOLERANCE:.0f} %)")
         failures.append(f"threshold {threshold} ({len(pieces)} pieces): " + " and ".join(why))
-    raise GeometryError(
-        f"{name}: CoACD pieces fail the gate at every threshold ({'; '.join(failures)}). Supply exact collision "
-        f"pieces (collision.json beside the meshes), or a larger --clearance"
-    )
+    raise GeometryError(f"{name}: CoACD pieces fail the gate at every threshold ({'; '.join(failures)}). {_ADVICE}")
+
+
+_ADVICE = (
+    "Supply exact collision pieces for this part (a group for it alone in collision.json beside the meshes is "
+    "enough; the other parts still go to CoACD), or a larger --clearance"
+)
 
 
 def _shrunk(pieces: Sequence[np.ndarray], tolerance: float) -> list[np.ndarray]:

@@ -1,0 +1,76 @@
+"""An assembly modelled with manifold3d booleans as a CAD user would (not by our generator), exported part-local in
+mm with zero clearance: planned end to end with exact pieces for the plate and the pins and CoACD, through the gate,
+for the channel and the bracket, and checked; without the plate's pieces CoACD stops with an error naming the plate
+and the pin it intrudes into. Then every step of the plan inserts in AssemblyStep-v1 with zero-noise motion tracking:
+the user's CAD -> plan -> task path."""
+
+from __future__ import annotations
+
+import pytest
+
+from mani_assembly.geometry import load_pieces
+from mani_assembly.tasks import load_plan
+from planners.check import check_plan
+from planners.examples import export_bracket
+from planners.parts import PlanInputError, load_parts
+from planners.pipeline import plan_assembly
+
+
+@pytest.fixture(scope="module")
+def bracket_plan(tmp_path_factory):
+    root = tmp_path_factory.mktemp("bracket")
+    folder = export_bracket(root / "cad", seed=1)
+    gate: list = []
+    parts = load_parts(folder, "mm", clearance=0.0005, cache_dir=root / "cache", report=gate)
+    summary = plan_assembly(
+        folder, root / "plan", units="mm", name="bracket", clearance=0.0005, cache_dir=root / "cache", progress=False
+    )
+    return root / "plan", parts, gate, summary
+
+
+def test_bracket_plans_end_to_end_and_checks(bracket_plan):
+    plan_dir, parts, gate, summary = bracket_plan
+    sources = {p.name: p.pieces_source for p in parts}
+    assert all(sources[n] == "collision.json+clearance 0.5 mm" for n in ("plate", "pin_left", "pin_right"))
+    assert all(sources[n] == "coacd+clearance 0.5 mm" for n in ("bracket", "channel"))
+    assert {g.part.split("'")[1] for g in gate} == {"bracket", "channel"}
+    assert all(g.min_gap >= 0.8 * 0.00025 and g.volume_error <= 0.05 for g in gate)
+    assert sorted(summary["sequence"]) == sorted(sources) and summary["reference_ratio"] > 0
+    assert all(g["cached"] for g in summary["collision_gate"])  # the second load reads CoACD's output from the cache
+    plan = load_plan(plan_dir)
+    assert plan.clearance_m == 0.0005 and len(plan.steps) == 4
+    assert load_pieces(plan.collision)[1]["pcm"] is False  # exact many-piece bodies: PCM off, as in the planner
+    report = check_plan(plan_dir)
+    assert report.checks["insertion paths"] == 4 and report.checks["fixtures (drop + lift)"] == 5
+
+
+def test_every_bracket_step_inserts_in_assembly_step(bracket_plan):
+    gym = pytest.importorskip("gymnasium")
+    import mani_assembly.envs  # noqa: F401
+    from mani_assembly.control.motion_tracking import MotionTracker
+
+    plan_dir = bracket_plan[0]
+    for step in load_plan(plan_dir).steps:
+        env = gym.make(
+            "AssemblyStep-v1",
+            plan=str(plan_dir),
+            step=step.index,
+            robot_uids="floating_panda_gripper",
+            pose_noise_pos=0.0,
+            pose_noise_rot_deg=0.0,
+        )
+        u = env.unwrapped
+        env.reset(seed=1)
+        tracker = MotionTracker()
+        for _ in range(100):
+            *_, info = env.step(tracker(u))
+            if info["success"][0]:
+                break
+        assert bool(info["success"][0]), (step.moving, {k: float(info[k][0]) for k in ("depth", "lateral")})
+        env.close()
+
+
+def test_bracket_without_exact_plate_pieces_names_the_plate(tmp_path):
+    folder = export_bracket(tmp_path / "cad", seed=1, segments=16, exact=())
+    with pytest.raises(PlanInputError, match=r"plate\.stl \(part 'plate'\): CoACD pieces fail the gate .*pin_"):
+        load_parts(folder, "mm", clearance=0.0005, cache_dir=tmp_path / "cache", coacd_seconds=1.0)
