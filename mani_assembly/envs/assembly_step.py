@@ -337,6 +337,12 @@ class AssemblyStepEnv(InsertionEnv):
         self._finger_half = torch.full((self.num_envs,), 0.5 * self.step_spec.finger_opening_m, device=self.device)
         self.assembly_pose = torch.zeros((self.num_envs, 7), device=self.device)
         self._fixed_manager = None  # FCL broad phase of the assembled parts, for the hand screen (built on first use)
+        self._part_boxes = []  # (centre, half extents) of each assembled part in the plan world, for the reach screen
+        for name in self.step_spec.assembled:
+            pts = np.concatenate(self.step_spec.fixed_pieces[name])
+            lo, hi = pts.min(axis=0), pts.max(axis=0)
+            box = (0.5 * (lo + hi), 0.5 * (hi - lo))
+            self._part_boxes.append(tuple(torch.as_tensor(v, dtype=torch.float32, device=self.device) for v in box))
 
     def finger_half_width(self) -> torch.Tensor:
         return self._finger_half
@@ -417,21 +423,15 @@ class AssemblyStepEnv(InsertionEnv):
     def _sample_reachable_goal(
         self, seed: int, grasp: np.ndarray, pre: float
     ) -> tuple[np.ndarray, torch.Tensor | None]:
-        """Draw goal-frame placements until the arm can follow the path (CPU arms); the free gripper takes the first."""
+        """Draw goal-frame placements until the arm can follow the path (``ArmDriver.redraw_until_reachable``)."""
         rng = episode_rng(seed, PLACEMENT)
-        if not self.arm.screens_reach or self.num_envs != 1:
-            return self._sample_goal(rng), None
-        reasons: dict[str, int] = {}
-        for _ in range(MAX_PLACEMENT_DRAWS):
-            goal = self._sample_goal(rng)
-            qpos, why = self._plan_arm_path(goal, grasp, pre)
-            if qpos is not None:
-                return goal, qpos
-            reasons[why] = reasons.get(why, 0) + 1
-        raise RuntimeError(
-            f"AssemblyStep-v1: no reachable placement of {self.plan.name} step {self.step_index} for "
-            f"{self.robot_uids} in {MAX_PLACEMENT_DRAWS} draws (seed {seed}, rejections {reasons}); "
-            "narrow position_low/high or tilt_deg"
+        return self.arm.redraw_until_reachable(
+            lambda: self._sample_goal(rng),
+            lambda goal: self._plan_arm_path(goal, grasp, pre),
+            MAX_PLACEMENT_DRAWS,
+            self.num_envs != 1,
+            f"AssemblyStep-v1: no reachable placement of {self.plan.name} step {self.step_index} (seed {seed}); "
+            "narrow position_low/high or tilt_deg",
         )
 
     def _plan_arm_path(self, goal: np.ndarray, grasp: np.ndarray, pre: float) -> tuple[torch.Tensor | None, str]:
@@ -445,17 +445,8 @@ class AssemblyStepEnv(InsertionEnv):
             Pose.create_from_pq(torch.as_tensor(goal[:3, 3] + up * o, **f32)[None], goal_q) * tcp_in_part
             for o in offsets
         ]
-        placement = goal @ np.linalg.inv(self.step_spec.goal)
-        boxes = []
-        for name in self.step_spec.assembled:
-            pts = np.concatenate(self.step_spec.fixed_pieces[name])
-            lo, hi = pts.min(axis=0), pts.max(axis=0)
-            pose = torch.as_tensor(_pose7(placement), **f32)[None]
-            boxes.append(
-                ObstacleBox(
-                    "assembly", pose, torch.as_tensor(0.5 * (lo + hi), **f32), torch.as_tensor(0.5 * (hi - lo), **f32)
-                )
-            )
+        pose = torch.as_tensor(_pose7(goal @ np.linalg.inv(self.step_spec.goal)), **f32)[None]
+        boxes = [ObstacleBox("assembly", pose, *box) for box in self._part_boxes]
         return self.arm.plan_path(tcps, boxes)
 
     # ------------------------------------------------------------------ reset info

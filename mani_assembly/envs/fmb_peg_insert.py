@@ -241,24 +241,14 @@ class FMBPegInsertEnv(InsertionEnv):
     def _sample_reachable_board(
         self, seed: int, rng: np.random.Generator, grasp: np.ndarray, pre: float
     ) -> tuple[np.ndarray, torch.Tensor | None]:
-        """Draw board poses from the board's own stream until the arm can follow the whole path (CPU arms).
-
-        Returns the board pose and the arm's joint positions at the path's start (``None`` for the free gripper and
-        batched envs, which take the first draw). Raises if no draw is reachable: an unreachable pose would throw the
-        arm against its joint limits or into the board, which is a broken task instance, not a hard one.
-        """
-        if not self.arm.screens_reach or self.num_envs != 1:
-            return self._sample_board_pose(rng), None
-        reasons: dict[str, int] = {}
-        for _ in range(MAX_BOARD_DRAWS):
-            board = self._sample_board_pose(rng)
-            qpos, why = self._plan_arm_path(board, grasp, pre)
-            if qpos is not None:
-                return board, qpos
-            reasons[why] = reasons.get(why, 0) + 1
-        raise RuntimeError(
-            f"FMBPegInsert-v1: no reachable board pose for {self.robot_uids} in {MAX_BOARD_DRAWS} draws "
-            f"(seed {seed}, rejections {reasons}); narrow board_position_low/high or board_tilt_deg"
+        """Draw board poses from the board's own stream until the arm can follow the whole path (CPU arms): the
+        board pose and the arm's joint positions at the path's start (``ArmDriver.redraw_until_reachable``)."""
+        return self.arm.redraw_until_reachable(
+            lambda: self._sample_board_pose(rng),
+            lambda board: self._plan_arm_path(board, grasp, pre),
+            MAX_BOARD_DRAWS,
+            self.num_envs != 1,
+            f"FMBPegInsert-v1: no reachable board pose (seed {seed}); narrow board_position_low/high or board_tilt_deg",
         )
 
     def _plan_arm_path(self, board: np.ndarray, grasp: np.ndarray, pre: float) -> tuple[torch.Tensor | None, str]:

@@ -196,6 +196,23 @@ class ArmDriver:
                 return q_start, ""
         return None, why
 
+    def redraw_until_reachable(self, draw, plan, max_draws: int, batched: bool, failure: str):
+        """Draw placements (``draw() -> placement``) until the arm can follow the path (``plan(placement) ->
+        (start qpos | None, why)``); returns ``(placement, start qpos)``. The free gripper and batched envs take the
+        first draw (qpos None). Raises ``RuntimeError`` with ``failure`` and the rejection counts after
+        ``max_draws``: an unreachable placement would throw the arm against its joint limits or into the work, which
+        is a broken task instance, not a hard one."""
+        if not self.screens_reach or batched:
+            return draw(), None
+        reasons: dict[str, int] = {}
+        for _ in range(max_draws):
+            placement = draw()
+            qpos, why = plan(placement)
+            if qpos is not None:
+                return placement, qpos
+            reasons[why] = reasons.get(why, 0) + 1
+        raise RuntimeError(f"{failure} for {self.robot_uids} in {max_draws} draws (rejections {reasons})")
+
     # ------------------------------------------------------------------ placement and actions
     def floating_tcp_offset(self) -> Pose:
         """The tool frame in the free gripper's base frame at zero joint positions."""
