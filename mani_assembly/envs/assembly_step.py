@@ -15,7 +15,6 @@ from pathlib import Path
 import numpy as np
 import sapien
 import torch
-import trimesh
 from mani_skill import logger
 from mani_skill.sensors.camera import CameraConfig
 from mani_skill.utils import sapien_utils
@@ -95,20 +94,11 @@ class StepScene:
     moving: str
     assembled: tuple[str, ...]
     part_pieces: tuple[np.ndarray, ...]  # the moving part's pieces in its reference frame
-    part_mesh: trimesh.Trimesh  # its visual mesh in its reference frame
     fixed_pieces: dict[str, list[np.ndarray]]  # per assembled part, pieces in the plan world
-    fixed_meshes: dict[str, trimesh.Trimesh]  # per assembled part, visual mesh in the plan world
     goal: np.ndarray  # 4x4: the reference frame at the goal (plan world); z against the insertion direction
     engaged_m: float  # how far the part travels inside its joint
     tcp_in_part: np.ndarray  # 4x4: the planned grasp, tool frame in the reference frame
     finger_opening_m: float
-
-
-def _mesh_in(path: Path, scale: float, matrix: np.ndarray) -> trimesh.Trimesh:
-    mesh = trimesh.load(path, force="mesh", process=False)
-    mesh.apply_scale(scale)
-    mesh.apply_transform(matrix)
-    return mesh
 
 
 def collision_path(plan: Plan) -> Path:
@@ -137,20 +127,16 @@ def step_scene(plan_path: str, index: int) -> StepScene:
     max_length = float(np.linalg.norm(step.insertion_path[-1, :3] - step.insertion_path[0, :3]))
     engaged = engaged_length(moving_world, [q for n in step.assembled for q in fixed[n]], direction, max_length)
     to_ref = np.linalg.inv(goal)
-    part = plan.part(step.moving)
-    raw = plan.raw["steps"][index]
     return StepScene(
         index=index,
         moving=step.moving,
         assembled=tuple(step.assembled),
         part_pieces=tuple(transform_points(p, to_ref) for p in moving_world),
-        part_mesh=_mesh_in(part.mesh, part.mesh_scale, to_ref @ mesh_pose[step.moving]),
         fixed_pieces=fixed,
-        fixed_meshes={n: _mesh_in(plan.part(n).mesh, plan.part(n).mesh_scale, mesh_pose[n]) for n in step.assembled},
         goal=goal,
         engaged_m=engaged,
         tcp_in_part=to_ref @ mesh_pose[step.moving] @ np.asarray(step.grasp_moving),
-        finger_opening_m=float(raw["grasp_moving"].get("width_m", 0.04)),
+        finger_opening_m=float(step.width_moving_m or 0.04),
     )
 
 

@@ -22,7 +22,7 @@ from mani_skill.utils.structs.actor import Actor
 from mani_skill.utils.structs.pose import Pose
 
 import mani_assembly.agents  # noqa: F401  (registers the xarm7 agent)
-from mani_assembly.control.admittance import AdmittanceConfig
+from mani_assembly.control.admittance import AdmittanceConfig, check_admittance_stability
 from mani_assembly.envs.insertion.arms import ArmDriver, control_mode_for
 from mani_assembly.envs.insertion.core import ActionConfig, InsertionCore
 from mani_assembly.envs.insertion.sampling import (
@@ -95,8 +95,8 @@ class InsertionEnv(BaseEnv):
         self.command_lead = float(command_lead)
         self._sim_freq, self._control_freq = int(sim_freq), int(control_freq)
         self._actions = ActionConfig(self.action_pos_scale, self.action_rot_scale, self.admittance, self.command_lead)
-        # fail on an unstable admittance before building a scene
-        InsertionCore(1, torch.device("cpu"), self._actions, self._control_freq, self._sim_freq)
+        if self.admittance is not None:  # fail on an unstable admittance before building a scene
+            check_admittance_stability(self.admittance, 1.0 / self._control_freq)
         control_mode = control_mode_for(robot_uids, _is_gpu(kwargs))
         kwargs.setdefault("control_mode", control_mode)
         if kwargs["control_mode"] != control_mode:
