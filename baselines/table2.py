@@ -53,10 +53,13 @@ def tables(docs: list[dict], paper_columns: bool = True) -> str:
     episodes = min(t["episodes"] for d in docs for t in d["tasks"].values())
     robot = docs[0]["robot"]
     noise = docs[0]["pose_noise"]
+    horizon = docs[0].get("horizon", "env limit")
+    horizon = "100 (the env limit)" if horizon in (None, "env limit") else horizon
     lines = [
-        f"Zero-shot, {robot}, in-hand error {noise['position_m'] * 1000:.0f} mm / {noise['rotation_deg']:.0f} deg, "
-        f"{episodes} episodes per step (seeds 0..{episodes - 1}), horizon 100 control steps. Cell: mean per-step "
-        "success [Wilson 95 % of the pooled episodes] (paper); product: the product of the per-step rates.",
+        f"{'Zero-shot, ' if paper_columns else ''}{robot}, in-hand error {noise['position_m'] * 1000:.0f} mm / "
+        f"{noise['rotation_deg']:.0f} deg, {episodes} episodes per step (seeds 0..{episodes - 1}), horizon {horizon} "
+        f"control steps, {docs[0].get('protocol', '')}. Cell: mean per-step success [Wilson 95 % of the pooled "
+        f"episodes]{' (paper)' if paper_columns else ''}; product: the product of the per-step rates.",
         "",
         "| method | " + " | ".join(names) + " | mean |",
         "|---" * (len(names) + 2) + "|",
