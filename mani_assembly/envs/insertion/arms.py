@@ -35,6 +35,7 @@ from mani_assembly.frames import pose_matrices
 FLOATING = "floating_panda_gripper"
 ARM_GROUND_CLEARANCE = 0.05  # m, the arm's skeleton (segments between link origins) above the ground
 ARM_OBSTACLE_CLEARANCE = 0.07  # m, the arm's skeleton from an obstacle box (Panda links are ~6 cm in radius)
+ARM_GROUND_MARGIN = 0.005  # m, every vertex of the arm's collision shapes above the ground
 JOINT_LIMIT_MARGIN = 0.05  # rad
 IK_LIMIT_RETRIES = 4  # re-solves of an IK solution clamped back inside the joint limits
 GRIPPER_LOW, GRIPPER_HIGH = -0.01, 0.04  # the Panda gripper controller's range (normalized to [-1, 1])
@@ -68,6 +69,7 @@ class ArmDriver:
         self.agent, self.robot_uids, self.device, self.gpu = agent, robot_uids, device, gpu
         self.floating = robot_uids == FLOATING
         self.ik: ArmIK | None = None
+        self._link_points: list[tuple[Any, np.ndarray]] | None = None
         self.floating_base: Pose | None = None
         self._tcp_offset: Pose | None = None
         if not self.floating and agent.control_mode == "pd_joint_pos":
@@ -146,12 +148,40 @@ class ArmDriver:
         return None
 
     # ------------------------------------------------------------------ the reach screen
+    def lowest_link_point(self) -> float:
+        """The lowest point (world z, m) of the moving links' collision shapes in the current configuration (env 0)."""
+        if self._link_points is None:  # every moving link's convex-mesh and box vertices in the link frame, once
+            self._link_points = []
+            root = self.agent.robot.root.name
+            for link in self.agent.robot.get_links():
+                if link.name == root:  # the base stands on the ground
+                    continue
+                points = []
+                for shape in link._objs[0].collision_shapes:
+                    if hasattr(shape, "get_vertices"):
+                        v = shape.get_vertices() * shape.get_scale()
+                    elif hasattr(shape, "half_size"):
+                        v = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * shape.half_size
+                    else:
+                        continue
+                    local = shape.get_local_pose().to_transformation_matrix()
+                    points.append(v @ local[:3, :3].T + local[:3, 3])
+                if points:
+                    self._link_points.append((link, np.concatenate(points)))
+        lowest = np.inf
+        for link, points in self._link_points:
+            m = pose_matrices(link.pose.raw_pose[:1].double())[0].cpu().numpy()
+            lowest = min(lowest, float((points @ m[2, :3] + m[2, 3]).min()))
+        return lowest
+
     def arm_clear_of(self, obstacles: Sequence[ObstacleBox]) -> tuple[bool, str]:
         """A cheap collision screen of the robot's current configuration against the ground and obstacle boxes.
 
-        Points along the arm's skeleton (segments between consecutive link origins from the first moving link up to
-        the wrist; the hand and fingers sit next to the work by design) must stay ``ARM_GROUND_CLEARANCE`` above the
-        ground and ``ARM_OBSTACLE_CLEARANCE`` away from every box.
+        Every vertex of the arm's collision shapes must stay ``ARM_GROUND_MARGIN`` above the ground (a Panda's
+        link 6 reaches 4 cm below its link origins: an instance that starts it in the ground kicks the arm away), and
+        points along the arm's skeleton (segments between consecutive link origins from the first moving link up to
+        the wrist; the hand and fingers sit next to the work by design) ``ARM_GROUND_CLEARANCE`` above the ground and
+        ``ARM_OBSTACLE_CLEARANCE`` away from every box.
         """
         links = self.agent.robot.get_links()
         names = [link.name for link in links]
@@ -164,7 +194,7 @@ class ArmDriver:
         pts = torch.stack(keep)
         s = torch.linspace(0.0, 1.0, 5, device=pts.device)[:, None, None]
         pts = (pts[:-1][None] * (1 - s) + pts[1:][None] * s).reshape(-1, 3)
-        if (pts[:, 2] < ARM_GROUND_CLEARANCE).any():
+        if (pts[:, 2] < ARM_GROUND_CLEARANCE).any() or self.lowest_link_point() < ARM_GROUND_MARGIN:
             return False, "ground"
         for box in obstacles:
             local = quaternion_apply(quaternion_invert(box.pose[:, 3:]).expand(len(pts), 4), pts - box.pose[:, :3])
