@@ -263,13 +263,14 @@ class AssemblyStepEnv(InsertionEnv):
         pair's contact distance (twice the offset) exceeds the gap, so the offset stays below half the clearance; and
         PCM off, as the clearance probe found right for exact prisms (PCM on for CoACD hulls, which can miss
         contact without it)."""
-        exact = self.collision_meta.get("source", "").startswith("exact")
-        clearance = float(self.collision_meta.get("clearance_m") or DEFAULT_CLEARANCE_M)
+        meta = self.collision_meta  # a plan's own pieces say whether PCM is wanted; the shipped assets are exact
+        pcm = bool(meta["pcm"]) if "pcm" in meta else not str(meta.get("source", "")).startswith("exact")
+        clearance = float(meta.get("clearance_m") or DEFAULT_CLEARANCE_M)
         return contact_sim_config(
             sim_freq=self._sim_freq,
             control_freq=self._control_freq,
             contact_offset=min(CONTACT_OFFSET, CONTACT_OFFSET_PER_CLEARANCE * clearance),
-            enable_pcm=not exact,
+            enable_pcm=pcm,
         )
 
     @property
