@@ -41,6 +41,11 @@ PAPER = {
 LABELS = {"motion_tracking": "Motion Tracking", "global": "Global", "equiv": "Equiv", "equiv_guided": "Equiv + Guided"}
 
 
+def label(doc: dict) -> str:
+    """The row's name: the method and its episodes per step."""
+    return f"{LABELS.get(method(doc), method(doc))} ({min(t['episodes'] for t in doc['tasks'].values())} ep.)"
+
+
 def method(doc: dict) -> str:
     """``motion_tracking``, ``global``, ``equiv`` or ``equiv_guided`` (from the policy kind or checkpoint name)."""
     kind, _, path = doc["policy"].partition(":")
@@ -50,14 +55,15 @@ def method(doc: dict) -> str:
 def tables(docs: list[dict], paper_columns: bool = True) -> str:
     """The markdown tables; ``paper_columns=False`` leaves the paper's numbers out (another protocol, e.g. no noise)."""
     names = [a for a in ASSEMBLY_NAMES if any(t.startswith(a + "/") for t in docs[0]["tasks"])]
-    episodes = min(t["episodes"] for d in docs for t in d["tasks"].values())
+    counts = sorted({min(t["episodes"] for t in d["tasks"].values()) for d in docs})
+    episodes = f"{counts[0]}" if len(counts) == 1 else "/".join(str(c) for c in counts) + " (see each row)"
     robot = docs[0]["robot"]
     noise = docs[0]["pose_noise"]
     horizon = docs[0].get("horizon", "env limit")
     horizon = "100 (the env limit)" if horizon in (None, "env limit") else horizon
     lines = [
         f"{'Zero-shot, ' if paper_columns else ''}{robot}, in-hand error {noise['position_m'] * 1000:.0f} mm / "
-        f"{noise['rotation_deg']:.0f} deg, {episodes} episodes per step (seeds 0..{episodes - 1}), horizon {horizon} "
+        f"{noise['rotation_deg']:.0f} deg, {episodes} episodes per step (seeds from 0), horizon {horizon} "
         f"control steps, {docs[0].get('protocol', '')}. Cell: mean per-step success [Wilson 95 % of the pooled "
         f"episodes]{' (paper)' if paper_columns else ''}; product: the product of the per-step rates.",
         "",
@@ -74,24 +80,18 @@ def tables(docs: list[dict], paper_columns: bool = True) -> str:
             cells.append(f"{s['mean_step_success']:.2f} [{s['ci95'][0]:.2f}, {s['ci95'][1]:.2f}]{ref}")
         mean = sum(summary[a]["mean_step_success"] for a in names) / len(names)
         paper_mean = f" ({sum(paper.values()) / len(paper):.2f})" if paper else ""
-        lines.append(
-            f"| {LABELS.get(method(doc), method(doc))} | " + " | ".join(cells) + f" | {mean:.2f}{paper_mean} |"
-        )
+        lines.append(f"| {label(doc)} | " + " | ".join(cells) + f" | {mean:.2f}{paper_mean} |")
     lines += ["", "Product of the per-step rates (whole-assembly success if steps were independent):", ""]
     lines += ["| method | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]
     for doc in docs:
         summary = assembly_summaries(doc["tasks"])
-        lines.append(
-            f"| {LABELS.get(method(doc), method(doc))} | "
-            + " | ".join(f"{summary[a]['product_of_steps']:.2f}" for a in names)
-            + " |"
-        )
+        lines.append(f"| {label(doc)} | " + " | ".join(f"{summary[a]['product_of_steps']:.2f}" for a in names) + " |")
     tasks = list(docs[0]["tasks"])
     lines += [
         "",
         "Per step (success [Wilson 95 %]):",
         "",
-        "| step | " + " | ".join(LABELS.get(method(d), method(d)) for d in docs) + " |",
+        "| step | " + " | ".join(label(d) for d in docs) + " |",
     ]
     lines.append("|---" * (len(docs) + 1) + "|")
     for t in tasks:
