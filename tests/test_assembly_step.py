@@ -11,7 +11,7 @@ import pytest
 import torch
 
 import mani_assembly.envs  # noqa: F401
-from mani_assembly.control.motion_tracking import MotionTracker
+from mani_assembly.control.motion_tracking import track_until_success
 from mani_assembly.envs.insertion.core import axis_of
 from mani_assembly.envs.insertion.interface import InsertionTask
 from mani_assembly.evaluation.evaluate import ASSEMBLY_NAMES
@@ -49,11 +49,7 @@ def test_zero_noise_motion_tracking_inserts(assembly, step):
     env = _make(assembly=assembly, step=step, **ZERO_NOISE)
     u = env.unwrapped
     env.reset(seed=1)
-    tracker = MotionTracker()
-    for _ in range(100):
-        *_, info = env.step(tracker(u))
-        if info["success"][0]:
-            break
+    info = track_until_success(env)
     assert bool(info["success"][0]), {k: float(v[0]) for k, v in info.items() if k in ("depth", "lateral", "angle")}
     assert float(info["depth"][0]) >= float(u.insertion.success_depth[0])
     env.close()

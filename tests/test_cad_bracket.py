@@ -47,7 +47,7 @@ def test_bracket_plans_end_to_end_and_checks(bracket_plan):
 def test_every_bracket_step_inserts_in_assembly_step(bracket_plan):
     gym = pytest.importorskip("gymnasium")
     import mani_assembly.envs  # noqa: F401
-    from mani_assembly.control.motion_tracking import MotionTracker
+    from mani_assembly.control.motion_tracking import track_until_success
 
     plan_dir = bracket_plan[0]
     for step in load_plan(plan_dir).steps:
@@ -59,13 +59,8 @@ def test_every_bracket_step_inserts_in_assembly_step(bracket_plan):
             pose_noise_pos=0.0,
             pose_noise_rot_deg=0.0,
         )
-        u = env.unwrapped
         env.reset(seed=1)
-        tracker = MotionTracker()
-        for _ in range(100):
-            *_, info = env.step(tracker(u))
-            if info["success"][0]:
-                break
+        info = track_until_success(env)
         assert bool(info["success"][0]), (step.moving, {k: float(info[k][0]) for k in ("depth", "lateral")})
         env.close()
 

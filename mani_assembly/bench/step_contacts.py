@@ -27,7 +27,7 @@ def successes(task: str, pcm: bool, offset: float, sim_freq: int, seeds: int) ->
     import torch
 
     import mani_assembly.envs  # noqa: F401
-    from mani_assembly.control.motion_tracking import MotionTracker
+    from mani_assembly.control.motion_tracking import track_until_success
     from mani_assembly.sim.config import contact_sim_config
 
     torch.set_num_threads(1)
@@ -41,16 +41,10 @@ def successes(task: str, pcm: bool, offset: float, sim_freq: int, seeds: int) ->
         sim_freq=sim_freq,
         sim_config=contact_sim_config(sim_freq=sim_freq, contact_offset=offset, enable_pcm=pcm),
     )
-    u = env.unwrapped
     wins = 0
     for seed in range(seeds):
         env.reset(seed=seed)
-        tracker = MotionTracker()
-        for _ in range(100):
-            *_, info = env.step(tracker(u))
-            if bool(info["success"][0]):
-                wins += 1
-                break
+        wins += int(bool(track_until_success(env)["success"][0]))
     env.close()
     return wins
 

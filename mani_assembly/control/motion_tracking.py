@@ -68,3 +68,15 @@ class MotionTracker:
         dp = dp / dp.abs().amax(dim=1, keepdim=True).clamp(min=1.0)
         dr = dr / dr.abs().amax(dim=1, keepdim=True).clamp(min=1.0)
         return torch.cat([dp, dr], dim=1)
+
+
+def track_until_success(env, max_steps: int = 100, config: MotionTrackerConfig | None = None) -> dict:
+    """Drive an env that has just been reset with a fresh :class:`MotionTracker` until success or ``max_steps``
+    control steps; returns the last step's ``info``."""
+    tracker = MotionTracker(config)
+    info: dict = {}
+    for _ in range(max_steps):
+        *_, info = env.step(tracker(env.unwrapped))
+        if bool(info["success"][0]):
+            break
+    return info
