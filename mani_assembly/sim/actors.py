@@ -80,14 +80,19 @@ def build_pieces_actor(
     material: physx.PhysxMaterial | None = None,
     color: Sequence[float] = (0.7, 0.7, 0.7),
     visual_pieces: Sequence[np.ndarray] | None = None,
+    visual_mesh: trimesh.Trimesh | None = None,
     initial_pose: sapien.Pose | None = None,
     scene_idxs=None,
 ):
-    """Build a ManiSkill ``Actor`` from exact convex pieces (collision) and the same or other pieces (visual)."""
+    """Build a ManiSkill ``Actor`` from exact convex pieces (collision) and the same or other pieces, or a triangle
+    mesh such as a printable STL (``visual_mesh``, actor frame, metres), as its visual."""
     builder = PiecesActorBuilder().set_scene(scene)
     builder.add_convex_pieces(pieces, material=material, density=density)
     if scene.can_render():
-        builder.add_pieces_visual(visual_pieces if visual_pieces is not None else pieces, color)
+        if visual_mesh is not None:
+            builder.add_mesh_visual(visual_mesh, color)
+        else:
+            builder.add_pieces_visual(visual_pieces if visual_pieces is not None else pieces, color)
     builder.initial_pose = initial_pose or sapien.Pose()
     if scene_idxs is not None:
         builder.set_scene_idxs(scene_idxs)
