@@ -148,6 +148,7 @@ def build_parser() -> argparse.ArgumentParser:
         ("ladder", "mani_assembly.bench.ladder", "clearance ladder: insertion rate vs clearance (docs/physics.md)"),
         ("plan", "planners.cli", "offline assembly planning (sequence, grasps, IK, motion, fixtures)"),
         ("evaluate", "mani_assembly.evaluation.evaluate", "success rates per task with Wilson intervals (JSON)"),
+        ("rollout", "mani_assembly.evaluation.rollout", "whole-assembly rollouts of Assembly-v1 (JSON, video)"),
     ):
         p = sub.add_parser(name, help=text, add_help=False)
         p.add_argument("rest", nargs=argparse.REMAINDER)
@@ -161,6 +162,7 @@ def main(argv: list[str] | None = None) -> int:
         "ladder": "mani_assembly.bench.ladder",
         "plan": "planners.cli",
         "evaluate": "mani_assembly.evaluation.evaluate",
+        "rollout": "mani_assembly.evaluation.rollout",
     }
     if argv and argv[0] in forwarded:  # these parse their own arguments, --help included
         return _forward(forwarded[argv[0]], argv[1:])

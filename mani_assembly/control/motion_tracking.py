@@ -27,6 +27,16 @@ class MotionTrackerConfig:
     """Largest distance the target may run ahead of the believed progress along the path (m)."""
     overshoot: float = 0.005
     """How far past the path's end the target goes, to keep pressing the part home (m)."""
+    final_zone: float = 0.0
+    """Within this distance of the path's end (m), the target advances at ``final_speed`` instead: a part that slides
+    freely through its joint then arrives at its seat without passing it by a whole step (0: off)."""
+    final_speed: float = 0.0005
+    align_zone: float = 0.0
+    """The target waits this far along the path (m) until the believed part is within ``align_lateral`` (m) of the
+    path's line and ``align_angle`` (rad) of its orientation: align first, then enter (0: off). A part that arrives
+    off its path (a grasp that closed differently from the plan) would otherwise reach the entry still converging."""
+    align_lateral: float = 0.0002
+    align_angle: float = 0.005
 
 
 def path_progress(path: torch.Tensor, position: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -54,7 +64,20 @@ class MotionTracker:
         progress, length = path_progress(path, believed.p)
         if self._target_s is None or self._target_s.shape[0] != path.shape[0]:
             self._target_s = progress.clamp(min=0.0)
-        self._target_s = torch.minimum(self._target_s + cfg.speed, progress + cfg.max_lead)
+        near_end = self._target_s >= length - cfg.final_zone if cfg.final_zone > 0 else torch.zeros_like(length).bool()
+        advance = torch.where(near_end, torch.full_like(length, cfg.final_speed), torch.full_like(length, cfg.speed))
+        if cfg.align_zone > 0:
+            start, end = path[:, 0, :3], path[:, -1, :3]
+            direction = (end - start) / length[:, None].clamp(min=1e-9)
+            off = believed.p - start - direction * progress[:, None]
+            turn = quaternion_to_axis_angle(quaternion_multiply(path[:, -1, 3:], quaternion_invert(believed.q)))
+            aligned = (torch.linalg.norm(off, dim=1) <= cfg.align_lateral) & (
+                torch.linalg.norm(turn, dim=1) <= cfg.align_angle
+            )
+            advance = torch.where(
+                ~aligned & (self._target_s + advance > cfg.align_zone), torch.zeros_like(advance), advance
+            )
+        self._target_s = torch.minimum(self._target_s + advance, progress + cfg.max_lead)
         self._target_s = torch.minimum(self._target_s, length + cfg.overshoot)
         start, end = path[:, 0, :3], path[:, -1, :3]
         direction = (end - start) / length[:, None].clamp(min=1e-9)

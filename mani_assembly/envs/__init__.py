@@ -11,7 +11,8 @@ or, without the import, ``gym.make("mani_assembly.envs:FMBPegInsert-v1", ...)``.
 registers nothing: it stays free of torch, SAPIEN and ManiSkill, for the planner and the leaderboard.
 """
 
+from mani_assembly.envs.assembly import AssemblyEnv
 from mani_assembly.envs.assembly_step import AssemblyStepEnv
 from mani_assembly.envs.fmb_peg_insert import FMBPegInsertEnv
 
-__all__ = ["AssemblyStepEnv", "FMBPegInsertEnv"]
+__all__ = ["AssemblyEnv", "AssemblyStepEnv", "FMBPegInsertEnv"]

@@ -147,10 +147,10 @@ def _shipped_assemblies() -> list[str]:
     return sorted(d.name for d in root.iterdir() if (d / "plan.json").is_file()) if root.is_dir() else []
 
 
-def resolve_step_plan(assembly: str | None, plan: str | Path | None) -> Plan:
+def resolve_step_plan(assembly: str | None, plan: str | Path | None, task_id: str = "AssemblyStep-v1") -> Plan:
     """The plan of ``assembly`` (a shipped name) or ``plan`` (a folder or plan.json); clear errors otherwise."""
     if (assembly is None) == (plan is None):
-        raise ValueError("AssemblyStep-v1: give exactly one of assembly=<name> or plan=<plan folder>")
+        raise ValueError(f"{task_id}: give exactly one of assembly=<name> or plan=<plan folder>")
     if assembly is not None:
         shipped = _shipped_assemblies()
         if assembly not in shipped:

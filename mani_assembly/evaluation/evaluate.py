@@ -45,7 +45,8 @@ PAPER_MOTION_TRACKING = {  # Table 1 of the paper, for the printed comparison
 class _Runner:
     """One way of acting in a task: ``reset(env) -> obs``, ``act(obs) -> action``, ``step(action) -> info``."""
 
-    def __init__(self, policy: str):
+    def __init__(self, policy: str, tracker_config=None):
+        self.tracker_config = tracker_config  # MotionTrackerConfig of the tracker (alone or in the hybrid)
         kind, _, path = policy.partition(":")
         if kind not in ("motion_tracking", "ppo", "hybrid") or (kind != "motion_tracking" and not path):
             raise ValueError(f"policy {policy!r} is not one of: {', '.join(POLICY_KINDS)}")
@@ -68,11 +69,11 @@ class _Runner:
         from mani_assembly.control.motion_tracking import MotionTracker
 
         if self.kind == "motion_tracking":
-            tracker = MotionTracker()
+            tracker = MotionTracker(self.tracker_config)
             return tracker, lambda env, obs: tracker(env.unwrapped)
         if self.kind == "ppo":
             return None, lambda env, obs: self.model.act(obs)
-        hybrid = HybridController(self.model.act)
+        hybrid = HybridController(self.model.act, tracker=MotionTracker(self.tracker_config))
         return hybrid, hybrid
 
 

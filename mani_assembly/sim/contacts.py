@@ -11,8 +11,9 @@ import numpy as np
 import torch
 
 
-def contact_wrench(scene, actor, reference: torch.Tensor, dt: float) -> torch.Tensor:
-    """``(num_envs, 6)`` world-frame ``[force (N), torque about reference (N m)]`` on ``actor`` (a ManiSkill Actor)."""
+def contact_wrench(scene, actor, reference: torch.Tensor, dt: float, ignore: frozenset = frozenset()) -> torch.Tensor:
+    """``(num_envs, 6)`` world-frame ``[force (N), torque about reference (N m)]`` on ``actor`` (a ManiSkill Actor);
+    contacts with the entities in ``ignore`` (CPU: the fingers holding it) are left out."""
     num_envs = reference.shape[0]
     if scene.gpu_sim_enabled:
         force = actor.get_net_contact_forces()
@@ -29,9 +30,23 @@ def contact_wrench(scene, actor, reference: torch.Tensor, dt: float) -> torch.Te
                 i, sign = entities[e1], -1.0
             else:
                 continue
+            if (e1 if sign > 0 else e0) in ignore:
+                continue
             i = i if len(entities) > 1 else k
             for point in contact.points:
                 f = sign * np.asarray(point.impulse) / dt
                 wrench[i, :3] += f
                 wrench[i, 3:] += np.cross(np.asarray(point.position) - ref[i], f)
     return torch.as_tensor(wrench, dtype=reference.dtype, device=reference.device)
+
+
+def touching(scene, entity, others) -> set:
+    """Which of the entities ``others`` touch ``entity`` (CPU, one sub-scene: contact points with an impulse)."""
+    others = set(others)
+    found = set()
+    for contact in scene.sub_scenes[0].get_contacts():
+        e0, e1 = contact.bodies[0].entity, contact.bodies[1].entity
+        other = e1 if e0 is entity else e0 if e1 is entity else None
+        if other in others and any(np.linalg.norm(p.impulse) > 0 for p in contact.points):
+            found.add(other)
+    return found

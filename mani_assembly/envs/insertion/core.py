@@ -125,6 +125,18 @@ class InsertionCore:
         start = Pose.create_from_pq(entry - axis * start_height[:, None], goal_pose[:, 3:])
         return start * tcp_in_part_pose
 
+    def move_instance(self, delta: Pose) -> None:
+        """Move every env's joint rigidly by the world-frame motion ``delta`` (the joint is on a body that moves: the
+        sub-assembly in a holding arm's hand). Goal, entry, axis and path move; grasps and admittance state do not."""
+        goal = delta * Pose.create(self.goal_pose)
+        self.goal_pose = goal.raw_pose
+        self.entry = delta.p + quaternion_apply(delta.q, self.entry)
+        self.insertion_axis = quaternion_apply(delta.q, self.insertion_axis)
+        k = self.path_poses.shape[1]
+        path = Pose.create(self.path_poses.reshape(-1, 7))
+        moved = Pose.create(delta.raw_pose.repeat_interleave(k, dim=0)) * path
+        self.path_poses = moved.raw_pose.reshape(-1, k, 7)
+
     def reset_motion(self, env_idx: torch.Tensor, tcp_pose: Pose, part_pose: Pose) -> None:
         """After the robot and the part are placed: velocity reference, admittance state, commanded pose."""
         self.prev_pose[env_idx] = part_pose.raw_pose

@@ -1,0 +1,662 @@
+"""Assembly-v1: a whole planned multi-part assembly in one continuous two-arm rollout.
+
+Two Pandas on the workcell's table, the printed fixtures as static bodies, every part resting in its fixture. The
+plan's script (:mod:`mani_assembly.envs.assembly_script`) is executed by physics and joint position control: the arms
+follow the planned joint paths, the fingers close on the parts, the parts are lifted out of their fixtures, the holding
+arm holds the growing sub-assembly, and each insertion is run by the user's controller through the shared insertion
+core (the object delta-pose actions of ``AssemblyStep-v1``, through the same admittance layer). Nothing is teleported
+between steps: a part seated 0.3 mm off stays 0.3 mm off for the next step.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import sapien
+import torch
+import trimesh
+from gymnasium import spaces
+from mani_skill.envs.sapien_env import BaseEnv
+from mani_skill.sensors.camera import CameraConfig
+from mani_skill.utils import sapien_utils
+from mani_skill.utils.building.ground import build_ground
+from mani_skill.utils.registration import register_env
+from mani_skill.utils.structs.pose import Pose
+
+from mani_assembly.envs.assembly_script import OPEN_FINGER_M, Operation, compile_script, interpolate_joints
+from mani_assembly.envs.assembly_step import (
+    PART_COLORS,
+    SUCCESS_ANGLE_DEG,
+    SUCCESS_LATERAL,
+    collision_path,
+    resolve_step_plan,
+    step_scene,
+)
+from mani_assembly.envs.insertion.arms import GRIPPER_HIGH, GRIPPER_LOW, ArmDriver
+from mani_assembly.envs.insertion.core import ActionConfig, InsertionCore
+from mani_assembly.envs.insertion.env import DEFAULT_ADMITTANCE
+from mani_assembly.envs.insertion.sampling import (
+    NOISE,
+    episode_rng,
+    quat_from_matrix,
+    random_rotation,
+    random_translation,
+)
+from mani_assembly.frames import pose_matrices
+from mani_assembly.geometry import load_pieces, transform_points
+from mani_assembly.plan_format import load_workcell_spec
+from mani_assembly.sim.actors import PiecesActorBuilder
+from mani_assembly.sim.attach import detach, rigid_attach
+from mani_assembly.sim.config import CONTROL_FREQ, SIM_FREQ, contact_sim_config
+from mani_assembly.sim.contacts import contact_wrench, touching
+from mani_assembly.sim.fixtures import assembly_sim_config_kwargs, build_fixture_actor, load_fixture_pieces
+
+INSERTER, HOLDER = 0, 1  # agent order: robot_uids[0] inserts, robot_uids[1] holds
+ROLES = ("inserter", "holder")
+TRANSIT_STEP = 0.06  # rad per control step (1.5 rad/s at 25 Hz) for free motions
+CONTACT_STEP = 0.015  # rad per control step near the parts: approach, lift
+SLOW_SEGMENTS = ("approach", "lift")
+SETTLE_STEPS = 12  # control steps a motion may take to come to rest at its last target
+ARRIVED_RAD = 0.01  # joint error at which a motion has arrived
+BLOCKED_RAD = 0.05  # joint error after settling that means the arm was stopped by a collision
+GRASP_STEPS = (6, 15)  # fewest and most control steps the fingers close for
+RELEASE_STEPS = 8
+FINGER_EASE_M = 0.0005
+# an insertion succeeds when the part is seated: within this of its full depth (AssemblyStep-v1 asks 1 mm less, and a
+# part left 0.9 mm proud jams the next one: measured on the stool's seat)
+SEAT_TOLERANCE_M = 0.0003
+HOLD_STIFFNESS, HOLD_DAMPING = (
+    1e3,
+    1e2,
+)  # the holding arm's joint drives (ManiSkill's Panda: 1e3, 1e2)  # each finger backs off this much once the grasp is locked
+DISTURBED_M = 0.005  # a part waiting in its fixture that moved this far was knocked out of it
+RETREAT_M = 0.05
+FAILURE_REASONS = ("grasp_missed", "collision_in_transit", "insertion_stuck", "part_dropped", "timeout")
+FIXTURE_COLOR = (0.82, 0.82, 0.78)
+TABLE_COLOR = (0.55, 0.45, 0.35)
+
+
+def _matrix(pose7) -> np.ndarray:
+    return pose_matrices(torch.as_tensor(np.asarray(pose7, dtype=np.float64))[None])[0].numpy()
+
+
+def _pose7(m: np.ndarray) -> np.ndarray:
+    return np.concatenate([m[:3, 3], quat_from_matrix(m[:3, :3])])
+
+
+def _pose(m: np.ndarray) -> Pose:
+    return Pose.create(torch.as_tensor(_pose7(m), dtype=torch.float32)[None])
+
+
+def _set_gravity(actor, on: bool) -> None:
+    """A grasped part is weightless, as the held part of the step tasks (the paper assumes light parts in stable
+    grasps): PhysX's chain of locks (hand, part, sub-assembly) otherwise sags by degrees under the sub-assembly's
+    weight (6.4 deg measured on the drone's hub while the holding arm regrasps)."""
+    for obj in actor._objs:
+        obj.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent).disable_gravity = not on
+
+
+@register_env("Assembly-v1", max_episode_steps=20000)
+class AssemblyEnv(BaseEnv):
+    """
+    **Task Description:**
+    A whole assembly of a plan (the six benchmark assemblies, or a user's plan) in one episode: two Pandas at the
+    workcell's base poses (``tasks/workcell.json``: ``robot_uids[0]`` inserts, ``robot_uids[1]`` holds), the printed
+    fixtures of ``tasks/<assembly>/fixtures/`` as static bodies (their exact convex pieces), every part resting in its
+    fixture. The plan is run as a script of operations:
+
+    - **motions** follow the plan's joint paths (``setup`` and each step's ``segments``), interpolated at 1.5 rad/s
+      (0.4 rad/s for approaches and lifts), under joint position control; an arm that cannot reach its target
+      (blocked by a collision) fails the episode with ``collision_in_transit``;
+    - **grasps**: the fingers close on the part in its fixture; when both fingers touch it the grasp becomes rigid
+      where the part really is in the hand (a locked D6 joint, as in the peg task; the fingers keep squeezing). Fingers
+      that close without touching both sides fail the episode with ``grasp_missed``. The holding arm takes the first
+      part and holds the growing sub-assembly; a part that is inserted is welded to the sub-assembly where it stands;
+    - **in-hand error**: once a part has been lifted out of its fixture, its grasp is shifted by an error drawn per
+      step (up to ``pose_noise_pos`` 4 mm and ``pose_noise_rot_deg`` 4 deg, in the tool frame, as in the step task):
+      the controller knows only the planned grasp;
+    - **insertions** (the plan's ``insert`` segments) are the user's: ``env.step(action)`` takes an object delta pose
+      ``[-1, 1]^6`` in the world frame, exactly as ``AssemblyStep-v1``; actions are ignored in every other operation
+      (``env.inserting`` says when they count). An insertion succeeds when the part is seated: its joint frame within
+      1 mm of the full engaged depth, 2 mm of the axis and 10 deg of its assembled orientation; after
+      ``insertion_horizon`` control steps without that it fails with ``insertion_stuck``;
+    - then release, the next step, and at the end a 5 cm retreat of the inserting arm.
+
+    A part waiting in its fixture that is knocked more than 5 mm out of place fails the episode with ``part_dropped``.
+    ``info``: ``success`` (the whole assembly), ``fail``, ``step`` (the current step), ``steps_done``, ``inserting``,
+    ``depth``/``lateral`` of the current insertion; :meth:`report` gives the per-step outcomes and the first failure
+    with its reason, as JSON-ready data. CPU, one env per process.
+    """
+
+    SUPPORTED_ROBOTS = [("panda", "panda")]
+    SUPPORTED_REWARD_MODES = ("sparse", "none")
+    agent: object
+
+    def __init__(
+        self,
+        *args,
+        assembly: str | None = None,
+        plan: str | Path | None = None,
+        robot_uids=("panda", "panda"),
+        pose_noise_pos: float = 0.004,
+        pose_noise_rot_deg: float = 4.0,
+        insertion_horizon: int = 100,
+        action_pos_scale: float = 0.01,
+        action_rot_scale: float = 0.1,
+        admittance=DEFAULT_ADMITTANCE,
+        command_lead: float = 0.01,
+        follow_held: bool = False,
+        **kwargs,
+    ):
+        """``assembly``: a shipped assembly, or ``plan``: a plan folder or plan.json; the insertion knobs are those
+        of ``AssemblyStep-v1``."""
+        self.plan = resolve_step_plan(assembly, plan, task_id="Assembly-v1")
+        if tuple(robot_uids) not in [tuple(r) for r in self.SUPPORTED_ROBOTS]:
+            raise ValueError(f"Assembly-v1: robot_uids {robot_uids!r} is not one of {self.SUPPORTED_ROBOTS}")
+        if kwargs.get("num_envs", 1) != 1 or kwargs.get("sim_backend", "cpu") not in ("cpu", "physx_cpu", "auto"):
+            raise ValueError("Assembly-v1 runs one env per process on the CPU (num_envs=1, sim_backend='cpu')")
+        kwargs["sim_backend"] = "cpu"
+        kwargs.setdefault("control_mode", "pd_joint_pos")
+        if kwargs["control_mode"] != "pd_joint_pos":
+            raise ValueError(
+                f"Assembly-v1 drives both arms by joint targets; got control_mode={kwargs['control_mode']!r}"
+            )
+        self.workcell = load_workcell_spec(self.plan.workcell)
+        self.fixture_pieces = load_fixture_pieces(self.plan)
+        self.collision_meta = load_pieces(collision_path(self.plan))[1]
+        self.script = compile_script(self.plan)
+        self.pose_noise_pos = float(pose_noise_pos)
+        self.pose_noise_rot = np.deg2rad(pose_noise_rot_deg)
+        self.insertion_horizon = int(insertion_horizon)
+        self.follow_held = bool(follow_held)
+        self.action_pos_scale, self.action_rot_scale = float(action_pos_scale), float(action_rot_scale)
+        self.admittance = admittance if admittance is None or admittance.enabled else None
+        self._actions = ActionConfig(self.action_pos_scale, self.action_rot_scale, self.admittance, float(command_lead))
+        kwargs.setdefault("enhanced_determinism", True)
+        super().__init__(*args, robot_uids=tuple(robot_uids), reconfiguration_freq=0, **kwargs)
+        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(6,), dtype=np.float32)
+        self.action_space = self.single_action_space
+
+    # ------------------------------------------------------------------ configuration
+    @property
+    def _default_sim_config(self):
+        return contact_sim_config(
+            sim_freq=SIM_FREQ, control_freq=CONTROL_FREQ, **assembly_sim_config_kwargs(self.collision_meta)
+        )
+
+    @property
+    def _default_sensor_configs(self):
+        return []
+
+    @property
+    def _default_human_render_camera_configs(self):
+        pose = sapien_utils.look_at(eye=[1.25, 0.55, 0.75], target=[0.35, -0.05, 0.12])
+        return CameraConfig("render_camera", pose=pose, width=384, height=288, fov=1.0, near=0.01, far=10)
+
+    # ------------------------------------------------------------------ loading
+    def _load_agent(self, options: dict):
+        poses = [sapien.Pose(self.workcell.arms[role].base_pose) for role in ROLES]
+        super()._load_agent(options, poses)
+        self.arms = [self.agent.agents[INSERTER], self.agent.agents[HOLDER]]
+        for joint in self.arms[HOLDER].robot.get_active_joints()[:7]:  # a stiff hold: a push of a few newtons on the
+            joint.set_drive_properties(HOLD_STIFFNESS, HOLD_DAMPING, force_limit=100.0)  # default gains gives ~1 mm
+        self.inserter_driver = ArmDriver(self.arms[INSERTER], "panda", self.device, False)
+        self.insertion = InsertionCore(1, self.device, self._actions, CONTROL_FREQ, SIM_FREQ)
+
+    def _load_scene(self, options: dict):
+        wc = self.workcell
+        top = float(wc.table_center[2] + 0.5 * wc.table_size[2])
+        build_ground(self.scene, floor_width=6, altitude=top - 0.75)
+        table = self.scene.create_actor_builder()
+        table.add_box_collision(half_size=0.5 * wc.table_size)
+        table.add_box_visual(
+            half_size=0.5 * wc.table_size, material=sapien.render.RenderMaterial(base_color=[*TABLE_COLOR, 1])
+        )
+        table.initial_pose = sapien.Pose(p=wc.table_center)
+        self.table = table.build_static("table")
+        self.fixtures = {}
+        for fixture in self.plan.fixtures:
+            self.fixtures[fixture.part] = build_fixture_actor(
+                self.scene,
+                f"fixture_{fixture.part}",
+                self.fixture_pieces[fixture.part],
+                fixture.stl,
+                fixture.pose,
+                FIXTURE_COLOR,
+            )
+        groups, _ = load_pieces(collision_path(self.plan))
+        self.frame_in_cad = self._part_frames(groups)
+        self.parts = {}
+        far = sapien.Pose(p=[0.0, 0.0, -2.0])
+        for k, part in enumerate(self.plan.parts):
+            to_actor = np.linalg.inv(self.frame_in_cad[part.name])
+            builder = PiecesActorBuilder().set_scene(self.scene)
+            density = part.mass_kg / max(sum(trimesh.convex.convex_hull(p).volume for p in groups[part.name]), 1e-12)
+            builder.add_convex_pieces([transform_points(p, to_actor) for p in groups[part.name]], density=density)
+            if self.scene.can_render():
+                mesh = trimesh.load(part.mesh, force="mesh")
+                mesh.apply_scale(part.mesh_scale)
+                mesh.apply_transform(to_actor)
+                builder.add_mesh_visual(mesh, PART_COLORS[k % len(PART_COLORS)])
+            builder.initial_pose = far
+            self.parts[part.name] = builder.build(f"part_{part.name}")
+        self.finger_links = [[link for link in arm.robot.get_links() if "finger" in link.name] for arm in self.arms]
+        self._finger_entities = [frozenset(link._objs[0].entity for link in links) for links in self.finger_links]
+        self._robot_entities = [frozenset(link._objs[0].entity for link in arm.robot.get_links()) for arm in self.arms]
+
+    def _part_frames(self, groups: dict) -> dict[str, np.ndarray]:
+        """Each part's actor frame in its CAD frame: a moving part's is the joint frame of its insertion step (as in
+        ``AssemblyStep-v1``, so policies see the same frame); the first part's is its pieces' bounding-box centre."""
+        frames = {}
+        assembled = {p.name: _matrix(p.assembled_pose) for p in self.plan.parts}
+        for step in self.plan.steps:
+            spec = step_scene(str(self.plan.path), step.index)
+            frames[step.moving] = np.linalg.inv(assembled[step.moving]) @ spec.goal
+        for name, pieces in groups.items():
+            if name not in frames and name in assembled:
+                pts = np.concatenate(pieces)
+                frames[name] = np.eye(4)
+                frames[name][:3, 3] = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+        return frames
+
+    # ------------------------------------------------------------------ episodes
+    def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
+        seed = int(self._episode_seed[0]) if self._episode_seed is not None else 0
+        home = np.concatenate([self.workcell.home_q, [OPEN_FINGER_M, OPEN_FINGER_M]])
+        for arm in self.arms:
+            arm.robot.set_qpos(torch.as_tensor(home, dtype=torch.float32)[None])
+            arm.robot.set_qvel(torch.zeros((1, 9)))
+        self.rest_pose = {}
+        moved = {options.get("miss_grasp")} if options.get("miss_grasp") is not None else set()
+        for fixture in self.plan.fixtures:
+            m = _matrix(fixture.part_pose) @ self.frame_in_cad[fixture.part]
+            if fixture.part in moved:  # a forced miss (tests): the part waits 15 cm beside its fixture
+                m = m.copy()
+                m[1, 3] += 0.15
+            self.rest_pose[fixture.part] = m
+            actor = self.parts[fixture.part]
+            _set_gravity(actor, True)
+            actor.set_pose(_pose(m))
+            actor.set_linear_velocity(torch.zeros((1, 3)))
+            actor.set_angular_velocity(torch.zeros((1, 3)))
+        if moved - set(self.parts):
+            raise ValueError(f"miss_grasp {sorted(moved)} is not a part of {self.plan.name!r}: {', '.join(self.parts)}")
+        rng = episode_rng(seed, NOISE)
+        self.noise = [
+            (random_translation(rng, self.pose_noise_pos), random_rotation(rng, self.pose_noise_rot))
+            for _ in self.plan.steps
+        ]
+        for grip in getattr(self, "grips", [None, None]):
+            if grip is not None:
+                detach(grip)
+        for weld in getattr(self, "welds", {}).values():
+            detach(weld)
+        self.grips: list = [None, None]
+        self.carried: list[str | None] = [None, None]
+        self.welds: dict = {}
+        self.q_target = [home[:7].copy(), home[:7].copy()]
+        self.finger_target = [OPEN_FINGER_M, OPEN_FINGER_M]
+        self.step_results = [
+            {"step": s.index, "moving": s.moving, "success": None, "reason": None} for s in self.plan.steps
+        ]
+        self.failure: dict | None = None
+        self.finished = False
+        self.control_steps = 0
+        self.insertion_started = False
+        self.current_step = 0
+        self.op_index = 0
+        self._set_insertion_instance(0, nominal=True)
+        self._start_operation(0)
+
+    # ------------------------------------------------------------------ the script
+    @property
+    def operation(self) -> Operation | None:
+        return self.script[self.op_index] if self.op_index < len(self.script) else None
+
+    @property
+    def inserting(self) -> bool:
+        """Whether the next ``step`` applies its action (an insertion is running)."""
+        op = self.operation
+        return op is not None and op.kind == "insert" and self.failure is None
+
+    def _start_operation(self, index: int) -> None:
+        self.op_index, self.op_steps = index, 0
+        op = self.operation
+        if op is None:
+            self.finished = True
+            return
+        if op.step >= 0:
+            self.current_step = op.step
+        arm = ROLES.index(op.arm)
+        self.insertion_started = False
+        if op.kind == "move":
+            max_step = CONTACT_STEP if op.segment in SLOW_SEGMENTS else TRANSIT_STEP
+            self.targets = interpolate_joints(op.q, max_step, start=self.q_target[arm])
+            self.finger_target[arm] = op.finger_opening_m if self.carried[arm] is None else self.finger_target[arm]
+        elif op.kind == "release":
+            if self.grips[arm] is not None:
+                detach(self.grips[arm])
+            self.grips[arm], self.carried[arm] = None, None
+            self.finger_target[arm] = op.finger_opening_m
+        elif op.kind == "grasp":
+            self.finger_target[arm] = GRIPPER_LOW
+        elif op.kind == "insert":
+            self._set_insertion_instance(op.step, nominal=False)
+            self.insertion_started = True
+        elif op.kind == "retreat":
+            self.targets = self._retreat_targets()
+
+    def _advance(self) -> None:
+        self._start_operation(self.op_index + 1)
+
+    def _fail(self, reason: str, detail: str) -> None:
+        step = self.current_step
+        self.failure = {"step": step, "reason": reason, "detail": detail}
+        if self.step_results[step]["success"] is None:
+            self.step_results[step].update(success=False, reason=reason)
+
+    # ------------------------------------------------------------------ the insertion instance
+    def _set_insertion_instance(self, index: int, nominal: bool) -> None:
+        """Hand step ``index`` to the insertion core: the goal from where the held part really is (or, before any
+        part is held, from the plan), the planned grasp as the controller's belief, the measured grasp as the truth."""
+        step = self.plan.steps[index]
+        spec = step_scene(str(self.plan.path), index)
+        assembled = {p.name: _matrix(p.assembled_pose) for p in self.plan.parts}
+        held_goal = assembled[step.held] @ self.frame_in_cad[step.held]
+        moving_goal = spec.goal
+        if nominal:
+            goal = moving_goal
+        else:
+            held_now = pose_matrices(self.parts[step.held].pose.raw_pose.double())[0].numpy()
+            goal = held_now @ np.linalg.inv(held_goal) @ moving_goal
+        engaged = spec.engaged_m
+        pre = max(0.005, float(step.insertion_length_m) - engaged)
+        f32 = dict(dtype=torch.float32, device=self.device)
+        idx = torch.zeros(1, dtype=torch.long)
+        self.insertion.set_instance(
+            idx,
+            torch.as_tensor(_pose7(goal), **f32)[None],
+            torch.as_tensor(-goal[:3, 2], **f32)[None],
+            torch.tensor([engaged], **f32),
+            torch.tensor([pre], **f32),
+            torch.tensor([pre], **f32),
+            self.closed_grasp if not nominal else torch.as_tensor(_pose7(spec.tcp_in_part), **f32)[None],
+            torch.zeros((1, 3), **f32),
+            torch.zeros((1, 3), **f32),
+        )
+        self.insertion.success_depth[:] = max(1e-4, engaged - SEAT_TOLERANCE_M)
+        self.engaged = engaged
+        self.insertion.success_lateral[:] = SUCCESS_LATERAL
+        self.insertion.success_angle[:] = np.deg2rad(SUCCESS_ANGLE_DEG)
+        self.moving = self.parts[step.moving]
+        if not nominal:
+            tcp = self.arms[INSERTER].tcp.pose
+            self.insertion.true_grasp[:] = (tcp.inv() * self.moving.pose).raw_pose
+            self.insertion.reset_motion(idx, tcp, self.moving.pose)
+            self.held_at = self.parts[step.held].pose
+
+    # ------------------------------------------------------------------ actions
+    def _step_action(self, action):
+        op = self.operation
+        if op is not None and self.failure is None:
+            arm = ROLES.index(op.arm)
+            if op.kind in ("move", "retreat"):
+                self.q_target[arm] = self.targets[min(self.op_steps, len(self.targets) - 1)]
+            elif op.kind == "insert" and action is not None:
+                action = torch.as_tensor(np.asarray(action) if not isinstance(action, torch.Tensor) else action)
+                action = action.to(device=self.device, dtype=torch.float32).reshape(1, 6)
+                if not torch.isfinite(action).all():
+                    raise ValueError("Assembly-v1: action has NaN or inf entries; the sim was not stepped")
+                tcp = self.arms[INSERTER].tcp.pose
+                tcp_world = self.insertion.tool_target(action.clamp(-1.0, 1.0), tcp)
+                q = self.inserter_driver.arm_ik_solve(tcp_world, self.arms[INSERTER].robot.get_qpos())
+                self.q_target[INSERTER] = q[0].cpu().numpy()
+        actions = {}
+        for i in range(len(self.arms)):
+            width = np.clip(self.finger_target[i], GRIPPER_LOW, GRIPPER_HIGH)
+            gripper = 2.0 * (width - GRIPPER_LOW) / (GRIPPER_HIGH - GRIPPER_LOW) - 1.0
+            actions[f"panda-{i}"] = torch.as_tensor(np.concatenate([self.q_target[i], [gripper]]), dtype=torch.float32)[
+                None
+            ]
+        self.insertion.prev_pose = self.moving.pose.raw_pose.clone()
+        return super()._step_action(actions)
+
+    def _after_control_step(self):
+        self.control_steps += 1
+        self.insertion_started = False
+        op = self.operation
+        if op is None or self.failure is not None:
+            return
+        self.op_steps += 1
+        arm = ROLES.index(op.arm)
+        if op.kind in ("move", "retreat"):
+            if self.op_steps >= len(self.targets):
+                error = float(np.abs(self._arm_q(arm) - self.targets[-1]).max())
+                if error <= ARRIVED_RAD or self.op_steps >= len(self.targets) + SETTLE_STEPS:
+                    if error > BLOCKED_RAD:
+                        return self._fail(
+                            "collision_in_transit", f"{op.arm} {op.segment} stopped {error:.3f} rad short"
+                        )
+                    if op.kind == "retreat":
+                        self._check_assembled()
+                    elif op.segment == "lift" and op.arm == "inserter" and self.carried[arm] is not None:
+                        self._apply_in_hand_error(op.step)
+                    self._check_waiting_parts()
+                    if self.failure is None:
+                        self._advance()
+        elif op.kind == "grasp":
+            self._update_grasp(op, arm)
+        elif op.kind == "release":
+            if self.op_steps >= RELEASE_STEPS:
+                self._advance()
+        elif op.kind == "insert":
+            wrench = contact_wrench(
+                self.scene, self.moving, self.arms[INSERTER].tcp.pose.p, 1.0 / SIM_FREQ, self._robot_entities[INSERTER]
+            )
+            self.insertion.after_control_step(wrench)
+            if self.follow_held:
+                held_now = self.parts[self.plan.steps[op.step].held].pose
+                self.insertion.move_instance(held_now * self.held_at.inv())  # the joint moves with the sub-assembly
+                self.held_at = held_now
+            result = self.insertion.evaluate(self.moving.pose.raw_pose)
+            depth = float(result["depth"][0])
+            if bool(result["success"][0]):
+                self._weld(self.plan.steps[op.step])
+                short = 1e3 * (self.engaged - float(result["depth"][0]))
+                self.step_results[op.step].update(
+                    success=True, reason=None, control_steps=self.op_steps, depth_short_mm=round(short, 3)
+                )
+                self._advance()
+            elif self.op_steps >= self.insertion_horizon:
+                d, lat = 1e3 * float(result["depth"][0]), 1e3 * float(result["lateral"][0])
+                need = 1e3 * float(self.insertion.success_depth[0])
+                self._fail("insertion_stuck", f"depth {d:.1f} mm of {need:.1f}, lateral {lat:.1f} mm")
+        if self.failure is None and self.control_steps >= self.time_limit:
+            self._fail("timeout", f"{self.control_steps} control steps")
+
+    def _arm_q(self, arm: int) -> np.ndarray:
+        return self.arms[arm].robot.get_qpos()[0, :7].cpu().numpy()
+
+    def _update_grasp(self, op: Operation, arm: int) -> None:
+        low, high = GRASP_STEPS
+        if self.op_steps < low:
+            return
+        fingers = self.arms[arm].robot.get_qvel()[0, 7:].abs().max()
+        if float(fingers) > 1e-3 and self.op_steps < high:
+            return
+        part = self.parts[op.part]
+        touched = touching(self.scene, part._objs[0], self._finger_entities[arm])
+        opening = float(self.arms[arm].robot.get_qpos()[0, 7:].sum())
+        if len(touched) < 2:
+            return self._fail(
+                "grasp_missed",
+                f"{op.arm} closed to {opening * 1e3:.1f} mm on {op.part} (planned {op.width_m * 1e3:.1f} mm), "
+                f"{len(touched)} finger(s) touching",
+            )
+        tcp = self.arms[arm].tcp
+        _set_gravity(part, False)
+        self.grips[arm] = rigid_attach(self.scene, tcp, part, (tcp.pose.inv() * part.pose).sp)
+        if arm == INSERTER:  # what the controller will believe: the grasp as it closed on the located part
+            self.closed_grasp = (part.pose.inv() * tcp.pose).raw_pose.clone()
+        self.carried[arm] = op.part
+        # the fingers ease off to just clear the part: their squeeze would fight the locked joint (PhysX then lets the
+        # part creep in the hand under fast motions, measured ~1 deg over one transfer)
+        self.finger_target[arm] = float(self.arms[arm].robot.get_qpos()[0, 7:].max()) + FINGER_EASE_M
+        self._advance()
+
+    def _apply_in_hand_error(self, index: int) -> None:
+        """Shift the inserting grasp by the step's drawn error (tool frame), the part now clear of its fixture."""
+        t, r = self.noise[index]
+        if not np.any(t) and not np.any(r):
+            return
+        error = np.eye(4)
+        error[:3, :3] = trimesh.transformations.rotation_matrix(np.linalg.norm(r), r if np.any(r) else [0, 0, 1])[
+            :3, :3
+        ]
+        error[:3, 3] = t
+        joint = self.grips[INSERTER]._objs[0]
+        in_tcp = joint.get_pose_in_parent().to_transformation_matrix()
+        joint.set_pose_in_parent(sapien.Pose(error @ in_tcp))
+
+    def _weld(self, step) -> None:
+        """The seated part joins the sub-assembly where it stands: locked to the part the holding arm holds."""
+        held, moving = self.parts[step.held], self.parts[step.moving]
+        self.welds[step.moving] = rigid_attach(self.scene, held, moving, (held.pose.inv() * moving.pose).sp)
+
+    def _check_waiting_parts(self) -> None:
+        for name, actor in self.parts.items():
+            if self._ever_grasped(name):  # held, welded or inserted: no longer waiting
+                continue
+            now = pose_matrices(actor.pose.raw_pose.double())[0].numpy()
+            moved = float(np.linalg.norm(now[:3, 3] - self.rest_pose[name][:3, 3]))
+            if moved > DISTURBED_M:
+                return self._fail("part_dropped", f"{name} moved {moved * 1e3:.1f} mm out of its fixture")
+
+    def _ever_grasped(self, name: str) -> bool:
+        return any(op.kind == "grasp" and op.part == name for op in self.script[: self.op_index + 1])
+
+    def _retreat_targets(self) -> np.ndarray:
+        """Joint targets backing the inserting tool ``RETREAT_M`` along its own -z (away from the part it let go)."""
+        tcp = self.arms[INSERTER].tcp.pose
+        q = self.arms[INSERTER].robot.get_qpos()
+        targets = []
+        for s in np.linspace(0.0, 1.0, 11)[1:]:
+            back = Pose.create_from_pq(torch.tensor([[0.0, 0.0, -RETREAT_M * s]]))
+            q_arm = self.inserter_driver.arm_ik_solve(tcp * back, q)
+            q = torch.cat([q_arm, q[:, 7:]], dim=1)
+            targets.append(q_arm[0].cpu().numpy())
+        return np.stack(targets)
+
+    def _check_assembled(self) -> None:
+        """After the retreat: every part against its assembled pose relative to the first part (carried-over error)."""
+        first = self.plan.first_part
+        assembled = {p.name: _matrix(p.assembled_pose) @ self.frame_in_cad[p.name] for p in self.plan.parts}
+        ref_now = pose_matrices(self.parts[first].pose.raw_pose.double())[0].numpy()
+        self.final_errors = {}
+        for name, actor in self.parts.items():
+            now = pose_matrices(actor.pose.raw_pose.double())[0].numpy()
+            want = ref_now @ np.linalg.inv(assembled[first]) @ assembled[name]
+            rel = np.linalg.inv(want) @ now
+            angle = np.degrees(np.arccos(np.clip((np.trace(rel[:3, :3]) - 1) / 2, -1, 1)))
+            self.final_errors[name] = {
+                "position_mm": float(np.linalg.norm(rel[:3, 3]) * 1e3),
+                "angle_deg": float(angle),
+            }
+
+    @property
+    def time_limit(self) -> int:
+        """Control steps the whole script may take: twice its motions and closings, plus every insertion's horizon."""
+        if not hasattr(self, "_time_limit"):
+            n = 0
+            for op in self.script:
+                if op.kind == "move":
+                    n += len(interpolate_joints(op.q, CONTACT_STEP)) + SETTLE_STEPS
+                n += {
+                    "grasp": GRASP_STEPS[1],
+                    "release": RELEASE_STEPS,
+                    "insert": self.insertion_horizon,
+                    "retreat": 30,
+                }.get(op.kind, 0)
+            self._time_limit = 2 * n
+        return self._time_limit
+
+    # ------------------------------------------------------------------ the insertion interface (InsertionTask)
+    @property
+    def held_part(self):
+        """The part being inserted (or the next one): its frame is its joint frame, as in ``AssemblyStep-v1``."""
+        return self.moving
+
+    @property
+    def goal_pose(self) -> torch.Tensor:
+        return self.insertion.goal_pose
+
+    @property
+    def insertion_axis(self) -> torch.Tensor:
+        return self.insertion.insertion_axis
+
+    @property
+    def path_poses(self) -> torch.Tensor:
+        return self.insertion.path_poses
+
+    @property
+    def nominal_grasp(self) -> torch.Tensor:
+        return self.insertion.nominal_grasp
+
+    @property
+    def true_grasp(self) -> torch.Tensor:
+        return self.insertion.true_grasp
+
+    def believed_object_pose(self) -> Pose:
+        return self.insertion.believed_object_pose(self.arms[INSERTER].tcp.pose)
+
+    def command_reference(self) -> Pose:
+        return self.insertion.command_reference(self.arms[INSERTER].tcp.pose)
+
+    def held_part_velocity(self) -> torch.Tensor:
+        return self.insertion.velocity(self.moving.pose.raw_pose)
+
+    # ------------------------------------------------------------------ evaluation, observations, rewards
+    def evaluate(self) -> dict:
+        current = self.insertion.evaluate(self.moving.pose.raw_pose)
+        done = sum(1 for r in self.step_results if r["success"])
+        success = self.finished and self.failure is None and done == len(self.step_results)
+        return dict(
+            success=torch.tensor([success]),
+            fail=torch.tensor([self.failure is not None]),
+            step=torch.tensor([self.current_step]),
+            steps_done=torch.tensor([done]),
+            inserting=torch.tensor([self.inserting]),
+            depth=current["depth"],
+            lateral=current["lateral"],
+        )
+
+    def _get_obs_extra(self, info: dict):
+        return dict(
+            tcp_pose=self.arms[INSERTER].tcp.pose.raw_pose,
+            part_pose=self.moving.pose.raw_pose,
+            part_vel=self.held_part_velocity(),
+            goal_pose=self.goal_pose,
+            insertion_axis=self.insertion_axis,
+            nominal_grasp=self.nominal_grasp,
+            inserting=torch.tensor([[float(self.inserting)]]),
+        )
+
+    def compute_sparse_reward(self, obs, action, info: dict):
+        return info["success"].float()
+
+    def report(self) -> dict:
+        """The episode so far as JSON-ready data: per step ``success`` and ``reason``, the first failure, the whole
+        assembly's success, its simulated time and, after the retreat, each part's final error (mm, deg)."""
+        done = sum(1 for r in self.step_results if r["success"])
+        return {
+            "whole_success": bool(self.finished and self.failure is None and done == len(self.step_results)),
+            "steps": [dict(r) for r in self.step_results],
+            "failure": dict(self.failure) if self.failure else None,
+            "control_steps": self.control_steps,
+            "sim_time_s": self.control_steps / CONTROL_FREQ,
+            "final_errors": getattr(self, "final_errors", None) if self.finished else None,
+        }
+
+
+__all__ = ["FAILURE_REASONS", "AssemblyEnv"]

@@ -1,0 +1,95 @@
+"""The script of a whole-assembly rollout: a plan's segments compiled into the operations ``Assembly-v1`` runs.
+
+A plan (``tasks/<assembly>/plan.json``) lists joint-space segments per arm and says, for each, which part the arm
+carries. What happens *between* segments is implied: when an arm's carried part changes, it must let go of the old
+part and close on the new one. :func:`compile_script` makes those events explicit, so that the env only executes a
+flat list of operations:
+
+- ``move``: follow a segment's joint path (interpolated, joint position control);
+- ``grasp``: close the fingers on a part, check that both fingers touch it, then hold it rigidly;
+- ``release``: open the fingers and let go;
+- ``insert``: the insertion, run by the user's controller through the insertion core (the plan's own ``insert``
+  joint path is not followed: it is what a perfect grasp would need);
+- ``retreat``: after the last release, the inserting arm backs its tool 5 cm away from the assembly.
+
+Pure functions on the plan: nothing here touches the simulator.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mani_assembly.plan_format import Plan
+
+OPEN_FINGER_M = 0.04  # each finger's opening when an arm lets go at the end (the Panda's full stroke)
+
+
+@dataclass(frozen=True)
+class Operation:
+    """One thing one arm does. ``step`` is the plan step it belongs to (-1: the holding arm's setup)."""
+
+    kind: str  # move, grasp, release, insert, retreat
+    arm: str  # inserter or holder
+    step: int
+    segment: str = ""  # the plan segment's kind, for a move
+    q: np.ndarray | None = None  # (N, 7) joint waypoints, for a move
+    part: str | None = None  # the part grasped, released, carried or inserted
+    finger_opening_m: float = OPEN_FINGER_M  # each finger's opening while moving or after a release
+    width_m: float = 0.0  # for a grasp: the planned distance between the contacts
+
+
+def compile_script(plan: Plan) -> list[Operation]:
+    """The plan's setup and steps as a flat list of operations (see the module docstring).
+
+    Before each segment the segment's arm is made to carry what the segment says it carries (release, then grasp).
+    Before the inserting arm acts in a step, the holding arm is made to hold the step's ``held`` part: that is where
+    a regrasp (the holder's ``regrasp`` and ``approach`` segments, empty-handed) ends with the fingers closing.
+    """
+    carrying: dict[str, str | None] = {"inserter": None, "holder": None}
+    script: list[Operation] = []
+
+    def carry(arm: str, part: str | None, finger: float, step: int) -> None:
+        if carrying[arm] == part:
+            return
+        if carrying[arm] is not None:
+            script.append(Operation("release", arm, step, part=carrying[arm], finger_opening_m=finger))
+        if part is not None:  # the width of the grasp this step plans (the first step's for the setup)
+            planned = plan.steps[max(step, 0)]
+            width = planned.width_moving_m if arm == "inserter" else planned.width_held_m
+            script.append(Operation("grasp", arm, step, part=part, width_m=float(width)))
+        carrying[arm] = part
+
+    for seg in plan.setup:
+        carry(seg.arm, seg.carrying, seg.finger_opening_m, -1)
+        script.append(Operation("move", seg.arm, -1, seg.kind, seg.q, seg.carrying, seg.finger_opening_m))
+    for step in plan.steps:
+        for seg in step.segments:
+            if seg.arm == "inserter":
+                carry("holder", step.held, OPEN_FINGER_M, step.index)
+            if seg.kind == "insert":
+                script.append(Operation("insert", "inserter", step.index, "insert", seg.q, step.moving))
+                continue
+            carry(seg.arm, seg.carrying, seg.finger_opening_m, step.index)
+            script.append(Operation("move", seg.arm, step.index, seg.kind, seg.q, seg.carrying, seg.finger_opening_m))
+    last = plan.steps[-1].index
+    carry("inserter", None, OPEN_FINGER_M, last)
+    script.append(Operation("retreat", "inserter", last))
+    return script
+
+
+def interpolate_joints(waypoints: np.ndarray, max_step: float, start: np.ndarray | None = None) -> np.ndarray:
+    """Joint targets ``(K, n)`` along straight joint-space lines through ``waypoints`` (from ``start`` when given),
+    no joint moving more than ``max_step`` (rad) between consecutive targets; the last target is the last waypoint."""
+    points = np.asarray(waypoints, dtype=np.float64)
+    if start is not None:
+        points = np.concatenate([np.asarray(start, dtype=np.float64)[None], points])
+    out = [points[0]]
+    for a, b in zip(points[:-1], points[1:]):
+        n = max(1, int(np.ceil(np.abs(b - a).max() / max_step)))
+        out.extend(a + (b - a) * (k / n) for k in range(1, n + 1))
+    return np.stack(out[1:] if start is not None else out)
+
+
+__all__ = ["OPEN_FINGER_M", "Operation", "compile_script", "interpolate_joints"]

@@ -1,0 +1,223 @@
+"""``mani-assembly rollout``: whole-assembly rollouts of ``Assembly-v1`` with a controller, as JSON.
+
+Every episode runs the plan of one assembly from the parts in their fixtures to the retreat after the last insertion,
+with the in-hand error carried from step to step. The controller acts only during insertions: ``motion_tracking``,
+``hybrid:<checkpoint>`` (tracking, the policy where tracking stalls) or ``ppo:<checkpoint>`` (the policy alone),
+exactly as in ``mani-assembly evaluate``. The JSON (``schema_version`` 1) has, per episode, ``whole_success`` and the
+steps (``success``, ``reason``), and the summary rates with Wilson 95 % intervals: whole-assembly success, and per
+step the rate among the episodes that reached it. Videos and trajectories come from ManiSkill's ``RecordEpisode``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from mani_assembly.evaluation.stats import wilson_interval
+
+ROLLOUT_SCHEMA_VERSION = 1
+
+
+def _assembly_tracking():
+    """The tracker's settings for whole assemblies (alone and inside the hybrid): align on the path's first 4 mm
+    before entering (a part arrives off its path when its grasp closed differently from the plan), and advance at
+    0.5 mm per step over the last 4 mm (a part that slides freely through its joint would pass its seat by up to a
+    3 mm step, and a part left proud or pushed through jams the next one: measured on the stool and the toy car)."""
+    from mani_assembly.control.motion_tracking import MotionTrackerConfig
+
+    return MotionTrackerConfig(final_zone=0.004, align_zone=0.004)
+
+
+FRAME_EVERY = 2  # render one frame every this many control steps in videos (software Vulkan: ~0.3 s a frame)
+
+
+def _recorder(env, out_dir: Path, frame_every: int):
+    """ManiSkill's ``RecordEpisode`` (mp4 and trajectory .h5), rendering one control step in ``frame_every`` and
+    repeating that frame in between, so the video plays in simulated time at a fraction of the rendering cost."""
+    from mani_skill.utils.wrappers.record import RecordEpisode
+
+    class SparseFrameRecorder(RecordEpisode):
+        def capture_image(self, infos=None):
+            self._frame_calls = getattr(self, "_frame_calls", 0) + 1
+            if self._frame_calls % frame_every != 1 and getattr(self, "_last_frame", None) is not None:
+                return self._last_frame
+            self._last_frame = super().capture_image(infos)
+            return self._last_frame
+
+    from mani_assembly.sim.settings import CONTROL_FREQ
+
+    return SparseFrameRecorder(
+        env, str(out_dir), save_trajectory=True, save_video=True, video_fps=CONTROL_FREQ, source_type="mani-assembly"
+    )
+
+
+def run_rollouts(
+    assembly: str | None = None,
+    plan: str | None = None,
+    controller: str = "motion_tracking",
+    episodes: int = 1,
+    seed: int = 0,
+    noise: float = 1.0,
+    insertion_horizon: int = 100,
+    video_dir: str | Path | None = None,
+    frame_every: int = FRAME_EVERY,
+    progress: bool = True,
+) -> dict:
+    """Run ``episodes`` rollouts (seeds ``seed .. seed + episodes - 1``); returns the results document."""
+    import gymnasium as gym
+    import torch
+    from tqdm import tqdm
+
+    import mani_assembly.envs  # noqa: F401  (registers the tasks)
+    from mani_assembly.evaluation.evaluate import _Runner
+
+    torch.set_num_threads(1)
+    runner = _Runner(controller, _assembly_tracking())
+    kwargs = dict(assembly=assembly) if assembly is not None else dict(plan=plan)
+    env = gym.make(
+        "Assembly-v1",
+        **kwargs,
+        pose_noise_pos=0.004 * noise,
+        pose_noise_rot_deg=4.0 * noise,
+        insertion_horizon=insertion_horizon,
+        render_mode="rgb_array" if video_dir else None,
+    )
+    base = env.unwrapped
+    if video_dir:
+        env = _recorder(env, Path(video_dir), frame_every)
+    env = runner.wrap(env)
+    state, act = runner.controller()
+    records = []
+    for s in tqdm(
+        range(seed, seed + episodes),
+        desc=f"{base.plan.name} {controller.split(':')[0]}",
+        unit="rollout",
+        disable=not progress,
+    ):
+        start, cpu = time.perf_counter(), time.process_time()
+        obs, _ = env.reset(seed=s)
+        while True:
+            if base.insertion_started:  # a new insertion: the controller and the wrapper's frame start afresh
+                if state is not None:
+                    state.reset()
+                if hasattr(env, "_on_reset"):
+                    env._on_reset()
+                    obs = env.observation()
+            action = act(env, obs) if base.inserting else torch.zeros((1, 6))
+            obs, _, terminated, truncated, info = env.step(action)
+            if bool(terminated) or bool(truncated):
+                break
+        report = base.report()
+        if bool(truncated) and report["failure"] is None and not report["whole_success"]:
+            report["failure"] = {"step": int(info["step"][0]), "reason": "timeout", "detail": "episode time limit"}
+        records.append({"seed": s, **report, "wall_s": time.perf_counter() - start, "cpu_s": time.process_time() - cpu})
+    env.close()
+    return results_document(
+        base.plan.name, controller, noise, insertion_horizon, records, [s.moving for s in base.plan.steps]
+    )
+
+
+def results_document(assembly: str, controller: str, noise: float, horizon: int, records: list, moving: list) -> dict:
+    """The rollout results: episodes, and summary rates with Wilson intervals."""
+    n = len(records)
+    whole = sum(r["whole_success"] for r in records)
+    steps = []
+    for k, name in enumerate(moving):
+        reached = [r for r in records if r["steps"][k]["success"] is not None]
+        ok = sum(1 for r in reached if r["steps"][k]["success"])
+        reasons: dict[str, int] = {}
+        for r in reached:
+            if not r["steps"][k]["success"]:
+                reasons[r["steps"][k]["reason"]] = reasons.get(r["steps"][k]["reason"], 0) + 1
+        steps.append(
+            {
+                "step": k,
+                "moving": name,
+                "reached": len(reached),
+                "success": ok,
+                "rate": ok / len(reached) if reached else None,
+                "wilson95": list(wilson_interval(ok, len(reached))) if reached else None,
+                "failures": reasons,
+            }
+        )
+    rates = [s["rate"] for s in steps]
+    return {
+        "schema_version": ROLLOUT_SCHEMA_VERSION,
+        "task": "Assembly-v1",
+        "assembly": assembly,
+        "controller": controller,
+        "protocol": {
+            "robots": "two panda (workcell.json)",
+            "noise_fraction": noise,
+            "in_hand_error": f"{4 * noise:g} mm / {4 * noise:g} deg per step, applied after the lift",
+            "insertion_horizon": horizon,
+            "seeds": [r["seed"] for r in records],
+        },
+        "episodes": records,
+        "summary": {
+            "episodes": n,
+            "whole_success": whole,
+            "whole_rate": whole / n if n else None,
+            "whole_wilson95": list(wilson_interval(whole, n)) if n else None,
+            "steps": steps,
+            "product_of_step_rates": float(np.prod(rates)) if all(r is not None for r in rates) else None,
+            "median_wall_s": float(np.median([r["wall_s"] for r in records])) if n else None,
+            "median_sim_time_s": float(np.median([r["sim_time_s"] for r in records])) if n else None,
+        },
+    }
+
+
+def format_summary(doc: dict) -> str:
+    s = doc["summary"]
+    lo, hi = s["whole_wilson95"]
+    lines = [
+        f"{doc['assembly']} with {doc['controller']} (noise {doc['protocol']['noise_fraction']:g}): whole assembly "
+        f"{s['whole_success']}/{s['episodes']} = {s['whole_rate']:.2f} [{lo:.2f}, {hi:.2f}], "
+        f"{s['median_sim_time_s']:.1f} s simulated, {s['median_wall_s']:.1f} s wall per rollout (median)"
+    ]
+    for step in s["steps"]:
+        rate = "-" if step["rate"] is None else f"{step['rate']:.2f}"
+        why = ", ".join(f"{k} {v}" for k, v in step["failures"].items())
+        lines.append(f"  step {step['step']} {step['moving']:>18}: {step['success']}/{step['reached']} = {rate} {why}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="mani-assembly rollout", description=__doc__)
+    where = parser.add_mutually_exclusive_group(required=True)
+    where.add_argument("--assembly", help="a shipped assembly: beams, stool, plumber_block, gamepad, toy_car, drone")
+    where.add_argument("--plan", help="a plan folder or plan.json (bring your own CAD)")
+    parser.add_argument("--controller", default="motion_tracking", help="motion_tracking, hybrid:<ckpt> or ppo:<ckpt>")
+    parser.add_argument("--episodes", type=int, default=1)
+    parser.add_argument("--seed", type=int, default=0, help="first seed (episodes use seed .. seed + episodes - 1)")
+    parser.add_argument("--noise", type=float, default=1.0, help="in-hand error as a fraction of 4 mm / 4 deg")
+    parser.add_argument("--insertion-horizon", type=int, default=100, help="control steps per insertion")
+    parser.add_argument("--video", help="folder for RecordEpisode's mp4 and trajectory (renders: slower)")
+    parser.add_argument("--frame-every", type=int, default=FRAME_EVERY, help="control steps per rendered frame")
+    parser.add_argument("--out", help="write the results JSON here")
+    args = parser.parse_args(argv)
+    doc = run_rollouts(
+        args.assembly,
+        args.plan,
+        args.controller,
+        args.episodes,
+        args.seed,
+        args.noise,
+        args.insertion_horizon,
+        args.video,
+        args.frame_every,
+    )
+    print(format_summary(doc))
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(doc, indent=1) + "\n")
+        print(f"results: {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

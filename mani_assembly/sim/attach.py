@@ -1,0 +1,36 @@
+"""Rigid grasps and welds: a D6 drive that locks one body to another at a given relative pose.
+
+PhysX leaves the angular axes of SAPIEN's drive free whatever their limits, so the rotation is held by a stiff slerp
+drive (1e4 N m/rad: 0.05 mrad under a 0.5 N m contact torque) and the translation by zero-width limits.
+"""
+
+from __future__ import annotations
+
+import sapien
+from mani_skill.utils.structs.pose import Pose
+
+RIGID_ROT_STIFFNESS = 1e4  # N m / rad
+RIGID_ROT_DAMPING = 10.0  # N m s / rad
+
+
+def rigid_attach(scene, parent, child, pose_in_parent: sapien.Pose | Pose | None = None):
+    """Lock ``child`` (a ManiSkill Actor) to ``parent`` (Actor or Link) with the child's frame at ``pose_in_parent``
+    (the child in the parent's frame; identity by default). Returns ManiSkill's ``Drive``; :func:`detach` undoes it."""
+    drive = scene.create_drive(
+        parent, pose_in_parent if pose_in_parent is not None else sapien.Pose(), child, sapien.Pose()
+    )
+    for joint in drive._objs:
+        joint.set_limit_x(0, 0)
+        joint.set_limit_y(0, 0)
+        joint.set_limit_z(0, 0)
+        joint.set_limit_twist(0, 0)
+        joint.set_limit_cone(0, 0)
+        joint.set_drive_property_slerp(RIGID_ROT_STIFFNESS, RIGID_ROT_DAMPING, 1e10, "force")
+        joint.set_drive_target(sapien.Pose())
+    return drive
+
+
+def detach(drive) -> None:
+    """Remove a drive made by :func:`rigid_attach` from the simulation (CPU)."""
+    for joint in drive._objs:
+        joint.entity.remove_component(joint)
