@@ -40,6 +40,31 @@ def _assembly_names() -> list[str]:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
+    from mani_assembly.demo import run_assembly_demo
+
+    summary = run_assembly_demo(
+        assembly=args.assembly,
+        controller=args.controller,
+        seed=args.seed,
+        noise=args.noise,
+        out_dir=Path(args.out),
+        video=not args.no_video,
+        frame_every=args.frame_every,
+    )
+    done = sum(1 for s in summary["steps"] if s["success"])
+    if summary["whole_success"]:
+        outcome = f"SUCCESS: the whole {summary['assembly']} assembly ({done} insertions)"
+    else:
+        f = summary["failure"] or {}
+        outcome = f"FAILURE at step {f.get('step')}: {f.get('reason')} ({f.get('detail')}); {done} insertions done"
+    print(
+        f"{outcome} with {summary['controller']} in {summary['sim_time_s']:.1f} s simulated, "
+        f"{summary['wall_time_s']:.0f} s wall; video {summary.get('video')}, summary {summary['summary']}"
+    )
+    return 0
+
+
+def _cmd_demo_peg(args: argparse.Namespace) -> int:
     from mani_assembly.demo import run_demo
 
     summary = run_demo(
@@ -92,7 +117,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
             print(f"{name:>40}: {row['steps_per_s']:.1f} control steps/s")
         print(
             f"ratio ours(panda)/theirs = {result['ratio']:.2f}, floating gripper = {result['ratio_floating']:.2f}, "
-            f"AssemblyStep-v1 = {result['ratio_assembly_step']:.2f}"
+            f"AssemblyStep-v1 = {result['ratio_assembly_step']:.2f}, Assembly-v1 = {result['ratio_assembly']:.2f}"
         )
     return 0
 
@@ -120,7 +145,19 @@ def build_parser() -> argparse.ArgumentParser:
     build.add_argument("--set", default="fmb", help="fmb, one assembly name, or all (default: fmb)")
     build.set_defaults(func=_cmd_assets_build)
 
-    demo = sub.add_parser("demo", help="run FMBPegInsert-v1 with the scripted motion tracker; write mp4 + JSON")
+    demo = sub.add_parser("demo", help="a whole assembly in one two-arm Assembly-v1 rollout; write mp4 + JSON")
+    demo.add_argument("--assembly", default="beams", help="a shipped assembly (default: beams)")
+    demo.add_argument("--controller", default="motion_tracking", help="motion_tracking, hybrid:<ckpt> or ppo:<ckpt>")
+    demo.add_argument("--seed", type=int, default=0)
+    demo.add_argument(
+        "--noise", type=float, default=0.0, help="in-hand error per step as a fraction of 4 mm / 4 deg (default 0)"
+    )
+    demo.add_argument("--out", default="runs/demo", help="output folder (default: runs/demo)")
+    demo.add_argument("--no-video", action="store_true", help="skip rendering (no Vulkan renderer needed)")
+    demo.add_argument("--frame-every", type=int, default=2, help="control steps per rendered frame (default 2)")
+    demo.set_defaults(func=_cmd_demo)
+
+    demo = sub.add_parser("demo-peg", help="run FMBPegInsert-v1 with the scripted motion tracker; write mp4 + JSON")
     demo.add_argument("--peg", default="hexagon", help="one of the 8 FMB pegs (default: hexagon)")
     demo.add_argument("--robot", default="panda", help="panda, floating_panda_gripper or xarm7 (default: panda)")
     demo.add_argument("--seed", type=int, default=0)
@@ -129,7 +166,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     demo.add_argument("--out", default="runs/demo", help="output folder (default: runs/demo)")
     demo.add_argument("--no-video", action="store_true", help="skip rendering (no Vulkan renderer needed)")
-    demo.set_defaults(func=_cmd_demo)
+    demo.set_defaults(func=_cmd_demo_peg)
 
     bench = sub.add_parser("bench", help="control steps/s of FMBPegInsert-v1 vs ManiSkill's PegInsertionSide-v1")
     bench.add_argument("--json", action="store_true", help="print the result as JSON")

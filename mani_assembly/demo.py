@@ -1,4 +1,6 @@
-"""The main demo: one FMBPegInsert-v1 episode with the scripted motion tracker, saved as mp4, PNG strip and JSON."""
+"""The demos. The main one (``mani-assembly demo``, ``make demo``): a whole assembly in one continuous two-arm
+``Assembly-v1`` rollout, recorded by ManiSkill's ``RecordEpisode`` (mp4 and trajectory), with a PNG strip and a JSON
+summary. The peg demo (``mani-assembly demo-peg``): one FMBPegInsert-v1 episode with the scripted motion tracker."""
 
 from __future__ import annotations
 
@@ -11,6 +13,66 @@ import numpy as np
 
 import mani_assembly.envs  # noqa: F401  (registers the tasks, as `import mani_skill.envs` does)
 from mani_assembly.control.motion_tracking import MotionTracker
+
+
+def run_assembly_demo(
+    assembly: str = "beams",
+    controller: str = "motion_tracking",
+    seed: int = 0,
+    noise: float = 0.0,
+    out_dir: Path = Path("runs/demo"),
+    video: bool = True,
+    frame_every: int = 2,
+) -> dict:
+    """One whole-assembly rollout; returns (and writes) a JSON summary: outcome, per step, the video and picture."""
+    from mani_assembly.evaluation.rollout import run_rollouts
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    doc = run_rollouts(
+        assembly=assembly,
+        controller=controller,
+        episodes=1,
+        seed=seed,
+        noise=noise,
+        video_dir=out_dir / "video" if video else None,
+        frame_every=frame_every,
+        progress=False,
+    )
+    episode = doc["episodes"][0]
+    stem = f"assembly_{assembly}_{controller.split(':')[0]}_seed{seed}"
+    summary = {
+        "task": "Assembly-v1",
+        "assembly": assembly,
+        "controller": controller,
+        "seed": seed,
+        "noise_fraction": noise,
+        "whole_success": episode["whole_success"],
+        "steps": episode["steps"],
+        "failure": episode["failure"],
+        "sim_time_s": episode["sim_time_s"],
+        "final_errors": episode["final_errors"],
+        "wall_time_s": round(time.perf_counter() - start, 1),
+    }
+    if video:
+        import imageio.v2 as imageio
+
+        videos = sorted((out_dir / "video").glob("*.mp4"), key=lambda p: p.stat().st_mtime)
+        video_path = out_dir / f"{stem}.mp4"
+        videos[-1].replace(video_path)
+        summary["video"] = str(video_path)
+        reader = imageio.get_reader(video_path)
+        n = reader.count_frames()
+        strip = [reader.get_data(i) for i in (0, n // 3, 2 * n // 3, n - 1)]
+        picture = out_dir / f"{stem}.png"
+        imageio.imwrite(picture, np.concatenate(strip, axis=1))
+        summary["picture"] = str(picture)
+        summary["trajectory"] = str(sorted((out_dir / "video").glob("*.h5"))[-1])
+    summary_path = out_dir / f"{stem}.json"
+    summary["summary"] = str(summary_path)
+    summary_path.write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
 
 
 def run_demo(

@@ -15,22 +15,24 @@ def _run(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "mani_assembly.cli", *args], capture_output=True, text=True)
 
 
-@pytest.mark.parametrize("argv", [["--help"], ["assets", "build", "--help"], ["demo", "--help"], ["bench", "--help"]])
+@pytest.mark.parametrize(
+    "argv", [["--help"], ["assets", "build", "--help"], ["demo", "--help"], ["demo-peg", "--help"], ["bench", "--help"]]
+)
 def test_help(argv):
     out = _run(*argv)
     assert out.returncode == 0, out.stderr
     assert "usage: mani-assembly" in out.stdout
 
 
-def test_ladder_and_plan_forward_their_help():
-    for name in ("ladder", "plan"):
+def test_ladder_plan_and_rollout_forward_their_help():
+    for name in ("ladder", "plan", "rollout"):
         out = _run(name, "--help")
         assert out.returncode == 0, out.stderr[-2000:]
         assert "usage" in out.stdout.lower()
 
 
-def test_demo_writes_a_summary_without_video(tmp_path, capsys):
-    assert main(["demo", "--robot", "floating_panda_gripper", "--no-video", "--out", str(tmp_path)]) == 0
+def test_peg_demo_writes_a_summary_without_video(tmp_path, capsys):
+    assert main(["demo-peg", "--robot", "floating_panda_gripper", "--no-video", "--out", str(tmp_path)]) == 0
     summary = json.loads(next(tmp_path.glob("*.json")).read_text())
     assert summary["task"] == "FMBPegInsert-v1" and summary["success"] is True
     assert "SUCCESS" in capsys.readouterr().out

@@ -1,6 +1,7 @@
-"""``mani-assembly bench``: control steps/s of FMBPegInsert-v1 and AssemblyStep-v1 against ManiSkill's
+"""``mani-assembly bench``: control steps/s of FMBPegInsert-v1, AssemblyStep-v1 and Assembly-v1 against ManiSkill's
 PegInsertionSide-v1 (the assembly step: the drone's south propeller onto its arm, with the hub, the four arms and the
-north propeller fixed).
+north propeller fixed; the whole assembly: the drone, two Pandas, nine parts and their fixtures, its insertions run by
+the motion tracker so that every kind of operation is timed, picks, transits and insertions).
 
 Both envs run in the same process, ``obs_mode="state"``, sparse reward, one CPU env each, with end-effector pose
 control on both sides (ManiSkill: ``pd_ee_delta_pose``; ours: object delta poses turned into joint targets by our
@@ -23,6 +24,7 @@ REFERENCE = "PegInsertionSide-v1 (panda, pd_ee_delta_pose)"
 OURS_PANDA = "FMBPegInsert-v1 (panda)"
 OURS_FLOATING = "FMBPegInsert-v1 (floating_panda_gripper)"
 OURS_STEP = "AssemblyStep-v1 (drone step 5, floating_panda_gripper)"
+OURS_ASSEMBLY = "Assembly-v1 (drone, two panda, motion tracking)"
 
 
 def _make_envs() -> dict[str, gym.Env]:
@@ -48,14 +50,27 @@ def _make_envs() -> dict[str, gym.Env]:
             obs_mode="state",
             reward_mode="sparse",
         ),
+        OURS_ASSEMBLY: gym.make("Assembly-v1", assembly="drone", obs_mode="state", reward_mode="sparse"),
     }
 
 
 def _time_steps(env: gym.Env, steps: int, rng: np.random.Generator) -> float:
     space = env.action_space
+    base = env.unwrapped
+    tracker = None
+    if getattr(base, "inserting", None) is not None:  # Assembly-v1: the tracker inserts, the plan does the rest
+        from mani_assembly.control.motion_tracking import MotionTracker
+        from mani_assembly.evaluation.rollout import _assembly_tracking
+
+        tracker = MotionTracker(_assembly_tracking())
     start = time.perf_counter()
     for _ in range(steps):
-        action = rng.uniform(space.low, space.high).astype(np.float32)
+        if tracker is not None:
+            if base.insertion_started:
+                tracker.reset()
+            action = tracker(base) if base.inserting else np.zeros(6, dtype=np.float32)
+        else:
+            action = rng.uniform(space.low, space.high).astype(np.float32)
         _, _, terminated, truncated, _ = env.step(action)
         if bool(np.asarray(terminated).any()) or bool(np.asarray(truncated).any()):
             env.reset()
@@ -85,4 +100,5 @@ def run_speed_benchmark(steps: int = 300, warmup: int = 30, rounds: int = 3, see
         "ratio": medians[OURS_PANDA] / medians[REFERENCE],
         "ratio_floating": medians[OURS_FLOATING] / medians[REFERENCE],
         "ratio_assembly_step": medians[OURS_STEP] / medians[REFERENCE],
+        "ratio_assembly": medians[OURS_ASSEMBLY] / medians[REFERENCE],
     }

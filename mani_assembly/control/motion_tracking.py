@@ -37,6 +37,8 @@ class MotionTrackerConfig:
     off its path (a grasp that closed differently from the plan) would otherwise reach the entry still converging."""
     align_lateral: float = 0.0002
     align_angle: float = 0.005
+    align_patience: int = 20
+    """Control steps the target waits for the alignment before it enters anyway (a steady offset never closes)."""
 
 
 def path_progress(path: torch.Tensor, position: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -64,6 +66,7 @@ class MotionTracker:
         progress, length = path_progress(path, believed.p)
         if self._target_s is None or self._target_s.shape[0] != path.shape[0]:
             self._target_s = progress.clamp(min=0.0)
+            self._waited = torch.zeros_like(progress, dtype=torch.long)
         near_end = self._target_s >= length - cfg.final_zone if cfg.final_zone > 0 else torch.zeros_like(length).bool()
         advance = torch.where(near_end, torch.full_like(length, cfg.final_speed), torch.full_like(length, cfg.speed))
         if cfg.align_zone > 0:
@@ -74,9 +77,10 @@ class MotionTracker:
             aligned = (torch.linalg.norm(off, dim=1) <= cfg.align_lateral) & (
                 torch.linalg.norm(turn, dim=1) <= cfg.align_angle
             )
-            advance = torch.where(
-                ~aligned & (self._target_s + advance > cfg.align_zone), torch.zeros_like(advance), advance
-            )
+            waiting = ~aligned & (self._target_s <= cfg.align_zone) & (self._target_s + advance > cfg.align_zone)
+            self._waited = torch.where(waiting, self._waited + 1, self._waited)
+            waiting = waiting & (self._waited <= cfg.align_patience)
+            advance = torch.where(waiting, (cfg.align_zone - self._target_s).clamp(min=0.0), advance)
         self._target_s = torch.minimum(self._target_s + advance, progress + cfg.max_lead)
         self._target_s = torch.minimum(self._target_s, length + cfg.overshoot)
         start, end = path[:, 0, :3], path[:, -1, :3]

@@ -62,14 +62,11 @@ ARRIVED_RAD = 0.01  # joint error at which a motion has arrived
 BLOCKED_RAD = 0.05  # joint error after settling that means the arm was stopped by a collision
 GRASP_STEPS = (6, 15)  # fewest and most control steps the fingers close for
 RELEASE_STEPS = 8
-FINGER_EASE_M = 0.0005
+FINGER_EASE_M = 0.003  # each finger backs off this much once the grasp is locked
+WEIGHTLESS_IN_HAND = True
 # an insertion succeeds when the part is seated: within this of its full depth (AssemblyStep-v1 asks 1 mm less, and a
 # part left 0.9 mm proud jams the next one: measured on the stool's seat)
 SEAT_TOLERANCE_M = 0.0003
-HOLD_STIFFNESS, HOLD_DAMPING = (
-    1e3,
-    1e2,
-)  # the holding arm's joint drives (ManiSkill's Panda: 1e3, 1e2)  # each finger backs off this much once the grasp is locked
 DISTURBED_M = 0.005  # a part waiting in its fixture that moved this far was knocked out of it
 RETREAT_M = 0.05
 FAILURE_REASONS = ("grasp_missed", "collision_in_transit", "insertion_stuck", "part_dropped", "timeout")
@@ -107,20 +104,22 @@ class AssemblyEnv(BaseEnv):
     fixture. The plan is run as a script of operations:
 
     - **motions** follow the plan's joint paths (``setup`` and each step's ``segments``), interpolated at 1.5 rad/s
-      (0.4 rad/s for approaches and lifts), under joint position control; an arm that cannot reach its target
+      (0.375 rad/s for approaches and lifts), under joint position control; an arm that cannot reach its target
       (blocked by a collision) fails the episode with ``collision_in_transit``;
     - **grasps**: the fingers close on the part in its fixture; when both fingers touch it the grasp becomes rigid
-      where the part really is in the hand (a locked D6 joint, as in the peg task; the fingers keep squeezing). Fingers
-      that close without touching both sides fail the episode with ``grasp_missed``. The holding arm takes the first
+      where the part really is in the hand (a locked D6 joint, as in the peg task; the fingers then ease off 3 mm and
+      the part is weightless while held, as the step tasks' held part). Fingers that close without touching both
+      sides fail the episode with ``grasp_missed``. The holding arm takes the first
       part and holds the growing sub-assembly; a part that is inserted is welded to the sub-assembly where it stands;
     - **in-hand error**: once a part has been lifted out of its fixture, its grasp is shifted by an error drawn per
       step (up to ``pose_noise_pos`` 4 mm and ``pose_noise_rot_deg`` 4 deg, in the tool frame, as in the step task):
-      the controller knows only the planned grasp;
+      the controller knows the grasp as it closed on the part in its fixture, not the error;
     - **insertions** (the plan's ``insert`` segments) are the user's: ``env.step(action)`` takes an object delta pose
       ``[-1, 1]^6`` in the world frame, exactly as ``AssemblyStep-v1``; actions are ignored in every other operation
-      (``env.inserting`` says when they count). An insertion succeeds when the part is seated: its joint frame within
-      1 mm of the full engaged depth, 2 mm of the axis and 10 deg of its assembled orientation; after
-      ``insertion_horizon`` control steps without that it fails with ``insertion_stuck``;
+      (``env.inserting`` says when they count). The goal moves with the held part. An insertion succeeds when the part
+      is seated: its joint frame within 0.3 mm of the full engaged depth, 2 mm of the axis and 10 deg of its
+      assembled orientation; after ``insertion_horizon`` control steps without that it fails with
+      ``insertion_stuck``;
     - then release, the next step, and at the end a 5 cm retreat of the inserting arm.
 
     A part waiting in its fixture that is knocked more than 5 mm out of place fails the episode with ``part_dropped``.
@@ -146,11 +145,14 @@ class AssemblyEnv(BaseEnv):
         action_rot_scale: float = 0.1,
         admittance=DEFAULT_ADMITTANCE,
         command_lead: float = 0.01,
-        follow_held: bool = False,
+        follow_held: bool = True,
+        wide_regrasp: bool = True,
         **kwargs,
     ):
         """``assembly``: a shipped assembly, or ``plan``: a plan folder or plan.json; the insertion knobs are those
-        of ``AssemblyStep-v1``."""
+        of ``AssemblyStep-v1``; ``insertion_horizon``: control steps per insertion; ``follow_held``: the insertion's
+        joint moves with the held part at every control step (False: it stays where it was at the start);
+        ``wide_regrasp``: the holding arm opens its fingers fully when it regrasps (False: the plan's opening)."""
         self.plan = resolve_step_plan(assembly, plan, task_id="Assembly-v1")
         if tuple(robot_uids) not in [tuple(r) for r in self.SUPPORTED_ROBOTS]:
             raise ValueError(f"Assembly-v1: robot_uids {robot_uids!r} is not one of {self.SUPPORTED_ROBOTS}")
@@ -170,6 +172,7 @@ class AssemblyEnv(BaseEnv):
         self.pose_noise_rot = np.deg2rad(pose_noise_rot_deg)
         self.insertion_horizon = int(insertion_horizon)
         self.follow_held = bool(follow_held)
+        self.wide_regrasp = bool(wide_regrasp)
         self.action_pos_scale, self.action_rot_scale = float(action_pos_scale), float(action_rot_scale)
         self.admittance = admittance if admittance is None or admittance.enabled else None
         self._actions = ActionConfig(self.action_pos_scale, self.action_rot_scale, self.admittance, float(command_lead))
@@ -191,7 +194,7 @@ class AssemblyEnv(BaseEnv):
 
     @property
     def _default_human_render_camera_configs(self):
-        pose = sapien_utils.look_at(eye=[1.25, 0.55, 0.75], target=[0.35, -0.05, 0.12])
+        pose = sapien_utils.look_at(eye=[1.25, -0.3, 0.65], target=[0.3, 0.0, 0.22])  # both arms, fixtures, assembly
         return CameraConfig("render_camera", pose=pose, width=384, height=288, fov=1.0, near=0.01, far=10)
 
     # ------------------------------------------------------------------ loading
@@ -199,8 +202,6 @@ class AssemblyEnv(BaseEnv):
         poses = [sapien.Pose(self.workcell.arms[role].base_pose) for role in ROLES]
         super()._load_agent(options, poses)
         self.arms = [self.agent.agents[INSERTER], self.agent.agents[HOLDER]]
-        for joint in self.arms[HOLDER].robot.get_active_joints()[:7]:  # a stiff hold: a push of a few newtons on the
-            joint.set_drive_properties(HOLD_STIFFNESS, HOLD_DAMPING, force_limit=100.0)  # default gains gives ~1 mm
         self.inserter_driver = ArmDriver(self.arms[INSERTER], "panda", self.device, False)
         self.insertion = InsertionCore(1, self.device, self._actions, CONTROL_FREQ, SIM_FREQ)
 
@@ -271,9 +272,10 @@ class AssemblyEnv(BaseEnv):
         moved = {options.get("miss_grasp")} if options.get("miss_grasp") is not None else set()
         for fixture in self.plan.fixtures:
             m = _matrix(fixture.part_pose) @ self.frame_in_cad[fixture.part]
-            if fixture.part in moved:  # a forced miss (tests): the part waits 15 cm beside its fixture
+            if fixture.part in moved:  # a forced miss (tests): the part lies in the table's far corner
                 m = m.copy()
-                m[1, 3] += 0.15
+                m[:2, 3] = self.workcell.table_center[:2] + 0.5 * self.workcell.table_size[:2] - 0.15
+                m[2, 3] -= float(fixture.size_m[2]) - fixture.pocket_depth_m
             self.rest_pose[fixture.part] = m
             actor = self.parts[fixture.part]
             _set_gravity(actor, True)
@@ -333,7 +335,9 @@ class AssemblyEnv(BaseEnv):
         if op.kind == "move":
             max_step = CONTACT_STEP if op.segment in SLOW_SEGMENTS else TRANSIT_STEP
             self.targets = interpolate_joints(op.q, max_step, start=self.q_target[arm])
-            self.finger_target[arm] = op.finger_opening_m if self.carried[arm] is None else self.finger_target[arm]
+            if self.carried[arm] is None:  # a regrasp: the holding arm opens wide (the plan's opening leaves 4 mm a
+                regrasp = self.wide_regrasp and op.step >= 0 and op.arm == "holder"  # side, which the sub-assembly's
+                self.finger_target[arm] = OPEN_FINGER_M if regrasp else op.finger_opening_m  # offset closes)
         elif op.kind == "release":
             if self.grips[arm] is not None:
                 detach(self.grips[arm])
@@ -460,7 +464,6 @@ class AssemblyEnv(BaseEnv):
                 self.insertion.move_instance(held_now * self.held_at.inv())  # the joint moves with the sub-assembly
                 self.held_at = held_now
             result = self.insertion.evaluate(self.moving.pose.raw_pose)
-            depth = float(result["depth"][0])
             if bool(result["success"][0]):
                 self._weld(self.plan.steps[op.step])
                 short = 1e3 * (self.engaged - float(result["depth"][0]))
@@ -495,7 +498,7 @@ class AssemblyEnv(BaseEnv):
                 f"{len(touched)} finger(s) touching",
             )
         tcp = self.arms[arm].tcp
-        _set_gravity(part, False)
+        _set_gravity(part, not WEIGHTLESS_IN_HAND)
         self.grips[arm] = rigid_attach(self.scene, tcp, part, (tcp.pose.inv() * part.pose).sp)
         if arm == INSERTER:  # what the controller will believe: the grasp as it closed on the located part
             self.closed_grasp = (part.pose.inv() * tcp.pose).raw_pose.clone()

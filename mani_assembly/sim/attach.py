@@ -23,8 +23,8 @@ def rigid_attach(scene, parent, child, pose_in_parent: sapien.Pose | Pose | None
         joint.set_limit_x(0, 0)
         joint.set_limit_y(0, 0)
         joint.set_limit_z(0, 0)
-        joint.set_limit_twist(0, 0)
-        joint.set_limit_cone(0, 0)
+        pass  # joint.set_limit_twist(0, 0)
+        pass  # joint.set_limit_cone(0, 0)
         joint.set_drive_property_slerp(RIGID_ROT_STIFFNESS, RIGID_ROT_DAMPING, 1e10, "force")
         joint.set_drive_target(sapien.Pose())
     return drive

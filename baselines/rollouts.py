@@ -1,0 +1,95 @@
+"""The whole-assembly table: continuous ``Assembly-v1`` rollouts beside the product of ``AssemblyStep-v1`` rates.
+
+    python baselines/rollouts.py runs/rollouts/*.json --steps mt0=runs/eval/step_mt_panda_zero.json \
+        --steps mt1=runs/eval/table2_motion_tracking.json --steps eg1=runs/eval/table2_equiv_guided.json \
+        --out baselines/rollouts
+
+Each rollout results file (``mani-assembly rollout --out``) gives one row: whole-assembly success with its Wilson
+interval, and per step the success among the rollouts that reached it. ``--steps KEY=FILE`` names step results
+(``mani-assembly evaluate --out``) whose per-assembly product of step rates is printed beside the rows of the same
+controller kind and noise (``mt0``: motion tracking at zero noise, ``mt1`` / ``eg1``: motion tracking / the
+Equiv+Guided policy at the default noise), with their robot, since the step tasks' protocol is not the rollout's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def _key(doc: dict) -> str:
+    kind = "mt" if doc["controller"] == "motion_tracking" else "eg" if "equiv_guided" in doc["controller"] else "x"
+    return f"{kind}{doc['protocol']['noise_fraction']:g}"
+
+
+def _steps_product(doc: dict, assembly: str) -> tuple[float | None, str]:
+    summary = doc.get("assemblies", {}).get(assembly)
+    if summary is None:
+        return None, ""
+    n = min(t["episodes"] for name, t in doc["tasks"].items() if name.startswith(f"{assembly}/"))
+    return summary["product_of_steps"], f"{doc['robot']}, {n} ep/step"
+
+
+def build(rollouts: list[dict], steps: dict[str, dict]) -> tuple[list[dict], str]:
+    rows = []
+    for doc in sorted(rollouts, key=lambda d: (d["assembly"], d["controller"], d["protocol"]["noise_fraction"])):
+        s = doc["summary"]
+        product, source = _steps_product(steps[_key(doc)], doc["assembly"]) if _key(doc) in steps else (None, "")
+        rows.append(
+            {
+                "assembly": doc["assembly"],
+                "controller": doc["controller"],
+                "noise_fraction": doc["protocol"]["noise_fraction"],
+                "episodes": s["episodes"],
+                "whole_success": s["whole_success"],
+                "whole_rate": s["whole_rate"],
+                "whole_wilson95": s["whole_wilson95"],
+                "steps": [
+                    {k: st[k] for k in ("moving", "reached", "success", "rate", "failures")} for st in s["steps"]
+                ],
+                "product_of_rollout_step_rates": s["product_of_step_rates"],
+                "assembly_step_product": product,
+                "assembly_step_source": source,
+                "median_sim_time_s": s["median_sim_time_s"],
+                "median_wall_s": s["median_wall_s"],
+            }
+        )
+    lines = [
+        "| assembly | controller | noise | whole assembly (Wilson 95 %) | per step (successes / reached) "
+        "| product of AssemblyStep-v1 rates | sim s |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lo, hi = r["whole_wilson95"]
+        per_step = " ".join(f"{st['success']}/{st['reached']}" for st in r["steps"])
+        product = (
+            ""
+            if r["assembly_step_product"] is None
+            else f"{r['assembly_step_product']:.2g} ({r['assembly_step_source']})"
+        )
+        controller = r["controller"].replace("ppo:baselines/checkpoints/", "").replace(".pt", "")
+        lines.append(
+            f"| {r['assembly']} | {controller} | {r['noise_fraction']:g} | {r['whole_success']}/{r['episodes']} = "
+            f"{r['whole_rate']:.2f} [{lo:.2f}, {hi:.2f}] | {per_step} | {product} | {r['median_sim_time_s']:.0f} |"
+        )
+    return rows, "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("rollouts", nargs="+", help="rollout results JSON files")
+    parser.add_argument("--steps", action="append", default=[], help="KEY=FILE step results (mt0, mt1, eg1)")
+    parser.add_argument("--out", required=True, help="output stem: writes .md and .json")
+    args = parser.parse_args(argv)
+    docs = [json.loads(Path(p).read_text()) for p in args.rollouts]
+    steps = {k: json.loads(Path(v).read_text()) for k, v in (s.split("=", 1) for s in args.steps)}
+    rows, table = build(docs, steps)
+    Path(f"{args.out}.json").write_text(json.dumps({"rows": rows, "sources": args.rollouts}, indent=1) + "\n")
+    Path(f"{args.out}.md").write_text(table)
+    print(table)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

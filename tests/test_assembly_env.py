@@ -1,0 +1,149 @@
+"""Assembly-v1: the script compiled from a plan, a real first step of beams (pick, transit, insert, release), a forced
+grasp miss reported as such, and clear errors for bad names and a plan without its fixtures."""
+
+from __future__ import annotations
+
+import shutil
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import mani_assembly.envs  # noqa: F401
+from mani_assembly.control.motion_tracking import MotionTracker
+from mani_assembly.envs.assembly_script import compile_script, interpolate_joints
+from mani_assembly.envs.insertion.interface import InsertionTask
+from mani_assembly.evaluation.rollout import _assembly_tracking, results_document
+from mani_assembly.paths import tasks_dir
+from mani_assembly.tasks import load_plan
+
+ZERO_NOISE = dict(pose_noise_pos=0.0, pose_noise_rot_deg=0.0)
+
+
+def _run(env, until, max_steps: int = 3000):
+    """Step with the assembly tracker during insertions (zero actions elsewhere) until ``until(env)`` or the end."""
+    base = env.unwrapped
+    tracker = MotionTracker(_assembly_tracking())
+    for _ in range(max_steps):
+        if base.insertion_started:
+            tracker.reset()
+        action = tracker(base) if base.inserting else torch.zeros((1, 6))
+        _, _, terminated, truncated, info = env.step(action)
+        if until(base) or bool(terminated) or bool(truncated):
+            return info
+    raise AssertionError("the rollout neither ended nor reached the condition")
+
+
+@pytest.mark.parametrize("assembly", ["beams", "stool", "drone"])
+def test_script_follows_the_plan(assembly):
+    plan = load_plan(assembly)
+    script = compile_script(plan)
+    moves = [op for op in script if op.kind == "move"]
+    assert len(moves) == len(plan.setup) + sum(1 for s in plan.steps for seg in s.segments if seg.kind != "insert")
+    assert [op.part for op in script if op.kind == "insert"] == [s.moving for s in plan.steps]
+    carrying = {"inserter": None, "holder": None}
+    for op in script:  # every move carries what its plan segment says: the grasps and releases in between are right
+        if op.kind == "grasp":
+            assert carrying[op.arm] is None
+            carrying[op.arm] = op.part
+        elif op.kind == "release":
+            assert carrying[op.arm] == op.part
+            carrying[op.arm] = None
+        elif op.kind == "move":
+            assert carrying[op.arm] == op.part, (op.arm, op.segment, op.step)
+        elif op.kind == "insert":
+            step = plan.steps[op.step]
+            assert carrying == {"inserter": step.moving, "holder": step.held}
+    assert script[-1].kind == "retreat" and carrying["inserter"] is None
+
+
+def test_interpolation_bounds_every_joint_step():
+    waypoints = np.array([[0.0] * 7, [1.0, -0.5, 0, 0, 0, 0, 0.25], [1.0, 0.5, 0, 0, 0, 0, 0.25]])
+    targets = interpolate_joints(waypoints, 0.06, start=np.full(7, -0.1))
+    steps = np.abs(np.diff(np.concatenate([np.full((1, 7), -0.1), targets]), axis=0))
+    assert steps.max() <= 0.06 + 1e-12
+    np.testing.assert_allclose(targets[-1], waypoints[-1])
+
+
+def test_beams_first_step_picks_inserts_and_releases():
+    env = gym.make("Assembly-v1", assembly="beams", **ZERO_NOISE)
+    base = env.unwrapped
+    _, info = env.reset(seed=0)
+    assert isinstance(base, InsertionTask)
+    moving = base.plan.steps[0].moving
+    start = base.parts[moving].pose.p.clone()
+    info = _run(env, lambda b: b.operation is not None and b.operation.kind == "move" and b.operation.step == 1)
+    report = base.report()
+    assert report["failure"] is None, report["failure"]
+    assert report["steps"][0]["success"] and report["steps"][0]["depth_short_mm"] < 0.3
+    assert int(info["steps_done"][0]) == 1 and not bool(info["success"][0])
+    # the part really travelled from its fixture to the sub-assembly held by the other arm, and was let go
+    assert float(torch.linalg.norm(base.parts[moving].pose.p - start)) > 0.1
+    assert base.grips[0] is None and base.carried[0] is None and moving in base.welds
+    held = base.parts[base.plan.steps[0].held]
+    assert base.carried[1] == base.plan.steps[0].held and float(held.pose.p[0, 2]) > 0.1  # lifted, in the air
+    env.close()
+
+
+def test_a_missed_grasp_is_reported():
+    env = gym.make("Assembly-v1", assembly="beams", **ZERO_NOISE)
+    base = env.unwrapped
+    moving = base.plan.steps[0].moving
+    env.reset(seed=0, options={"miss_grasp": moving})  # the part waits 15 cm beside its fixture
+    info = _run(env, lambda b: b.failure is not None)
+    report = base.report()
+    assert bool(info["fail"][0]) and not bool(info["success"][0])
+    assert report["failure"]["reason"] == "grasp_missed" and report["failure"]["step"] == 0
+    assert moving in report["failure"]["detail"] and report["steps"][0] == {
+        "step": 0,
+        "moving": moving,
+        "success": False,
+        "reason": "grasp_missed",
+    }
+    assert not report["whole_success"]
+    with pytest.raises(ValueError, match="miss_grasp"):
+        env.reset(seed=0, options={"miss_grasp": "no_such_part"})
+    env.close()
+
+
+def test_bad_names_give_clear_errors():
+    with pytest.raises(ValueError, match="is not one of: beams"):
+        gym.make("Assembly-v1", assembly="spaceship")
+    with pytest.raises(ValueError, match="exactly one of"):
+        gym.make("Assembly-v1")
+    with pytest.raises(ValueError, match="one env per process"):
+        gym.make("Assembly-v1", assembly="beams", num_envs=2)
+
+
+def test_a_plan_without_its_fixture_file_is_refused(tmp_path):
+    plan = load_plan("beams")
+    folder = tmp_path / "beams"
+    shutil.copytree(plan.path.parent, folder)
+    shutil.copy(tasks_dir() / "workcell.json", tmp_path / "workcell.json")
+    (folder / "fixtures" / "collision.json").unlink()
+    with pytest.raises(FileNotFoundError, match=r"fixtures/collision.json not found"):
+        gym.make("Assembly-v1", plan=str(folder))
+
+
+def test_results_document_rates_steps_among_the_episodes_that_reached_them():
+    ok = {"success": True, "reason": None}
+    records = [
+        {"seed": 0, "whole_success": True, "steps": [dict(ok), dict(ok)], "wall_s": 1.0, "sim_time_s": 10.0},
+        {
+            "seed": 1,
+            "whole_success": False,
+            "steps": [{"success": False, "reason": "grasp_missed"}, {"success": None, "reason": None}],
+            "wall_s": 2.0,
+            "sim_time_s": 5.0,
+        },
+    ]
+    doc = results_document("beams", "motion_tracking", 1.0, 100, records, ["a", "b"])
+    s = doc["summary"]
+    assert s["whole_success"] == 1 and s["whole_rate"] == 0.5
+    assert s["steps"][0]["reached"] == 2 and s["steps"][0]["rate"] == 0.5
+    assert s["steps"][0]["failures"] == {"grasp_missed": 1}
+    assert s["steps"][1]["reached"] == 1 and s["steps"][1]["rate"] == 1.0
+    assert s["product_of_step_rates"] == 0.5
+    lo, hi = s["whole_wilson95"]
+    assert 0.0 < lo < 0.5 < hi < 1.0
