@@ -36,6 +36,7 @@ from mani_assembly.envs.assembly_step import (
 from mani_assembly.envs.insertion.arms import GRIPPER_HIGH, GRIPPER_LOW, ArmDriver
 from mani_assembly.envs.insertion.core import ActionConfig, InsertionCore
 from mani_assembly.envs.insertion.env import DEFAULT_ADMITTANCE
+from mani_assembly.envs.insertion.interface import CoreViews
 from mani_assembly.envs.insertion.sampling import (
     NOISE,
     episode_rng,
@@ -60,7 +61,7 @@ SLOW_SEGMENTS = ("approach", "lift")
 SETTLE_STEPS = 12  # control steps a motion may take to come to rest at its last target
 ARRIVED_RAD = 0.01  # joint error at which a motion has arrived
 BLOCKED_RAD = 0.05  # joint error after settling that means the arm was stopped by a collision
-GRASP_STEPS = (6, 15)  # fewest and most control steps the fingers close for
+GRASP_STEPS = (6, 25)  # fewest and most control steps the fingers close for (from wide open: 25)
 RELEASE_STEPS = 8
 FINGER_EASE_M = 0.003  # each finger backs off this much once the grasp is locked
 WEIGHTLESS_IN_HAND = True
@@ -95,7 +96,7 @@ def _set_gravity(actor, on: bool) -> None:
 
 
 @register_env("Assembly-v1", max_episode_steps=20000)
-class AssemblyEnv(BaseEnv):
+class AssemblyEnv(CoreViews, BaseEnv):
     """
     **Task Description:**
     A whole assembly of a plan (the six benchmark assemblies, or a user's plan) in one episode: two Pandas at the
@@ -590,34 +591,8 @@ class AssemblyEnv(BaseEnv):
         """The part being inserted (or the next one): its frame is its joint frame, as in ``AssemblyStep-v1``."""
         return self.moving
 
-    @property
-    def goal_pose(self) -> torch.Tensor:
-        return self.insertion.goal_pose
-
-    @property
-    def insertion_axis(self) -> torch.Tensor:
-        return self.insertion.insertion_axis
-
-    @property
-    def path_poses(self) -> torch.Tensor:
-        return self.insertion.path_poses
-
-    @property
-    def nominal_grasp(self) -> torch.Tensor:
-        return self.insertion.nominal_grasp
-
-    @property
-    def true_grasp(self) -> torch.Tensor:
-        return self.insertion.true_grasp
-
-    def believed_object_pose(self) -> Pose:
-        return self.insertion.believed_object_pose(self.arms[INSERTER].tcp.pose)
-
-    def command_reference(self) -> Pose:
-        return self.insertion.command_reference(self.arms[INSERTER].tcp.pose)
-
-    def held_part_velocity(self) -> torch.Tensor:
-        return self.insertion.velocity(self.moving.pose.raw_pose)
+    def _insertion_tool(self):
+        return self.arms[INSERTER].tcp
 
     # ------------------------------------------------------------------ evaluation, observations, rewards
     def evaluate(self) -> dict:

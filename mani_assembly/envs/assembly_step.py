@@ -23,7 +23,6 @@ from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs.pose import Pose
 from scipy.spatial.transform import Rotation
 
-from mani_assembly.cad import DEFAULT_CLEARANCE_M
 from mani_assembly.envs.insertion.arms import ObstacleBox
 from mani_assembly.envs.insertion.env import DEFAULT_ADMITTANCE, InsertionEnv
 from mani_assembly.envs.insertion.sampling import (
@@ -40,14 +39,13 @@ from mani_assembly.geometry.joints import convex_manager, engaged_length, leadin
 from mani_assembly.geometry.verify import _fcl_convex
 from mani_assembly.sim.actors import build_pieces_actor
 from mani_assembly.sim.config import contact_sim_config
-from mani_assembly.sim.settings import CONTACT_OFFSET
+from mani_assembly.sim.fixtures import assembly_sim_config_kwargs
 from mani_assembly.tasks import Plan, load_plan, resolve_plan_path
 
 SUCCESS_DEPTH = 0.01  # m: the paper's 1 cm of insertion, or the joint's engaged length less 1 mm if shorter
 SUCCESS_DEPTH_MARGIN = 0.001
 SUCCESS_LATERAL = 0.002  # m off the insertion axis: inside the joint, not beside it
 SUCCESS_ANGLE_DEG = 10.0
-CONTACT_OFFSET_PER_CLEARANCE = 0.4  # contact offset (m) per metre of clearance: 0.2 mm at 0.5 mm
 REACH_WAYPOINTS = 6
 MAX_PLACEMENT_DRAWS = 50
 MAX_GRASP_DRAWS = 20
@@ -263,14 +261,11 @@ class AssemblyStepEnv(InsertionEnv):
         pair's contact distance (twice the offset) exceeds the gap, so the offset stays below half the clearance; and
         PCM off, as the clearance probe found right for exact prisms (PCM on for CoACD hulls, which can miss
         contact without it)."""
-        meta = self.collision_meta  # a plan's own pieces say whether PCM is wanted; the shipped assets are exact
-        pcm = bool(meta["pcm"]) if "pcm" in meta else not str(meta.get("source", "")).startswith("exact")
-        clearance = float(meta.get("clearance_m") or DEFAULT_CLEARANCE_M)
+        # a plan's own pieces say whether PCM is wanted and their clearance (the rule: sim.fixtures, one place)
         return contact_sim_config(
             sim_freq=self._sim_freq,
             control_freq=self._control_freq,
-            contact_offset=min(CONTACT_OFFSET, CONTACT_OFFSET_PER_CLEARANCE * clearance),
-            enable_pcm=pcm,
+            **assembly_sim_config_kwargs(self.collision_meta),
         )
 
     @property

@@ -1,7 +1,9 @@
 """Rigid grasps and welds: a D6 drive that locks one body to another at a given relative pose.
 
-PhysX leaves the angular axes of SAPIEN's drive free whatever their limits, so the rotation is held by a stiff slerp
-drive (1e4 N m/rad: 0.05 mrad under a 0.5 N m contact torque) and the translation by zero-width limits.
+The translation is held by zero-width limits and the rotation by a stiff slerp drive (1e4 N m/rad: 0.05 mrad under a
+0.5 N m contact torque in the peg task). Keep other contacts between the two bodies out of the loop (the fingers of a
+hand that holds a part by such a lock): PhysX resolves the closed loop by letting the part turn in the hand, 0.4 deg
+measured in Assembly-v1 with a finger pressing 130 N.
 """
 
 from __future__ import annotations
@@ -23,8 +25,6 @@ def rigid_attach(scene, parent, child, pose_in_parent: sapien.Pose | Pose | None
         joint.set_limit_x(0, 0)
         joint.set_limit_y(0, 0)
         joint.set_limit_z(0, 0)
-        pass  # joint.set_limit_twist(0, 0)
-        pass  # joint.set_limit_cone(0, 0)
         joint.set_drive_property_slerp(RIGID_ROT_STIFFNESS, RIGID_ROT_DAMPING, 1e10, "force")
         joint.set_drive_target(sapien.Pose())
     return drive

@@ -35,7 +35,7 @@ from mani_assembly.sim.config import contact_sim_config
 from mani_assembly.sim.settings import CONTACT_OFFSET, SIM_FREQ
 from planners.collide import Body, distance, fcl_convex, group_manager, pieces_body, sweep_clear
 
-CONTACT_OFFSET_PER_CLEARANCE = 0.4
+CONTACT_OFFSET_PER_CLEARANCE = 0.4  # contact offset (m) per metre of clearance: 0.2 mm at 0.5 mm
 """Contact offset (m) per metre of joint clearance: a rim passing a rim at the clearance gets a ghost contact when
 the pair's contact distance (twice the offset) exceeds the gap (docs/physics.md)."""
 PART_DENSITY = 1200.0  # kg/m^3, printed plastic: the plan's ``mass_kg``

@@ -25,6 +25,7 @@ import mani_assembly.agents  # noqa: F401  (registers the xarm7 agent)
 from mani_assembly.control.admittance import AdmittanceConfig, check_admittance_stability
 from mani_assembly.envs.insertion.arms import ArmDriver, control_mode_for
 from mani_assembly.envs.insertion.core import ActionConfig, InsertionCore
+from mani_assembly.envs.insertion.interface import CoreViews
 from mani_assembly.envs.insertion.sampling import (
     GRASP,
     NOISE,
@@ -34,12 +35,11 @@ from mani_assembly.envs.insertion.sampling import (
     random_rotation,
     random_translation,
 )
+from mani_assembly.sim.attach import rigid_attach
 from mani_assembly.sim.config import CONTROL_FREQ, SIM_FREQ, contact_sim_config
 from mani_assembly.sim.contacts import contact_wrench
 
 DEFAULT_ADMITTANCE = AdmittanceConfig()  # the paper's compliance layer is on unless admittance=None
-GRASP_ROT_STIFFNESS = 1e4  # N m / rad
-GRASP_ROT_DAMPING = 10.0  # N m s / rad
 # Collision filtering: the held part collides with the scene (and ground) but not with the robot holding it.
 HELD_GROUP = 1 << 1
 ROBOT_GROUP = 1 << 0
@@ -50,7 +50,7 @@ def _is_gpu(kwargs: dict) -> bool:
     return backend not in ("cpu", "physx_cpu") and (backend != "auto" or kwargs.get("num_envs", 1) > 1)
 
 
-class InsertionEnv(BaseEnv):
+class InsertionEnv(CoreViews, BaseEnv):
     """Base of the single-insertion tasks (see the module docstring); not registered itself."""
 
     SUPPORTED_ROBOTS = ["panda", "floating_panda_gripper", "xarm7"]
@@ -131,22 +131,14 @@ class InsertionEnv(BaseEnv):
         self.insertion = InsertionCore(self.num_envs, self.device, self._actions, self._control_freq, self._sim_freq)
 
     def _attach_held_part(self) -> None:
-        """The rigid grasp: a D6 joint from the tool frame to the held part, re-posed at each reset.
-
-        Translation is locked; PhysX leaves the angular axes of SAPIEN's drive free whatever their limits, so a stiff
-        slerp drive holds the rotation (1e4 N m/rad: 0.05 mrad under a 0.5 N m contact torque). The held part is
+        """The rigid grasp: a lock from the tool frame to the held part (:func:`mani_assembly.sim.attach.rigid_attach`),
+        re-posed at each reset. The held part is
         weightless (the paper assumes light parts in stable grasps) and the robot's weight is balanced by
         ManiSkill's passive-force compensation, so gravity biases the motion in no direction.
         """
         for obj in self.held_part._objs:
             obj.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent).disable_gravity = True
-        self.grasp_joint = self.scene.create_drive(self.agent.tcp, sapien.Pose(), self.held_part, sapien.Pose())
-        for joint in self.grasp_joint._objs:
-            joint.set_limit_x(0, 0)
-            joint.set_limit_y(0, 0)
-            joint.set_limit_z(0, 0)
-            joint.set_drive_property_slerp(GRASP_ROT_STIFFNESS, GRASP_ROT_DAMPING, 1e10, "force")
-            joint.set_drive_target(sapien.Pose())
+        self.grasp_joint = rigid_attach(self.scene, self.agent.tcp, self.held_part)
 
     def _set_collision_filters(self, held_actors: list[Actor]) -> None:
         """Held part: in group 2, hits only what accepts group 2 (the scene, ground); the robot accepts group 1 only."""
@@ -259,50 +251,9 @@ class InsertionEnv(BaseEnv):
             wrench = contact_wrench(self.scene, self.held_part, self.agent.tcp.pose.p, 1.0 / self._sim_freq)
             self.insertion.after_control_step(wrench)
 
-    # ------------------------------------------------------------------ the interface (InsertionTask)
-    @property
-    def goal_pose(self) -> torch.Tensor:
-        return self.insertion.goal_pose
-
-    @property
-    def insertion_axis(self) -> torch.Tensor:
-        return self.insertion.insertion_axis
-
-    @property
-    def path_poses(self) -> torch.Tensor:
-        return self.insertion.path_poses
-
-    @property
-    def nominal_grasp(self) -> torch.Tensor:
-        return self.insertion.nominal_grasp
-
-    @property
-    def true_grasp(self) -> torch.Tensor:
-        return self.insertion.true_grasp
-
-    @property
-    def start_height(self) -> torch.Tensor:
-        return self.insertion.start_height
-
-    @property
-    def contact_wrench(self) -> torch.Tensor:
-        return self.insertion.contact_wrench
-
-    def believed_object_pose(self) -> Pose:
-        """The tool pose composed with the *nominal* grasp: where the controller thinks the part is."""
-        return self.insertion.believed_object_pose(self.agent.tcp.pose)
-
-    def command_reference(self) -> Pose:
-        """The pose actions are deltas of (the commanded pose under admittance, else the believed pose)."""
-        return self.insertion.command_reference(self.agent.tcp.pose)
-
-    def object_target(self, action: torch.Tensor) -> Pose:
-        """The object pose an action asks for (see :meth:`InsertionCore.object_target`)."""
-        return self.insertion.object_target(action, self.agent.tcp.pose)
-
-    def held_part_velocity(self) -> torch.Tensor:
-        """Linear and angular velocity ``(B, 6)`` of the held part (world), from pose differences."""
-        return self.insertion.velocity(self.held_part.pose.raw_pose)
+    # ------------------------------------------------------------------ the interface (InsertionTask, CoreViews)
+    def _insertion_tool(self):
+        return self.agent.tcp
 
     # ------------------------------------------------------------------ evaluation, observations, rewards
     def evaluate(self) -> dict:

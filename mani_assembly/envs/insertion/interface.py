@@ -61,3 +61,59 @@ class InsertionTask(Protocol):
     def evaluate(self) -> dict[str, torch.Tensor]:
         """At least ``success``, ``depth`` (m past the joint's entry along the axis) and ``lateral`` (m off it)."""
         ...
+
+
+class CoreViews:
+    """The :class:`InsertionTask` interface read off an env's insertion core (``self.insertion``, an
+    :class:`~mani_assembly.envs.insertion.core.InsertionCore`), its ``held_part`` and the tool link that
+    ``_insertion_tool()`` returns: written once for ``InsertionEnv`` and ``Assembly-v1``."""
+
+    insertion: Any
+    held_part: Any
+
+    def _insertion_tool(self) -> Any:
+        raise NotImplementedError
+
+    @property
+    def goal_pose(self) -> torch.Tensor:
+        return self.insertion.goal_pose
+
+    @property
+    def insertion_axis(self) -> torch.Tensor:
+        return self.insertion.insertion_axis
+
+    @property
+    def path_poses(self) -> torch.Tensor:
+        return self.insertion.path_poses
+
+    @property
+    def nominal_grasp(self) -> torch.Tensor:
+        return self.insertion.nominal_grasp
+
+    @property
+    def true_grasp(self) -> torch.Tensor:
+        return self.insertion.true_grasp
+
+    @property
+    def start_height(self) -> torch.Tensor:
+        return self.insertion.start_height
+
+    @property
+    def contact_wrench(self) -> torch.Tensor:
+        return self.insertion.contact_wrench
+
+    def believed_object_pose(self) -> Pose:
+        """The tool pose composed with the *nominal* grasp: where the controller thinks the part is."""
+        return self.insertion.believed_object_pose(self._insertion_tool().pose)
+
+    def command_reference(self) -> Pose:
+        """The pose actions are deltas of (the commanded pose under admittance, else the believed pose)."""
+        return self.insertion.command_reference(self._insertion_tool().pose)
+
+    def object_target(self, action: torch.Tensor) -> Pose:
+        """The object pose an action asks for (see :meth:`InsertionCore.object_target`)."""
+        return self.insertion.object_target(action, self._insertion_tool().pose)
+
+    def held_part_velocity(self) -> torch.Tensor:
+        """Linear and angular velocity ``(B, 6)`` of the held part (world), from pose differences."""
+        return self.insertion.velocity(self.held_part.pose.raw_pose)
