@@ -68,7 +68,7 @@ def build(rollouts: list[dict], steps: dict[str, dict]) -> tuple[list[dict], str
             if r["assembly_step_product"] is None
             else f"{r['assembly_step_product']:.2g} ({r['assembly_step_source']})"
         )
-        controller = r["controller"].replace("ppo:baselines/checkpoints/", "").replace(".pt", "")
+        controller = r["controller"].replace("baselines/checkpoints/", "").replace("ppo:", "").replace(".pt", "")
         lines.append(
             f"| {r['assembly']} | {controller} | {r['noise_fraction']:g} | {r['whole_success']}/{r['episodes']} = "
             f"{r['whole_rate']:.2f} [{lo:.2f}, {hi:.2f}] | {per_step} | {product} | {r['median_sim_time_s']:.0f} |"
