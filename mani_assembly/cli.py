@@ -135,6 +135,16 @@ def _forward(module: str, argv: list[str]) -> int:
     return int(target.main(argv) or 0)
 
 
+def _add_demo_options(demo: argparse.ArgumentParser) -> None:
+    """The options both demos take: seed, in-hand error, output folder, no video."""
+    demo.add_argument("--seed", type=int, default=0)
+    demo.add_argument(
+        "--noise", type=float, default=0.0, help="in-hand pose error as a fraction of 4 mm / 4 deg (default 0)"
+    )
+    demo.add_argument("--out", default="runs/demo", help="output folder (default: runs/demo)")
+    demo.add_argument("--no-video", action="store_true", help="skip rendering (no Vulkan renderer needed)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="mani-assembly", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -148,24 +158,14 @@ def build_parser() -> argparse.ArgumentParser:
     demo = sub.add_parser("demo", help="a whole assembly in one two-arm Assembly-v1 rollout; write mp4 + JSON")
     demo.add_argument("--assembly", default="beams", help="a shipped assembly (default: beams)")
     demo.add_argument("--controller", default="motion_tracking", help="motion_tracking, hybrid:<ckpt> or ppo:<ckpt>")
-    demo.add_argument("--seed", type=int, default=0)
-    demo.add_argument(
-        "--noise", type=float, default=0.0, help="in-hand error per step as a fraction of 4 mm / 4 deg (default 0)"
-    )
-    demo.add_argument("--out", default="runs/demo", help="output folder (default: runs/demo)")
-    demo.add_argument("--no-video", action="store_true", help="skip rendering (no Vulkan renderer needed)")
+    _add_demo_options(demo)
     demo.add_argument("--frame-every", type=int, default=2, help="control steps per rendered frame (default 2)")
     demo.set_defaults(func=_cmd_demo)
 
     demo = sub.add_parser("demo-peg", help="run FMBPegInsert-v1 with the scripted motion tracker; write mp4 + JSON")
     demo.add_argument("--peg", default="hexagon", help="one of the 8 FMB pegs (default: hexagon)")
     demo.add_argument("--robot", default="panda", help="panda, floating_panda_gripper or xarm7 (default: panda)")
-    demo.add_argument("--seed", type=int, default=0)
-    demo.add_argument(
-        "--noise", type=float, default=0.0, help="in-hand pose error as a fraction of 4 mm / 4 deg (default 0)"
-    )
-    demo.add_argument("--out", default="runs/demo", help="output folder (default: runs/demo)")
-    demo.add_argument("--no-video", action="store_true", help="skip rendering (no Vulkan renderer needed)")
+    _add_demo_options(demo)
     demo.set_defaults(func=_cmd_demo_peg)
 
     bench = sub.add_parser("bench", help="control steps/s of FMBPegInsert-v1 vs ManiSkill's PegInsertionSide-v1")

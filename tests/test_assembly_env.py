@@ -14,7 +14,7 @@ import mani_assembly.envs  # noqa: F401
 from mani_assembly.control.motion_tracking import MotionTracker
 from mani_assembly.envs.assembly_script import compile_script, interpolate_joints
 from mani_assembly.envs.insertion.interface import InsertionTask
-from mani_assembly.evaluation.rollout import _assembly_tracking, results_document
+from mani_assembly.evaluation.rollout import assembly_tracking, results_document
 from mani_assembly.paths import tasks_dir
 from mani_assembly.tasks import load_plan
 
@@ -24,7 +24,7 @@ ZERO_NOISE = dict(pose_noise_pos=0.0, pose_noise_rot_deg=0.0)
 def _run(env, until, max_steps: int = 3000):
     """Step with the assembly tracker during insertions (zero actions elsewhere) until ``until(env)`` or the end."""
     base = env.unwrapped
-    tracker = MotionTracker(_assembly_tracking())
+    tracker = MotionTracker(assembly_tracking())
     for _ in range(max_steps):
         if base.insertion_started:
             tracker.reset()

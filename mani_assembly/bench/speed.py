@@ -60,9 +60,9 @@ def _time_steps(env: gym.Env, steps: int, rng: np.random.Generator) -> float:
     tracker = None
     if getattr(base, "inserting", None) is not None:  # Assembly-v1: the tracker inserts, the plan does the rest
         from mani_assembly.control.motion_tracking import MotionTracker
-        from mani_assembly.evaluation.rollout import _assembly_tracking
+        from mani_assembly.evaluation.rollout import assembly_tracking
 
-        tracker = MotionTracker(_assembly_tracking())
+        tracker = MotionTracker(assembly_tracking())
     start = time.perf_counter()
     for _ in range(steps):
         if tracker is not None:

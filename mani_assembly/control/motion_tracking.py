@@ -64,14 +64,14 @@ class MotionTracker:
         path = env.path_poses
         believed = env.believed_object_pose()
         progress, length = path_progress(path, believed.p)
+        start, end = path[:, 0, :3], path[:, -1, :3]
+        direction = (end - start) / length[:, None].clamp(min=1e-9)
         if self._target_s is None or self._target_s.shape[0] != path.shape[0]:
             self._target_s = progress.clamp(min=0.0)
             self._waited = torch.zeros_like(progress, dtype=torch.long)
         near_end = self._target_s >= length - cfg.final_zone if cfg.final_zone > 0 else torch.zeros_like(length).bool()
         advance = torch.where(near_end, torch.full_like(length, cfg.final_speed), torch.full_like(length, cfg.speed))
         if cfg.align_zone > 0:
-            start, end = path[:, 0, :3], path[:, -1, :3]
-            direction = (end - start) / length[:, None].clamp(min=1e-9)
             off = believed.p - start - direction * progress[:, None]
             turn = quaternion_to_axis_angle(quaternion_multiply(path[:, -1, 3:], quaternion_invert(believed.q)))
             aligned = (torch.linalg.norm(off, dim=1) <= cfg.align_lateral) & (
@@ -83,8 +83,6 @@ class MotionTracker:
             advance = torch.where(waiting, (cfg.align_zone - self._target_s).clamp(min=0.0), advance)
         self._target_s = torch.minimum(self._target_s + advance, progress + cfg.max_lead)
         self._target_s = torch.minimum(self._target_s, length + cfg.overshoot)
-        start, end = path[:, 0, :3], path[:, -1, :3]
-        direction = (end - start) / length[:, None].clamp(min=1e-9)
         target_p = start + direction * self._target_s[:, None]
         target_q = path[:, -1, 3:]
         reference = env.command_reference()

@@ -29,29 +29,29 @@ from mani_assembly.envs.assembly_step import (
     PART_COLORS,
     SUCCESS_ANGLE_DEG,
     SUCCESS_LATERAL,
-    collision_path,
+    _matrix,
+    _pose7,
     resolve_step_plan,
     step_scene,
 )
-from mani_assembly.envs.insertion.arms import GRIPPER_HIGH, GRIPPER_LOW, ArmDriver
+from mani_assembly.envs.insertion.arms import GRIPPER_LOW, ArmDriver, gripper_action
 from mani_assembly.envs.insertion.core import ActionConfig, InsertionCore
 from mani_assembly.envs.insertion.env import DEFAULT_ADMITTANCE
 from mani_assembly.envs.insertion.interface import CoreViews
-from mani_assembly.envs.insertion.sampling import (
-    NOISE,
-    episode_rng,
-    quat_from_matrix,
-    random_rotation,
-    random_translation,
-)
+from mani_assembly.envs.insertion.sampling import NOISE, episode_rng, random_rotation, random_translation
 from mani_assembly.frames import pose_matrices
-from mani_assembly.geometry import load_pieces, transform_points
+from mani_assembly.geometry import transform_points
 from mani_assembly.plan_format import load_workcell_spec
 from mani_assembly.sim.actors import PiecesActorBuilder
 from mani_assembly.sim.attach import detach, rigid_attach
 from mani_assembly.sim.config import CONTROL_FREQ, SIM_FREQ, contact_sim_config
 from mani_assembly.sim.contacts import contact_wrench, touching
-from mani_assembly.sim.fixtures import assembly_sim_config_kwargs, build_fixture_actor, load_fixture_pieces
+from mani_assembly.sim.fixtures import (
+    assembly_sim_config_kwargs,
+    build_fixture_actor,
+    load_fixture_pieces,
+    load_part_pieces,
+)
 
 INSERTER, HOLDER = 0, 1  # agent order: robot_uids[0] inserts, robot_uids[1] holds
 ROLES = ("inserter", "holder")
@@ -64,7 +64,6 @@ BLOCKED_RAD = 0.05  # joint error after settling that means the arm was stopped 
 GRASP_STEPS = (6, 25)  # fewest and most control steps the fingers close for (from wide open: 25)
 RELEASE_STEPS = 8
 FINGER_EASE_M = 0.003  # each finger backs off this much once the grasp is locked
-WEIGHTLESS_IN_HAND = True
 # an insertion succeeds when the part is seated: within this of its full depth (AssemblyStep-v1 asks 1 mm less, and a
 # part left 0.9 mm proud jams the next one: measured on the stool's seat)
 SEAT_TOLERANCE_M = 0.0003
@@ -73,14 +72,6 @@ RETREAT_M = 0.05
 FAILURE_REASONS = ("grasp_missed", "collision_in_transit", "insertion_stuck", "part_dropped", "timeout")
 FIXTURE_COLOR = (0.82, 0.82, 0.78)
 TABLE_COLOR = (0.55, 0.45, 0.35)
-
-
-def _matrix(pose7) -> np.ndarray:
-    return pose_matrices(torch.as_tensor(np.asarray(pose7, dtype=np.float64))[None])[0].numpy()
-
-
-def _pose7(m: np.ndarray) -> np.ndarray:
-    return np.concatenate([m[:3, 3], quat_from_matrix(m[:3, :3])])
 
 
 def _pose(m: np.ndarray) -> Pose:
@@ -93,6 +84,19 @@ def _set_gravity(actor, on: bool) -> None:
     weight (6.4 deg measured on the drone's hub while the holding arm regrasps)."""
     for obj in actor._objs:
         obj.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent).disable_gravity = not on
+
+
+def script_time_limit(script: list[Operation], insertion_horizon: int) -> int:
+    """Control steps a whole script may take before ``timeout``: twice its motions (at the slow rate, plus settling),
+    closings, releases, retreat and every insertion's horizon."""
+    n = 0
+    for op in script:
+        if op.kind == "move":
+            n += len(interpolate_joints(op.q, CONTACT_STEP)) + SETTLE_STEPS
+        n += {"grasp": GRASP_STEPS[1], "release": RELEASE_STEPS, "insert": insertion_horizon, "retreat": 30}.get(
+            op.kind, 0
+        )
+    return 2 * n
 
 
 @register_env("Assembly-v1", max_episode_steps=20000)
@@ -129,6 +133,7 @@ class AssemblyEnv(CoreViews, BaseEnv):
     with its reason, as JSON-ready data. CPU, one env per process.
     """
 
+    TASK_ID = "Assembly-v1"
     SUPPORTED_ROBOTS = [("panda", "panda")]
     SUPPORTED_REWARD_MODES = ("sparse", "none")
     agent: object
@@ -167,13 +172,15 @@ class AssemblyEnv(CoreViews, BaseEnv):
             )
         self.workcell = load_workcell_spec(self.plan.workcell)
         self.fixture_pieces = load_fixture_pieces(self.plan)
-        self.collision_meta = load_pieces(collision_path(self.plan))[1]
+        self.part_pieces, self.collision_meta = load_part_pieces(self.plan)
+        self.assembled_pose = {p.name: _matrix(p.assembled_pose) for p in self.plan.parts}  # CAD frames, assembled
         self.script = compile_script(self.plan)
         self.pose_noise_pos = float(pose_noise_pos)
         self.pose_noise_rot = np.deg2rad(pose_noise_rot_deg)
         self.insertion_horizon = int(insertion_horizon)
         self.follow_held = bool(follow_held)
         self.wide_regrasp = bool(wide_regrasp)
+        self.time_limit = script_time_limit(self.script, self.insertion_horizon)
         self.action_pos_scale, self.action_rot_scale = float(action_pos_scale), float(action_rot_scale)
         self.admittance = admittance if admittance is None or admittance.enabled else None
         self._actions = ActionConfig(self.action_pos_scale, self.action_rot_scale, self.admittance, float(command_lead))
@@ -227,7 +234,7 @@ class AssemblyEnv(CoreViews, BaseEnv):
                 fixture.pose,
                 FIXTURE_COLOR,
             )
-        groups, _ = load_pieces(collision_path(self.plan))
+        groups = self.part_pieces
         self.frame_in_cad = self._part_frames(groups)
         self.parts = {}
         far = sapien.Pose(p=[0.0, 0.0, -2.0])
@@ -251,7 +258,7 @@ class AssemblyEnv(CoreViews, BaseEnv):
         """Each part's actor frame in its CAD frame: a moving part's is the joint frame of its insertion step (as in
         ``AssemblyStep-v1``, so policies see the same frame); the first part's is its pieces' bounding-box centre."""
         frames = {}
-        assembled = {p.name: _matrix(p.assembled_pose) for p in self.plan.parts}
+        assembled = self.assembled_pose
         for step in self.plan.steps:
             spec = step_scene(str(self.plan.path), step.index)
             frames[step.moving] = np.linalg.inv(assembled[step.moving]) @ spec.goal
@@ -367,8 +374,7 @@ class AssemblyEnv(CoreViews, BaseEnv):
         part is held, from the plan), the planned grasp as the controller's belief, the measured grasp as the truth."""
         step = self.plan.steps[index]
         spec = step_scene(str(self.plan.path), index)
-        assembled = {p.name: _matrix(p.assembled_pose) for p in self.plan.parts}
-        held_goal = assembled[step.held] @ self.frame_in_cad[step.held]
+        held_goal = self.assembled_pose[step.held] @ self.frame_in_cad[step.held]
         moving_goal = spec.goal
         if nominal:
             goal = moving_goal
@@ -409,23 +415,17 @@ class AssemblyEnv(CoreViews, BaseEnv):
             if op.kind in ("move", "retreat"):
                 self.q_target[arm] = self.targets[min(self.op_steps, len(self.targets) - 1)]
             elif op.kind == "insert" and action is not None:
-                action = torch.as_tensor(np.asarray(action) if not isinstance(action, torch.Tensor) else action)
-                action = action.to(device=self.device, dtype=torch.float32).reshape(1, 6)
-                if not torch.isfinite(action).all():
-                    raise ValueError("Assembly-v1: action has NaN or inf entries; the sim was not stepped")
-                tcp = self.arms[INSERTER].tcp.pose
-                tcp_world = self.insertion.tool_target(action.clamp(-1.0, 1.0), tcp)
-                q = self.inserter_driver.arm_ik_solve(tcp_world, self.arms[INSERTER].robot.get_qpos())
+                q = self.inserter_driver.arm_ik_solve(self.tool_target_of(action), self.arms[INSERTER].robot.get_qpos())
                 self.q_target[INSERTER] = q[0].cpu().numpy()
         actions = {}
         for i in range(len(self.arms)):
-            width = np.clip(self.finger_target[i], GRIPPER_LOW, GRIPPER_HIGH)
-            gripper = 2.0 * (width - GRIPPER_LOW) / (GRIPPER_HIGH - GRIPPER_LOW) - 1.0
-            actions[f"panda-{i}"] = torch.as_tensor(np.concatenate([self.q_target[i], [gripper]]), dtype=torch.float32)[
-                None
-            ]
-        self.insertion.prev_pose = self.moving.pose.raw_pose.clone()
+            gripper = gripper_action(torch.tensor([[self.finger_target[i]]], dtype=torch.float64))
+            arm_q = torch.as_tensor(self.q_target[i], dtype=torch.float64)[None]
+            actions[f"panda-{i}"] = torch.cat([arm_q, gripper], dim=1).float()
         return super()._step_action(actions)
+
+    def _before_control_step(self):
+        self.insertion.prev_pose = self.moving.pose.raw_pose.clone()
 
     def _after_control_step(self):
         self.control_steps += 1
@@ -499,7 +499,7 @@ class AssemblyEnv(CoreViews, BaseEnv):
                 f"{len(touched)} finger(s) touching",
             )
         tcp = self.arms[arm].tcp
-        _set_gravity(part, not WEIGHTLESS_IN_HAND)
+        _set_gravity(part, False)
         self.grips[arm] = rigid_attach(self.scene, tcp, part, (tcp.pose.inv() * part.pose).sp)
         if arm == INSERTER:  # what the controller will believe: the grasp as it closed on the located part
             self.closed_grasp = (part.pose.inv() * tcp.pose).raw_pose.clone()
@@ -555,7 +555,7 @@ class AssemblyEnv(CoreViews, BaseEnv):
     def _check_assembled(self) -> None:
         """After the retreat: every part against its assembled pose relative to the first part (carried-over error)."""
         first = self.plan.first_part
-        assembled = {p.name: _matrix(p.assembled_pose) @ self.frame_in_cad[p.name] for p in self.plan.parts}
+        assembled = {name: m @ self.frame_in_cad[name] for name, m in self.assembled_pose.items()}
         ref_now = pose_matrices(self.parts[first].pose.raw_pose.double())[0].numpy()
         self.final_errors = {}
         for name, actor in self.parts.items():
@@ -567,23 +567,6 @@ class AssemblyEnv(CoreViews, BaseEnv):
                 "position_mm": float(np.linalg.norm(rel[:3, 3]) * 1e3),
                 "angle_deg": float(angle),
             }
-
-    @property
-    def time_limit(self) -> int:
-        """Control steps the whole script may take: twice its motions and closings, plus every insertion's horizon."""
-        if not hasattr(self, "_time_limit"):
-            n = 0
-            for op in self.script:
-                if op.kind == "move":
-                    n += len(interpolate_joints(op.q, CONTACT_STEP)) + SETTLE_STEPS
-                n += {
-                    "grasp": GRASP_STEPS[1],
-                    "release": RELEASE_STEPS,
-                    "insert": self.insertion_horizon,
-                    "retreat": 30,
-                }.get(op.kind, 0)
-            self._time_limit = 2 * n
-        return self._time_limit
 
     # ------------------------------------------------------------------ the insertion interface (InsertionTask)
     @property
@@ -598,9 +581,8 @@ class AssemblyEnv(CoreViews, BaseEnv):
     def evaluate(self) -> dict:
         current = self.insertion.evaluate(self.moving.pose.raw_pose)
         done = sum(1 for r in self.step_results if r["success"])
-        success = self.finished and self.failure is None and done == len(self.step_results)
         return dict(
-            success=torch.tensor([success]),
+            success=torch.tensor([self.whole_success]),
             fail=torch.tensor([self.failure is not None]),
             step=torch.tensor([self.current_step]),
             steps_done=torch.tensor([done]),
@@ -620,15 +602,19 @@ class AssemblyEnv(CoreViews, BaseEnv):
             inserting=torch.tensor([[float(self.inserting)]]),
         )
 
+    @property
+    def whole_success(self) -> bool:
+        """The script ran to its end with no failure and every step seated."""
+        return self.finished and self.failure is None and all(r["success"] for r in self.step_results)
+
     def compute_sparse_reward(self, obs, action, info: dict):
         return info["success"].float()
 
     def report(self) -> dict:
         """The episode so far as JSON-ready data: per step ``success`` and ``reason``, the first failure, the whole
         assembly's success, its simulated time and, after the retreat, each part's final error (mm, deg)."""
-        done = sum(1 for r in self.step_results if r["success"])
         return {
-            "whole_success": bool(self.finished and self.failure is None and done == len(self.step_results)),
+            "whole_success": self.whole_success,
             "steps": [dict(r) for r in self.step_results],
             "failure": dict(self.failure) if self.failure else None,
             "control_steps": self.control_steps,

@@ -22,7 +22,7 @@ from mani_assembly.evaluation.stats import wilson_interval
 ROLLOUT_SCHEMA_VERSION = 1
 
 
-def _assembly_tracking():
+def assembly_tracking():
     """The tracker's settings for whole assemblies (alone and inside the hybrid): align on the path's first 4 mm
     before entering (a part arrives off its path when its grasp closed differently from the plan), and advance at
     0.5 mm per step over the last 4 mm (a part that slides freely through its joint would pass its seat by up to a
@@ -76,7 +76,7 @@ def run_rollouts(
     from mani_assembly.evaluation.evaluate import _Runner
 
     torch.set_num_threads(1)
-    runner = _Runner(controller, _assembly_tracking())
+    runner = _Runner(controller, assembly_tracking())
     kwargs = dict(assembly=assembly) if assembly is not None else dict(plan=plan)
     env = gym.make(
         "Assembly-v1",

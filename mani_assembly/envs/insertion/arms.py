@@ -57,6 +57,12 @@ def _arm_ik(urdf_path: str, ee_link: str, joints: tuple[str, ...]) -> ArmIK:
     return ArmIK(urdf_path, ee_link, list(joints))
 
 
+def gripper_action(finger_half_width: torch.Tensor) -> torch.Tensor:
+    """The Panda gripper controller's normalized action that puts each finger at ``finger_half_width`` (m)."""
+    width = finger_half_width.clamp(min=GRIPPER_LOW, max=GRIPPER_HIGH)
+    return 2.0 * (width - GRIPPER_LOW) / (GRIPPER_HIGH - GRIPPER_LOW) - 1.0
+
+
 def control_mode_for(robot_uids: str, gpu: bool) -> str:
     """The controller our object actions drive: joint targets, except arms on the GPU (``pd_ee_pose``)."""
     return "pd_ee_pose" if gpu and robot_uids != FLOATING else "pd_joint_pos"
@@ -307,6 +313,4 @@ class ArmDriver:
             arm = torch.cat([local.p, matrix_to_euler_angles(quaternion_to_matrix(local.q), "XYZ")], dim=1)
         if "gripper" not in self.agent.controller.controllers:
             return arm
-        width = finger_half_width[:, None].clamp(max=GRIPPER_HIGH)
-        gripper = 2.0 * (width - GRIPPER_LOW) / (GRIPPER_HIGH - GRIPPER_LOW) - 1.0
-        return torch.cat([arm, gripper], dim=1)
+        return torch.cat([arm, gripper_action(finger_half_width[:, None])], dim=1)

@@ -234,13 +234,7 @@ class InsertionEnv(CoreViews, BaseEnv):
 
     def _step_action(self, action):
         if action is not None:
-            action = torch.as_tensor(np.asarray(action) if not isinstance(action, torch.Tensor) else action)
-            action = action.to(device=self.device, dtype=torch.float32).reshape(-1, 6)
-            if not torch.isfinite(action).all():
-                bad = (~torch.isfinite(action).all(dim=1)).nonzero().flatten().tolist()
-                raise ValueError(f"{self.TASK_ID}: action has NaN or inf entries (envs {bad}); the sim was not stepped")
-            tcp_world = self.insertion.tool_target(action.clamp(-1.0, 1.0), self.agent.tcp.pose)
-            action = self.arm.tool_target_to_action(tcp_world, self.finger_half_width())
+            action = self.arm.tool_target_to_action(self.tool_target_of(action), self.finger_half_width())
         return super()._step_action(action)
 
     def _before_control_step(self):

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from typing import Any, Protocol, runtime_checkable
 
+import numpy as np
 import torch
 from mani_skill.utils.structs.pose import Pose
 
@@ -68,6 +69,7 @@ class CoreViews:
     :class:`~mani_assembly.envs.insertion.core.InsertionCore`), its ``held_part`` and the tool link that
     ``_insertion_tool()`` returns: written once for ``InsertionEnv`` and ``Assembly-v1``."""
 
+    TASK_ID: str
     insertion: Any
     held_part: Any
 
@@ -117,3 +119,13 @@ class CoreViews:
     def held_part_velocity(self) -> torch.Tensor:
         """Linear and angular velocity ``(B, 6)`` of the held part (world), from pose differences."""
         return self.insertion.velocity(self.held_part.pose.raw_pose)
+
+    def tool_target_of(self, action) -> Pose:
+        """The tool-frame target of an env action (array-like, ``(B, 6)`` or ``(6,)``), clamped to ``[-1, 1]``;
+        raises before any simulation step when an entry is NaN or inf."""
+        action = torch.as_tensor(np.asarray(action) if not isinstance(action, torch.Tensor) else action)
+        action = action.to(device=self.insertion.device, dtype=torch.float32).reshape(-1, 6)
+        if not torch.isfinite(action).all():
+            bad = (~torch.isfinite(action).all(dim=1)).nonzero().flatten().tolist()
+            raise ValueError(f"{self.TASK_ID}: action has NaN or inf entries (envs {bad}); the sim was not stepped")
+        return self.insertion.tool_target(action.clamp(-1.0, 1.0), self._insertion_tool().pose)
