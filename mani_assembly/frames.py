@@ -17,16 +17,19 @@ from __future__ import annotations
 
 import torch
 from mani_skill.utils.geometry.rotation_conversions import (
-    axis_angle_to_quaternion,
     matrix_to_quaternion,
     matrix_to_rotation_6d,
-    quaternion_apply,
-    quaternion_invert,
-    quaternion_multiply,
     quaternion_to_matrix,
     rotation_6d_to_matrix,
 )
 from mani_skill.utils.structs.pose import Pose
+
+from mani_assembly.rotations import (
+    axis_angle_to_quaternion,
+    quaternion_apply,
+    quaternion_invert,
+    quaternion_multiply,
+)
 
 __all__ = [
     "DEGENERATE_TOL",

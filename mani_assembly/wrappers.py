@@ -100,7 +100,7 @@ class EquivariantWrapper(_InsertionWrapper):
 
     def observation(self) -> torch.Tensor:
         base = self.base
-        pose = world_to_frame_pose(self.frame, base.held_part.pose.raw_pose)
+        pose = world_to_frame_pose(self.frame, base.observed_held_pose())
         twist = world_to_frame_twist(self.frame, base.held_part_velocity())
         return torch.cat([_pose_features(pose), twist], dim=1).float()
 
@@ -118,7 +118,7 @@ class GlobalWrapper(_InsertionWrapper):
 
     def observation(self) -> torch.Tensor:
         base = self.base
-        pose = base.held_part.pose.raw_pose
+        pose = base.observed_held_pose()
         return torch.cat(
             [_pose_features(pose), base.held_part_velocity(), _pose_features(base.goal_pose)], dim=1
         ).float()

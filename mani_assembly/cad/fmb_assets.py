@@ -2,7 +2,8 @@
 
 Layout under ``assets/fmb/<peg>/`` (metres):
 - ``peg.json``: the peg's exact convex pieces (group ``peg``) and its dimensions;
-- ``board_c<clearance in um>um.json``: the board's exact convex pieces (group ``board``) for one clearance;
+- ``board_c<clearance in um>um.json``: the board's exact convex pieces (group ``board``) for one clearance, and
+  ``board_c<um>um_ch<chamfer in um>um.json`` for a board with a lead-in chamfer (the presets of ``fmb.PRESETS``);
 - ``peg.obj``, ``board.obj``: visual meshes (the board at the default clearance).
 
 Every file passes the verification gate before it is written, and the env loads the files without recomputation.
@@ -21,6 +22,7 @@ from manifold3d import CrossSection
 
 from mani_assembly.cad import DEFAULT_CLEARANCE_M, fmb
 from mani_assembly.geometry import (
+    GeometryError,
     check_clearance,
     check_pieces,
     convex_decomposition_2d,
@@ -40,6 +42,7 @@ class FMBAsset:
 
     peg: str
     clearance: float
+    chamfer: float
     peg_pieces: list[np.ndarray]
     board_pieces: list[np.ndarray]
     meta: dict
@@ -57,8 +60,9 @@ def _um(clearance_mm: float) -> int:
     return int(round(clearance_mm * 1000))
 
 
-def board_file_name(clearance_mm: float) -> str:
-    return f"board_c{_um(clearance_mm)}um.json"
+def board_file_name(clearance_mm: float, chamfer_mm: float = 0.0) -> str:
+    lead_in = f"_ch{_um(chamfer_mm)}um" if chamfer_mm > 0 else ""
+    return f"board_c{_um(clearance_mm)}um{lead_in}.json"
 
 
 def peg_pieces(name: str) -> list[np.ndarray]:
@@ -66,12 +70,30 @@ def peg_pieces(name: str) -> list[np.ndarray]:
     return [extrude_convex_2d(p * MM, 0.0, fmb.PEG_LENGTH * MM) for p in convex_decomposition_2d(fmb.peg_profile(name))]
 
 
-def board_pieces(name: str, clearance_mm: float) -> list[np.ndarray]:
-    """Exact convex pieces of the board (metres, board frame): the holed slab and the solid floor under the hole."""
+def board_pieces(name: str, clearance_mm: float, chamfer_mm: float = 0.0) -> list[np.ndarray]:
+    """Exact convex pieces of the board (metres, board frame): the holed slab and the solid floor under the hole.
+
+    With a chamfer, the slab's top ``chamfer_mm`` is the square minus the hole's top contour
+    (:func:`fmb.chamfer_profile`) plus one convex wedge per hole edge under its bevel.
+    """
+    slab_top = -chamfer_mm * MM if chamfer_mm > 0 else 0.0
     ring = [
-        extrude_convex_2d(p * MM, -fmb.HOLE_DEPTH * MM, 0.0)
+        extrude_convex_2d(p * MM, -fmb.HOLE_DEPTH * MM, slab_top)
         for p in convex_decomposition_2d(fmb.board_region(name, clearance_mm))
     ]
+    if chamfer_mm > 0:
+        bottom, top = fmb.hole_polygon(name, clearance_mm), fmb.chamfer_profile(name, clearance_mm, chamfer_mm)
+        square = CrossSection.square((fmb.BOARD_SIZE, fmb.BOARD_SIZE), center=True)
+        ring += [
+            extrude_convex_2d(p * MM, -chamfer_mm * MM, 0.0)
+            for p in convex_decomposition_2d(square - CrossSection([top]))
+        ]
+        for i in range(len(bottom)):
+            j = (i + 1) % len(bottom)
+            corners = [(*bottom[i], -chamfer_mm), (*bottom[j], -chamfer_mm)]
+            corners += [(*top[k], z) for k in (i, j) for z in (-chamfer_mm, 0.0)]
+            wedge = np.unique(np.round(np.array(corners), 9), axis=0) * MM
+            ring.append(wedge)
     floor_square = CrossSection.square((fmb.BOARD_SIZE, fmb.BOARD_SIZE), center=True)
     floor = [
         extrude_convex_2d(p * MM, -fmb.BOARD_THICKNESS * MM, -fmb.HOLE_DEPTH * MM)
@@ -87,12 +109,20 @@ def goal_transform() -> np.ndarray:
     return t
 
 
-def verify_fmb_asset(name: str, clearance_mm: float, pegs: list[np.ndarray], board: list[np.ndarray]) -> dict:
-    """The verification gate: sound pieces, volumes within 2 %, and the inserted peg keeps >= 0.8 x clearance."""
+def verify_fmb_asset(
+    name: str, clearance_mm: float, pegs: list[np.ndarray], board: list[np.ndarray], chamfer_mm: float = 0.0
+) -> dict:
+    """The verification gate: sound pieces, volumes within 2 % (a chamfer's within 2 % of its own cut volume), and
+    the inserted peg keeps >= 0.8 x clearance."""
     peg_report = check_pieces(f"peg {name!r}", pegs, fmb.peg_solid(name).volume() * MM**3)
-    board_report = check_pieces(
-        f"board {name!r} (clearance {clearance_mm} mm)", board, fmb.board_solid(name, clearance_mm).volume() * MM**3
-    )
+    label = f"board {name!r} (clearance {clearance_mm} mm, chamfer {chamfer_mm} mm)"
+    solid = fmb.board_solid(name, clearance_mm, chamfer_mm)
+    board_report = check_pieces(label, board, solid.volume() * MM**3)
+    if chamfer_mm > 0:  # the bevels' volume is < 1 % of the board: check it on its own, against the air-side cut
+        sharp = fmb.board_solid(name, clearance_mm).volume() * MM**3
+        cut, removed = sharp - solid.volume() * MM**3, sharp - board_report["union_volume"]
+        if abs(removed - cut) > 0.02 * cut:
+            raise GeometryError(f"{label}: the pieces bevel {removed:.4g} m^3 away, the chamfer cut is {cut:.4g} m^3")
     gap = check_clearance(
         f"peg {name!r} inserted in its board (clearance {clearance_mm} mm)",
         pegs,
@@ -103,6 +133,7 @@ def verify_fmb_asset(name: str, clearance_mm: float, pegs: list[np.ndarray], boa
     return {
         "peg": name,
         "clearance_mm": clearance_mm,
+        "chamfer_mm": chamfer_mm,
         "peg_pieces": len(pegs),
         "board_pieces": len(board),
         "peg_volume_error": peg_report["volume_error"],
@@ -124,8 +155,8 @@ def _peg_meta(name: str) -> dict:
     }
 
 
-def _board_meta(name: str, clearance_mm: float) -> dict:
-    return {
+def _board_meta(name: str, clearance_mm: float, chamfer_mm: float = 0.0) -> dict:
+    meta = {
         "peg": name,
         "clearance": clearance_mm * MM,
         "board_size": fmb.BOARD_SIZE * MM,
@@ -133,6 +164,7 @@ def _board_meta(name: str, clearance_mm: float) -> dict:
         "hole_depth": fmb.HOLE_DEPTH * MM,
         "goal_depth": fmb.GOAL_DEPTH * MM,
     }
+    return {**meta, "chamfer": chamfer_mm * MM} if chamfer_mm > 0 else meta
 
 
 def _write_obj(path: Path, vertices: np.ndarray, faces: np.ndarray) -> None:
@@ -151,19 +183,22 @@ def build_fmb_assets(
     pegs: tuple[str, ...] = fmb.PEG_NAMES,
     clearances_mm: tuple[float, ...] = LADDER_CLEARANCES_MM,
 ) -> list[dict]:
-    """Build, verify and write the FMB assets; returns one gate report per (peg, clearance)."""
+    """Build, verify and write the FMB assets: the clearance ladder (no chamfer) and every chamfered preset of
+    ``fmb.PRESETS``; returns one gate report per (peg, clearance, chamfer)."""
     out_root = Path(out_root) if out_root is not None else assets_dir() / "fmb"
     reports = []
     for name in pegs:
         folder = out_root / name
         folder.mkdir(parents=True, exist_ok=True)
         pegs_m = peg_pieces(name)
-        boards = {c: board_pieces(name, c) for c in clearances_mm}
-        for c, board in boards.items():  # verify everything before writing anything
-            reports.append(verify_fmb_asset(name, c, pegs_m, board))
+        shapes = [(c, 0.0) for c in clearances_mm]
+        shapes += [(p.clearance_mm, p.chamfer_mm) for p in fmb.PRESETS.values() if p.chamfer_mm > 0]
+        boards = {shape: board_pieces(name, *shape) for shape in shapes}
+        for (c, ch), board in boards.items():  # verify everything before writing anything
+            reports.append(verify_fmb_asset(name, c, pegs_m, board, ch))
         save_pieces(folder / "peg.json", {"peg": pegs_m}, _peg_meta(name))
-        for c, board in boards.items():
-            save_pieces(folder / board_file_name(c), {"board": board}, _board_meta(name, c))
+        for (c, ch), board in boards.items():
+            save_pieces(folder / board_file_name(c, ch), {"board": board}, _board_meta(name, c, ch))
         _write_manifold_obj(folder / "peg.obj", fmb.peg_solid(name))
         _write_manifold_obj(folder / "board.obj", fmb.board_solid(name, DEFAULT_CLEARANCE_M / MM))
     index = {"schema_version": 1, "pegs": list(pegs), "clearances_mm": list(clearances_mm), "reports": reports}
@@ -172,19 +207,22 @@ def build_fmb_assets(
 
 
 @functools.lru_cache(maxsize=64)
-def load_fmb_asset(name: str, clearance: float = DEFAULT_CLEARANCE_M) -> FMBAsset:
-    """Load a peg and its board at ``clearance`` (metres per side) from ``assets/fmb``, or build and gate it."""
+def load_fmb_asset(name: str, clearance: float = DEFAULT_CLEARANCE_M, chamfer: float = 0.0) -> FMBAsset:
+    """Load a peg and its board at ``clearance`` (metres per side) with a lead-in ``chamfer`` (metres, 0: a sharp
+    edge) from ``assets/fmb``, or build and gate it."""
     if name not in fmb.PEG_NAMES:
         raise ValueError(f"peg {name!r} is not one of: {', '.join(fmb.PEG_NAMES)}")
-    clearance_mm = clearance / MM
+    if chamfer < 0:
+        raise ValueError(f"chamfer must be >= 0 (metres), got {chamfer}")
+    clearance_mm, chamfer_mm = clearance / MM, chamfer / MM
     folder = assets_dir() / "fmb" / name
-    board_path = folder / board_file_name(clearance_mm)
+    board_path = folder / board_file_name(clearance_mm, chamfer_mm)
     if (folder / "peg.json").is_file() and board_path.is_file():
         peg_groups, peg_meta = load_pieces(folder / "peg.json")
         board_groups, board_meta = load_pieces(board_path)
         pegs_m, board = peg_groups["peg"], board_groups["board"]
     else:
-        pegs_m, board = peg_pieces(name), board_pieces(name, clearance_mm)
-        verify_fmb_asset(name, clearance_mm, pegs_m, board)
-        peg_meta, board_meta = _peg_meta(name), _board_meta(name, clearance_mm)
-    return FMBAsset(name, clearance, pegs_m, board, {**peg_meta, **board_meta})
+        pegs_m, board = peg_pieces(name), board_pieces(name, clearance_mm, chamfer_mm)
+        verify_fmb_asset(name, clearance_mm, pegs_m, board, chamfer_mm)
+        peg_meta, board_meta = _peg_meta(name), _board_meta(name, clearance_mm, chamfer_mm)
+    return FMBAsset(name, clearance, chamfer, pegs_m, board, {**peg_meta, **board_meta})

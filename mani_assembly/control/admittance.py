@@ -31,6 +31,7 @@ and 4.9 MN/m at 500 Hz: run the layer at the simulation rate when contacts are s
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -153,8 +154,10 @@ def check_admittance_stability(cfg: AdmittanceConfig, dt: float) -> None:
             )
 
 
-def _clamp_norm(offset: torch.Tensor, velocity: torch.Tensor, limit: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """Project ``offset`` (..., 3) onto the ball of radius ``limit``; at the boundary drop the outward velocity."""
+def _clamp_norm(
+    offset: torch.Tensor, velocity: torch.Tensor, limit: float | torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Project ``offset`` (..., 3) onto the ball of radius ``limit`` (broadcast); drop the outward velocity there."""
     norm = torch.linalg.vector_norm(offset, dim=-1, keepdim=True)
     outside = norm > limit
     direction = offset / norm.clamp_min(1e-12)
@@ -177,26 +180,25 @@ def admittance_step(state: AdmittanceState, wrench: torch.Tensor, cfg: Admittanc
         zeros = torch.zeros_like(state.offset)
         return AdmittanceState(zeros, zeros.clone())
     check_admittance_stability(cfg, dt)
-    wrench = wrench.to(state.offset.dtype)
-    parts = []
-    for sl, mass, damping, stiffness, limit in (
-        (
-            slice(0, 3),
-            cfg.mass_translation,
-            cfg.damping_translation,
-            cfg.stiffness_translation,
-            cfg.max_offset_translation,
-        ),
-        (slice(3, 6), cfg.mass_rotation, cfg.damping_rotation, cfg.stiffness_rotation, cfg.max_offset_rotation),
-    ):
-        x, v = state.offset[:, sl], state.velocity[:, sl]
-        acc = (wrench[:, sl] - damping * v - stiffness * x) / mass
-        v = v + dt * acc
-        x = x + dt * v
-        parts.append(_clamp_norm(x, v, limit))
-    offset = torch.cat([parts[0][0], parts[1][0]], dim=-1)
-    velocity = torch.cat([parts[0][1], parts[1][1]], dim=-1)
-    return AdmittanceState(offset, velocity)
+    # translation and rotation as the two rows of (B, 2, 3): one batched update, one batched clamp
+    mass, damping, stiffness, limit = _gains(cfg, state.offset.dtype, state.offset.device)
+    x, v = state.offset.reshape(-1, 2, 3), state.velocity.reshape(-1, 2, 3)
+    acc = (wrench.to(state.offset.dtype).reshape(-1, 2, 3) - damping * v - stiffness * x) / mass
+    v = v + dt * acc
+    x, v = _clamp_norm(x + dt * v, v, limit)
+    return AdmittanceState(x.reshape(-1, 6), v.reshape(-1, 6))
+
+
+@functools.lru_cache(maxsize=16)
+def _gains(cfg: AdmittanceConfig, dtype: torch.dtype, device: torch.device) -> tuple[torch.Tensor, ...]:
+    """``(mass, damping, stiffness, offset limit)``, each ``(2, 1)``: the translation row, then the rotation row."""
+    rows = (
+        (cfg.mass_translation, cfg.mass_rotation),
+        (cfg.damping_translation, cfg.damping_rotation),
+        (cfg.stiffness_translation, cfg.stiffness_rotation),
+        (cfg.max_offset_translation, cfg.max_offset_rotation),
+    )
+    return tuple(torch.tensor(r, dtype=dtype, device=device).reshape(2, 1) for r in rows)
 
 
 def apply_admittance_offset(target_pose: torch.Tensor, offset: torch.Tensor) -> torch.Tensor:

@@ -19,8 +19,8 @@ from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs.actor import Actor
 from mani_skill.utils.structs.pose import Pose
 
-from mani_assembly.cad import DEFAULT_CLEARANCE_M, fmb
-from mani_assembly.cad.fmb import PEG_NAMES
+from mani_assembly.cad import fmb
+from mani_assembly.cad.fmb import PEG_NAMES, PRESETS
 from mani_assembly.cad.fmb_assets import load_fmb_asset
 from mani_assembly.envs.insertion.arms import ObstacleBox
 from mani_assembly.envs.insertion.env import DEFAULT_ADMITTANCE, InsertionEnv
@@ -62,8 +62,11 @@ class FMBPegInsertEnv(InsertionEnv):
       unreachable explicit pose is used as given, with a warning);
     - the nominal grasp (every reset): rotated about the grasp point by an angle uniform in [0, ``grasp_angle_deg``]
       (default 30 deg) about a uniformly random axis, from a top-down grasp 15 mm below the peg's top;
-    - the in-hand error (every reset): a translation of norm uniform in [0, ``pose_noise_pos``] (default 4 mm) and a
-      rotation of angle uniform in [0, ``pose_noise_rot_deg``] (default 4 deg), both in random directions;
+    - the pose error (every reset): a translation of norm uniform in [0, ``pose_noise_pos``] (default 4 mm) and a
+      rotation of angle uniform in [0, ``pose_noise_rot_deg``] (default 4 deg), both in random directions, read as
+      ``noise_mode``: ``in_hand`` (default), the true grasp is off the planned one by it and the true peg pose is
+      observed; ``observation``, the grasp is exact and the observed peg pose (``peg_pose``, the wrappers, the motion
+      tracker's belief, the shaping) is off by it, the same error all episode;
     - the pre-insertion distance (every reset): tip uniform in ``pre_insertion_range`` (default 5-10 cm) above the hole
       opening along its axis. The planned path is the straight line from there to the inserted pose;
     - the start on the path (every reset, ``reset_mode="guided"`` only): tip height uniform in
@@ -72,6 +75,9 @@ class FMBPegInsertEnv(InsertionEnv):
     The board pose is drawn from its own random stream: the same seed gives the same grasp, error and path wherever
     the board stands. A reset without a seed draws a new instance, reproducibly from the first seed
     (ManiSkill's ``enhanced_determinism``, on by default here).
+
+    **Board:** ``preset="hard"`` (default): 0.5 mm per side, sharp edges; ``preset="paper"``: 0.5 mm and a 2 mm x
+    45 deg lead-in chamfer (``fmb.PRESETS``; the table behind the choice is in docs/physics.md).
 
     **Success Conditions:**
     - the peg tip is at least 10 mm inside the hole along its axis (``depth >= 0.01``) and within 5 mm of the hole
@@ -89,7 +95,9 @@ class FMBPegInsertEnv(InsertionEnv):
         *args,
         peg: str = "all",
         robot_uids: str = "panda",
-        clearance: float = DEFAULT_CLEARANCE_M,
+        preset: str = "hard",
+        clearance: float | None = None,
+        chamfer: float | None = None,
         board_position_low: tuple[float, float, float] = (0.45, -0.15, 0.15),
         board_position_high: tuple[float, float, float] = (0.60, 0.15, 0.30),
         board_tilt_deg: tuple[float, float] = (0.0, 90.0),
@@ -100,14 +108,27 @@ class FMBPegInsertEnv(InsertionEnv):
         **kwargs,
     ):
         """Task knobs (the insertion knobs, ``grasp_angle_deg``, ``pose_noise_pos``, ``pose_noise_rot_deg``,
-        ``pre_insertion_range``, ``action_pos_scale``, ``action_rot_scale``, ``reset_mode``, ``guided_lower_bound``,
-        ``command_lead``, ``sim_freq``, ``control_freq``, are those of :class:`InsertionEnv`)."""
+        ``pre_insertion_range``, ``action_pos_scale``, ``action_rot_scale``, ``reset_mode``, ``noise_mode``,
+        ``guided_lower_bound``, ``command_lead``, ``sim_freq``, ``control_freq``, are those of :class:`InsertionEnv`).
+
+        ``preset`` names the board geometry (``fmb.PRESETS``: ``hard``, 0.5 mm and a sharp edge; ``paper``, 0.5 mm
+        and a 2 mm lead-in chamfer); ``clearance`` and ``chamfer`` (metres) override its values, and ``preset`` then
+        reads ``custom``."""
         if peg != "all" and peg not in PEG_NAMES:
             raise ValueError(f"peg {peg!r} is not one of: {', '.join(PEG_NAMES)}, or 'all'")
+        if preset not in PRESETS:
+            raise ValueError(f"preset {preset!r} is not one of: {', '.join(PRESETS)}")
+        board = PRESETS[preset]
+        clearance = board.clearance_mm * 1e-3 if clearance is None else float(clearance)
+        chamfer = board.chamfer_mm * 1e-3 if chamfer is None else float(chamfer)
         if clearance <= 0:
             raise ValueError(f"clearance must be positive (metres per side), got {clearance}")
+        if chamfer < 0:
+            raise ValueError(f"chamfer must be >= 0 (metres), got {chamfer}")
+        custom = (clearance, chamfer) != (board.clearance_mm * 1e-3, board.chamfer_mm * 1e-3)
+        self.preset = "custom" if custom else preset
         self.peg_choice = peg
-        self.clearance = float(clearance)
+        self.clearance, self.chamfer = clearance, chamfer
         self.board_position_low = np.asarray(board_position_low, dtype=np.float64)
         self.board_position_high = np.asarray(board_position_high, dtype=np.float64)
         self.board_tilt = np.deg2rad(board_tilt_deg)
@@ -137,7 +158,7 @@ class FMBPegInsertEnv(InsertionEnv):
         pegs, boards = [], []
         self._assets = {}
         for name in sorted(set(names)):
-            asset = load_fmb_asset(name, self.clearance)
+            asset = load_fmb_asset(name, self.clearance, self.chamfer)
             self._assets[name] = asset
             idxs = [i for i, n in enumerate(names) if n == name]
             pegs.append(

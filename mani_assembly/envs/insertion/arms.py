@@ -31,6 +31,7 @@ from mani_skill.utils.structs.pose import Pose
 
 from mani_assembly.control.ik import ArmIK
 from mani_assembly.frames import pose_matrices
+from mani_assembly.rotations import compose_raw, invert_raw, quaternion_to_euler_xyz
 
 FLOATING = "floating_panda_gripper"
 ARM_GROUND_CLEARANCE = 0.05  # m, the arm's skeleton (segments between link origins) above the ground
@@ -77,6 +78,7 @@ class ArmDriver:
         self.ik: ArmIK | None = None
         self._link_points: list[tuple[Any, np.ndarray]] | None = None
         self.floating_base: Pose | None = None
+        self._floating_base_inv: torch.Tensor | None = None
         self._tcp_offset: Pose | None = None
         if not self.floating and agent.control_mode == "pd_joint_pos":
             joints = tuple(agent.arm_joint_names)
@@ -279,6 +281,7 @@ class ArmDriver:
             base = tcp_target * self.floating_tcp_offset().inv()
             robot.set_pose(base)
             self.floating_base = Pose.create(base.raw_pose.clone())
+            self._floating_base_inv = None
             qpos = torch.zeros((b, robot.max_dof), device=self.device)
         else:
             qpos = start_qpos if b == 1 else None
@@ -303,9 +306,11 @@ class ArmDriver:
         """The agent action that moves the tool frame to ``tcp_world`` with the fingers at ``finger_half_width``."""
         if self.floating:
             # exact inverse of the free gripper's chain: translation x, y, z then rotations about x, y, z
-            local = self.floating_base.inv() * tcp_world * self.floating_tcp_offset().inv()
-            angles = matrix_to_euler_angles(quaternion_to_matrix(local.q), "XYZ")
-            arm = torch.cat([local.p, angles], dim=1)
+            if self._floating_base_inv is None:
+                self._floating_base_inv = invert_raw(self.floating_base.raw_pose)
+                self._tcp_offset_inv = invert_raw(self.floating_tcp_offset().raw_pose)
+            local = compose_raw(self._floating_base_inv, compose_raw(tcp_world.raw_pose, self._tcp_offset_inv))
+            arm = torch.cat([local[:, :3], quaternion_to_euler_xyz(local[:, 3:])], dim=1)
         elif self.ik is not None:
             arm = self.arm_ik_solve(tcp_world, self.agent.robot.get_qpos())
         else:

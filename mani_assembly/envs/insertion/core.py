@@ -18,13 +18,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
-from mani_skill.utils.geometry.rotation_conversions import (
-    axis_angle_to_quaternion,
-    quaternion_apply,
-    quaternion_invert,
-    quaternion_multiply,
-    quaternion_to_axis_angle,
-)
 from mani_skill.utils.structs.pose import Pose
 
 from mani_assembly.control.admittance import (
@@ -35,8 +28,21 @@ from mani_assembly.control.admittance import (
     reset_admittance_state,
     zero_admittance_state,
 )
+from mani_assembly.rotations import (
+    axis_angle_to_quaternion,
+    compose_raw,
+    invert_raw,
+    quaternion_apply,
+    quaternion_invert,
+    quaternion_multiply,
+    quaternion_to_axis_angle,
+)
 
 PATH_WAYPOINTS = 16
+NOISE_MODES = ("in_hand", "observation")
+"""Readings of the paper's 4 mm / 4 deg pose noise: ``in_hand``, a physical error between the planned and the true
+grasp (the controller believes the planned one; the true part pose is observed); ``observation``, an exact grasp whose
+observed pose is off by a per-episode error that every controller sees alike (the true pose is hidden)."""
 
 
 @dataclass(frozen=True)
@@ -61,7 +67,18 @@ def quaternion_angle(q: torch.Tensor) -> torch.Tensor:
 class InsertionCore:
     """One insertion per env (see the module docstring). All tensors are ``(num_envs, ...)`` on ``device``."""
 
-    def __init__(self, num_envs: int, device: torch.device, actions: ActionConfig, control_freq: int, sim_freq: int):
+    def __init__(
+        self,
+        num_envs: int,
+        device: torch.device,
+        actions: ActionConfig,
+        control_freq: int,
+        sim_freq: int,
+        noise_mode: str = "in_hand",
+    ):
+        if noise_mode not in NOISE_MODES:
+            raise ValueError(f"noise_mode {noise_mode!r} is not one of: {', '.join(NOISE_MODES)}")
+        self.noise_mode = noise_mode
         if actions.admittance is not None:
             check_admittance_stability(actions.admittance, 1.0 / control_freq)
         self.num_envs, self.device, self.actions = num_envs, device, actions
@@ -71,7 +88,7 @@ class InsertionCore:
         self.insertion_axis = torch.zeros((n, 3), device=dev)  # unit, the direction the part moves
         self.entry = torch.zeros((n, 3), device=dev)  # where the reference point enters the joint (depth 0)
         self.path_poses = torch.zeros((n, PATH_WAYPOINTS, 7), device=dev)
-        self.nominal_grasp = torch.zeros((n, 7), device=dev)  # held part in the tool frame, as planned
+        self.nominal_grasp = torch.zeros((n, 7), device=dev)  # held part in the tool frame, as the controller knows it
         self.true_grasp = torch.zeros((n, 7), device=dev)  # held part in the tool frame, as it really is
         self.start_height = torch.zeros(n, device=dev)  # reference point's distance before the entry at reset (m)
         self.success_depth = torch.full((n,), 0.01, device=dev)
@@ -100,9 +117,11 @@ class InsertionCore:
 
         ``goal_pose (b, 7)``, ``insertion_axis (b, 3)`` unit, ``insertion_length``, ``pre`` and ``start_height``
         ``(b,)`` metres: the path runs from ``pre`` before the entry to the goal, ``insertion_length`` past it; the part
-        starts on the path ``start_height`` before the entry. ``tcp_in_part (b, 7)`` is the nominal grasp (tool frame
-        in the part frame); the true grasp is the nominal one composed with the in-hand error ``(noise_translation
-        (b, 3) m, noise_rotation (b, 3) axis-angle rad)``, applied in the tool frame.
+        starts on the path ``start_height`` before the entry. ``tcp_in_part (b, 7)`` is the planned grasp (tool frame
+        in the part frame); the error ``(noise_translation (b, 3) m, noise_rotation (b, 3) axis-angle rad)`` is applied
+        in the tool frame: ``in_hand``, the true grasp is the planned one with the error and the controller knows the
+        planned one (``nominal_grasp``); ``observation``, the true grasp is the planned one and the controller's
+        ``nominal_grasp`` (hence every observed part pose) carries the error.
         """
         b = len(env_idx)
         axis = insertion_axis / torch.linalg.norm(insertion_axis, dim=1, keepdim=True)
@@ -118,8 +137,10 @@ class InsertionCore:
         tcp_in_part_pose = Pose.create_from_pq(tcp_in_part[:, :3], tcp_in_part[:, 3:])
         part_in_tcp = tcp_in_part_pose.inv()
         error = Pose.create_from_pq(noise_translation, axis_angle_to_quaternion(noise_rotation))
-        self.nominal_grasp[env_idx] = part_in_tcp.raw_pose
-        self.true_grasp[env_idx] = (error * part_in_tcp).raw_pose
+        noisy = (error * part_in_tcp).raw_pose
+        exact = self.noise_mode == "in_hand"
+        self.nominal_grasp[env_idx] = part_in_tcp.raw_pose if exact else noisy
+        self.true_grasp[env_idx] = noisy if exact else part_in_tcp.raw_pose
         self.start_height[env_idx] = start_height
         self.potential[env_idx] = float("nan")  # the first step of an episode gets no shaping term
         start = Pose.create_from_pq(entry - axis * start_height[:, None], goal_pose[:, 3:])
@@ -137,22 +158,31 @@ class InsertionCore:
         moved = Pose.create(delta.raw_pose.repeat_interleave(k, dim=0)) * path
         self.path_poses = moved.raw_pose.reshape(-1, k, 7)
 
+    def observed_pose(self, part_pose, tool) -> torch.Tensor:
+        """The held part's pose ``(B, 7)`` as controllers observe it: the true pose (``in_hand``), or the tool pose
+        through the controller's grasp, which carries the episode's error (``observation``). ``part_pose`` and
+        ``tool`` are callables returning the part's raw pose and the tool's ``Pose``: only the one needed is read."""
+        if self.noise_mode == "in_hand":
+            return part_pose()
+        return self.believed_object_pose(tool()).raw_pose
+
     def reset_motion(self, env_idx: torch.Tensor, tcp_pose: Pose, part_pose: Pose) -> None:
         """After the robot and the part are placed: velocity reference, admittance state, commanded pose."""
-        self.prev_pose[env_idx] = part_pose.raw_pose
+        believed = (tcp_pose * Pose.create(self.nominal_grasp[env_idx])).raw_pose
+        self.prev_pose[env_idx] = part_pose.raw_pose if self.noise_mode == "in_hand" else believed
         if self.admittance_state is not None:
             self.admittance_state = reset_admittance_state(self.admittance_state, env_idx)
-            self.command[env_idx] = (tcp_pose * Pose.create(self.nominal_grasp[env_idx])).raw_pose
+            self.command[env_idx] = believed
 
     # ------------------------------------------------------------------ actions
     def believed_object_pose(self, tcp_pose: Pose) -> Pose:
         """The tool pose composed with the *nominal* grasp: where the controller thinks the part is."""
-        return tcp_pose * Pose.create(self.nominal_grasp)
+        return Pose(raw_pose=compose_raw(tcp_pose.raw_pose, self.nominal_grasp))
 
     def command_reference(self, tcp_pose: Pose) -> Pose:
         """The pose actions are deltas of: the commanded pose under admittance, else the believed pose."""
         if self.admittance_state is not None:
-            return Pose.create(self.command)
+            return Pose(raw_pose=self.command)
         return self.believed_object_pose(tcp_pose)
 
     def object_target(self, action: torch.Tensor, tcp_pose: Pose) -> Pose:
@@ -162,30 +192,33 @@ class InsertionCore:
         the believed pose, so a blocked part is not wound up against its obstacle.
         """
         cfg = self.actions
-        base = self.command_reference(tcp_pose)
+        base = self.command_reference(tcp_pose).raw_pose
         dp = action[:, :3] * cfg.pos_scale
         dq = axis_angle_to_quaternion(action[:, 3:] * cfg.rot_scale)
-        target = torch.cat([base.p + dp, quaternion_multiply(dq, base.q)], dim=1)
+        target = torch.cat([base[:, :3] + dp, quaternion_multiply(dq, base[:, 3:])], dim=1)
         if self.admittance_state is not None:
             believed = self.believed_object_pose(tcp_pose).raw_pose
-            lead = believed.clone()
             offset = target[:, :3] - believed[:, :3]
             norm = torch.linalg.vector_norm(offset, dim=1, keepdim=True).clamp(min=1e-12)
-            lead[:, :3] = believed[:, :3] + offset * (cfg.command_lead / norm).clamp(max=1.0)
             rot = quaternion_to_axis_angle(quaternion_multiply(target[:, 3:], quaternion_invert(believed[:, 3:])))
             angle = torch.linalg.vector_norm(rot, dim=1, keepdim=True).clamp(min=1e-12)
             rot = rot * (10.0 * cfg.command_lead / angle).clamp(max=1.0)
-            lead[:, 3:] = quaternion_multiply(axis_angle_to_quaternion(rot), believed[:, 3:])
-            self.command = lead
-            target = lead
-        return Pose.create(target)
+            target = torch.cat(
+                [
+                    believed[:, :3] + offset * (cfg.command_lead / norm).clamp(max=1.0),
+                    quaternion_multiply(axis_angle_to_quaternion(rot), believed[:, 3:]),
+                ],
+                dim=1,
+            )
+            self.command = target
+        return Pose(raw_pose=target)
 
     def tool_target(self, action: torch.Tensor, tcp_pose: Pose) -> Pose:
         """The tool-frame target of an object action: through the nominal grasp, offset by the admittance law."""
-        tcp_world = self.object_target(action, tcp_pose) * Pose.create(self.nominal_grasp).inv()
+        tcp_world = compose_raw(self.object_target(action, tcp_pose).raw_pose, invert_raw(self.nominal_grasp))
         if self.admittance_state is not None:
-            tcp_world = Pose.create(apply_admittance_offset(tcp_world.raw_pose, self.admittance_state.offset))
-        return tcp_world
+            tcp_world = apply_admittance_offset(tcp_world, self.admittance_state.offset)
+        return Pose(raw_pose=tcp_world)
 
     def after_control_step(self, wrench: torch.Tensor) -> None:
         """Advance the admittance law by one control step under the measured contact ``wrench (B, 6)``."""

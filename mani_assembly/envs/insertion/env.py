@@ -24,7 +24,7 @@ from mani_skill.utils.structs.pose import Pose
 import mani_assembly.agents  # noqa: F401  (registers the xarm7 agent)
 from mani_assembly.control.admittance import AdmittanceConfig, check_admittance_stability
 from mani_assembly.envs.insertion.arms import ArmDriver, control_mode_for
-from mani_assembly.envs.insertion.core import ActionConfig, InsertionCore
+from mani_assembly.envs.insertion.core import NOISE_MODES, ActionConfig, InsertionCore
 from mani_assembly.envs.insertion.interface import CoreViews
 from mani_assembly.envs.insertion.sampling import (
     GRASP,
@@ -71,6 +71,7 @@ class InsertionEnv(CoreViews, BaseEnv):
         action_pos_scale: float = 0.01,
         action_rot_scale: float = 0.1,
         reset_mode: str = "nominal",
+        noise_mode: str = "in_hand",
         guided_lower_bound: float = 0.0,
         admittance: AdmittanceConfig | None = DEFAULT_ADMITTANCE,
         command_lead: float = 0.01,
@@ -83,7 +84,10 @@ class InsertionEnv(CoreViews, BaseEnv):
             raise ValueError(f"robot_uids {robot_uids!r} is not one of: {', '.join(self.SUPPORTED_ROBOTS)}")
         if reset_mode not in ("nominal", "guided"):
             raise ValueError(f"reset_mode {reset_mode!r} is not one of: nominal, guided")
+        if noise_mode not in NOISE_MODES:
+            raise ValueError(f"noise_mode {noise_mode!r} is not one of: {', '.join(NOISE_MODES)}")
         self.reset_mode = reset_mode
+        self.noise_mode = noise_mode
         self.guided_lower_bound = float(guided_lower_bound)
         self.grasp_angle = np.deg2rad(grasp_angle_deg)
         self.pose_noise_pos = float(pose_noise_pos)
@@ -128,7 +132,9 @@ class InsertionEnv(CoreViews, BaseEnv):
     def _load_agent(self, options: dict):
         super()._load_agent(options, sapien.Pose())
         self.arm = ArmDriver(self.agent, self.robot_uids, self.device, self.gpu_sim_enabled)
-        self.insertion = InsertionCore(self.num_envs, self.device, self._actions, self._control_freq, self._sim_freq)
+        self.insertion = InsertionCore(
+            self.num_envs, self.device, self._actions, self._control_freq, self._sim_freq, self.noise_mode
+        )
 
     def _attach_held_part(self) -> None:
         """The rigid grasp: a lock from the tool frame to the held part (:func:`mani_assembly.sim.attach.rigid_attach`),
@@ -238,7 +244,7 @@ class InsertionEnv(CoreViews, BaseEnv):
         return super()._step_action(action)
 
     def _before_control_step(self):
-        self.insertion.prev_pose = self.held_part.pose.raw_pose.clone()
+        self.insertion.prev_pose = self.observed_held_pose().clone()
 
     def _after_control_step(self):
         if self.insertion.admittance_state is not None:
@@ -254,12 +260,10 @@ class InsertionEnv(CoreViews, BaseEnv):
         return self.insertion.evaluate(self.held_part.pose.raw_pose)
 
     def _get_obs_extra(self, info: dict):
+        observed = self.observed_held_pose()
         return dict(
             tcp_pose=self.agent.tcp.pose.raw_pose,
-            **{
-                f"{self.HELD_NAME}_pose": self.held_part.pose.raw_pose,
-                f"{self.HELD_NAME}_vel": self.held_part_velocity(),
-            },
+            **{f"{self.HELD_NAME}_pose": observed, f"{self.HELD_NAME}_vel": self.insertion.velocity(observed)},
             goal_pose=self.goal_pose,
             insertion_axis=self.insertion_axis,
             nominal_grasp=self.nominal_grasp,
@@ -269,8 +273,9 @@ class InsertionEnv(CoreViews, BaseEnv):
         return info["success"].float()
 
     def shaping_potential(self) -> torch.Tensor:
-        """Potential in [0, 1] of the true part pose relative to its joint (:meth:`InsertionCore.shaping_potential`)."""
-        return self.insertion.shaping_potential(self.held_part.pose.raw_pose)
+        """Potential in [0, 1] of the observed part pose relative to its joint (``InsertionCore.shaping_potential``):
+        the shaping pays only for what the policy sees (under ``noise_mode="observation"`` the true pose is hidden)."""
+        return self.insertion.shaping_potential(self.observed_held_pose())
 
     def compute_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):
         """Success (10) plus potential-based shaping ``10 * (phi(s') - phi(s))`` (Ng et al. 1999, gamma ~ 1).
@@ -279,7 +284,7 @@ class InsertionEnv(CoreViews, BaseEnv):
         lingering, so the success termination is never worth postponing. Not the paper's reward (it trains on the
         sparse success alone); offered because sparse PPO needs far more samples than a CPU gives (docs/baselines).
         """
-        return self.insertion.dense_reward(self.held_part.pose.raw_pose, info["success"])
+        return self.insertion.dense_reward(self.observed_held_pose(), info["success"])
 
     def compute_normalized_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):
         return self.compute_dense_reward(obs, action, info) / 10.0

@@ -55,8 +55,12 @@ class InsertionTask(Protocol):
         """The pose that actions are deltas of."""
         ...
 
+    def observed_held_pose(self) -> torch.Tensor:
+        """``(B, 7)``: the held part's pose as controllers may observe it (``noise_mode``)."""
+        ...
+
     def held_part_velocity(self) -> torch.Tensor:
-        """``(B, 6)``: linear and angular velocity of the held part (world), from pose differences."""
+        """``(B, 6)``: linear and angular velocity of the observed held part (world), from pose differences."""
         ...
 
     def evaluate(self) -> dict[str, torch.Tensor]:
@@ -116,9 +120,14 @@ class CoreViews:
         """The object pose an action asks for (see :meth:`InsertionCore.object_target`)."""
         return self.insertion.object_target(action, self._insertion_tool().pose)
 
+    def observed_held_pose(self) -> torch.Tensor:
+        """``(B, 7)``: the held part's pose as controllers observe it (the true pose under ``noise_mode="in_hand"``,
+        the tool pose through the noisy grasp under ``"observation"``; see :meth:`InsertionCore.observed_pose`)."""
+        return self.insertion.observed_pose(lambda: self.held_part.pose.raw_pose, lambda: self._insertion_tool().pose)
+
     def held_part_velocity(self) -> torch.Tensor:
-        """Linear and angular velocity ``(B, 6)`` of the held part (world), from pose differences."""
-        return self.insertion.velocity(self.held_part.pose.raw_pose)
+        """Linear and angular velocity ``(B, 6)`` of the observed held part (world), from pose differences."""
+        return self.insertion.velocity(self.observed_held_pose())
 
     def tool_target_of(self, action) -> Pose:
         """The tool-frame target of an env action (array-like, ``(B, 6)`` or ``(6,)``), clamped to ``[-1, 1]``;
