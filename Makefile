@@ -1,5 +1,5 @@
 # The two commands of README.md (demo, test). Each installs what is missing first (scripts/bootstrap.sh, idempotent).
-.PHONY: demo test bootstrap lint lock test-latest
+.PHONY: demo test bootstrap lint lock test-latest leaderboard
 
 LINTED = mani_assembly planners baselines leaderboard tests
 
@@ -29,3 +29,9 @@ test-latest: bootstrap
 	.venv/bin/uv pip install -q --python .venv-latest/bin/python --upgrade --resolution highest -e '.[dev]'
 	.venv/bin/uv pip list --python .venv-latest/bin/python --format freeze > .venv-latest/versions.txt
 	.venv-latest/bin/python -m pytest -q tests
+
+# The leaderboard: check leaderboard/submissions/, write LEADERBOARD.md and the static site leaderboard/site/, then
+# screenshot the site with headless Chromium (installed with apt-get if missing) into leaderboard/site/screenshot.png.
+leaderboard: bootstrap
+	.venv/bin/python leaderboard/build.py
+	bash leaderboard/screenshot.sh leaderboard/site
