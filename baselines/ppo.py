@@ -3,18 +3,26 @@
     python baselines/ppo.py --variant equiv_guided --total-timesteps 2000000
     python baselines/ppo.py --variant equiv_guided --run-name <name> --resume   # continue from the last checkpoint
 
-One generalist over all 8 FMB pegs (a random peg per reconfiguration), grasps within 30 deg, 4 mm / 4 deg in-hand
-error, success reward with potential-based shaping by default (``--reward-mode sparse`` is the paper's).
+One generalist over all 8 FMB pegs (a random peg per reconfiguration), grasps within 30 deg, the 4 mm / 4 deg pose
+error, the paper's protocol by default: success-only reward (``--reward-mode sparse``; ``normalized_dense`` adds
+potential-based shaping), the error in the observed held-part pose (``--noise-mode observation``; ``in_hand`` puts it
+in the grasp) and the ``paper`` peg preset (a lead-in chamfer and a clearance; ``hard``: 0.5 mm, no chamfer).
 Variants (paper, Table 1):
 - ``global``: world-frame observations with the goal, world-frame delta actions (:class:`GlobalWrapper`);
 - ``equiv``: observations and actions in the insertion frame (:class:`EquivariantWrapper`);
 - ``equiv_guided``: ``equiv`` plus path-guided resets with a success-triggered reverse curriculum.
 On the CPU each env runs in its own process (``--num-envs`` processes); TensorBoard logs go to ``runs/<run-name>``,
-checkpoints (tensors only, written atomically) to ``runs/<run-name>/checkpoints``.
+checkpoints (tensors only, written atomically) to ``runs/<run-name>/checkpoints``. A resumed run logs
+``charts/resumed_at`` at the step it resumed from and keeps the list of those steps in its checkpoint (``resumed_at``).
+
+Throughput: ``--measure-env-sps-steps N`` first steps the same vector env N times with random actions (env-only
+steps/s), then logs ``charts/sps_ratio`` = training steps/s (rollout and update) / env-only steps/s next to
+``charts/SPS`` and writes both, with where the time went, to ``runs/<run-name>/throughput.json``.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import random
 import time
@@ -41,8 +49,13 @@ class Args:
     """embodiment used for training (the policy acts in object space, so it transfers to other arms)"""
     peg: str = "all"
     """an FMB peg name, or all for the generalist"""
-    reward_mode: str = "normalized_dense"
+    reward_mode: str = "sparse"
     """sparse (the paper's success-only reward) or normalized_dense (success plus potential-based shaping)"""
+    preset: str = "paper"
+    """peg geometry: paper (a lead-in chamfer and a clearance) or hard (0.5 mm clearance, no chamfer)"""
+    noise_mode: str = "observation"
+    """where the 4 mm / 4 deg pose error goes: observation (the observed held-part pose, the paper's) or in_hand
+    (the grasp itself, the observation true)"""
     seed: int = 1
     """seed of the run (torch, numpy, env seeds)"""
     total_timesteps: int = 1_000_000
@@ -93,6 +106,9 @@ class Args:
     torch_threads: int = 1
     """torch intra-op threads per process (learner and each env worker): the tensors are tiny and every env has its
     own process already, so more threads only spin against each other on a small CPU"""
+    measure_env_sps_steps: int = 0
+    """before training, step the vector env this many times with random actions and log charts/sps_ratio (training
+    steps/s over env-only steps/s); 0: off"""
 
 
 class NumpyEnv(gym.Wrapper):
@@ -142,6 +158,8 @@ def make_env(args: Args, rank: int):
             reconfiguration_freq=args.reconfiguration_freq,
             reset_mode="guided" if guided else "nominal",
             reward_mode=args.reward_mode,
+            preset=args.preset,
+            noise_mode=args.noise_mode,
         )
         env = (GlobalWrapper if args.variant == "global" else EquivariantWrapper)(env)
         env = NumpyEnv(env, guided, args.max_episode_steps)
@@ -159,12 +177,41 @@ def save_checkpoint(path: Path, agent: nn.Module, optimizer: optim.Optimizer, st
     os.replace(tmp, path)
 
 
+def measure_env_sps(envs: gym.vector.VectorEnv, steps: int, seed: int, log_std: float) -> float:
+    """Env-only steps/s of ``envs`` (all envs counted) under random actions, after a reset with ``seed`` (the pegs)
+    and a few untimed steps.
+
+    The actions are drawn as the untrained policy draws them (zero-mean Gaussian of standard deviation
+    ``exp(log_std)``, clipped to [-1, 1]): the physics cost of a step depends on how far the part moves and how hard
+    it hits the board, so uniform actions over the whole box would time a different, slower env."""
+    rng = np.random.default_rng(seed)
+    shape, std = envs.action_space.shape, float(np.exp(log_std))
+
+    def random_action() -> np.ndarray:
+        return np.clip(rng.normal(0.0, std, shape), -1.0, 1.0).astype(np.float32)
+
+    envs.reset(seed=seed)
+    for _ in range(min(16, max(1, steps // 8))):  # warm-up: first contacts, lazy allocations
+        envs.step(random_action())
+    start = time.perf_counter()
+    for _ in range(steps):
+        envs.step(random_action())
+    return steps * envs.num_envs / (time.perf_counter() - start)
+
+
 def main(args: Args) -> Path:
     if args.variant not in ("global", "equiv", "equiv_guided"):
         raise ValueError(f"--variant {args.variant!r} is not one of: global, equiv, equiv_guided")
+    if args.noise_mode not in ("observation", "in_hand"):
+        raise ValueError(f"--noise-mode {args.noise_mode!r} is not one of: observation, in_hand")
+    from mani_assembly.cad.fmb import PRESETS
+
+    if args.preset not in PRESETS:
+        raise ValueError(f"--preset {args.preset!r} is not one of: {', '.join(PRESETS)}")
     if args.resume and args.run_name is None:
         raise ValueError("--resume needs --run-name of the run to continue")
     torch.set_num_threads(args.torch_threads)
+    torch.distributions.Distribution.set_default_validate_args(False)  # per-step argument checks: learner time
     run_name = args.run_name or f"FMBPegInsert-v1__{args.variant}__{args.seed}__{int(time.time())}"
     run_dir = Path(args.runs_dir) / run_name
     ckpt_path = run_dir / "checkpoints" / "last.pt"
@@ -182,33 +229,42 @@ def main(args: Args) -> Path:
     )
     obs_dim, act_dim = envs.single_observation_space.shape[0], envs.single_action_space.shape[0]
     agent = MLPActorCritic(obs_dim, act_dim, args.init_log_std)
-    optimizer = optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5)
+    # fused Adam (and foreach clipping below): the update's 64 small steps ~20 % faster on a 2-core CPU
+    optimizer = optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5, fused=True)
     curriculum = SuccessCurriculum(step=args.curriculum_step, threshold=args.curriculum_threshold)
-    start_update, global_step = 1, 0
+    start_update, global_step, resumed_at = 1, 0, []
     if args.resume:
         checkpoint = torch.load(ckpt_path, map_location="cpu", weights_only=True)
         agent.load_state_dict(checkpoint["model"])
         optimizer.load_state_dict(checkpoint["optimizer"])
+        optimizer.param_groups[0]["fused"] = True  # a checkpoint of an unfused Adam would turn it off
         curriculum.load_state_dict(checkpoint["curriculum"])
         start_update, global_step = int(checkpoint["update"]) + 1, int(checkpoint["global_step"])
+        resumed_at = [*(int(s) for s in checkpoint.get("resumed_at", [])), global_step]
     config = {**asdict(args), "obs_dim": obs_dim, "act_dim": act_dim, "run_name": run_name}
     writer = SummaryWriter(str(run_dir))
     if not args.resume:
         writer.add_text(
             "hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in config.items())
         )
+    else:  # mark the curve where it continues: the step, and how many times the run has resumed
+        writer.add_scalar("charts/resumed_at", len(resumed_at), global_step)
 
     obs_buf = torch.zeros((args.num_steps, args.num_envs, obs_dim))
     act_buf = torch.zeros((args.num_steps, args.num_envs, act_dim))
     logp_buf, rew_buf, done_buf, val_buf = (torch.zeros((args.num_steps, args.num_envs)) for _ in range(4))
     envs.call("set_lower_bound", curriculum.lower_bound)
-    next_obs = torch.as_tensor(envs.reset(seed=args.seed + 1000 * start_update)[0], dtype=torch.float32)
+    reset_seed, env_sps = args.seed + 1000 * start_update, None
+    if args.measure_env_sps_steps:  # the same envs, resets and pegs (the reset seed) as the training that follows
+        env_sps = measure_env_sps(envs, args.measure_env_sps_steps, reset_seed, args.init_log_std)
+    next_obs = torch.as_tensor(envs.reset(seed=reset_seed)[0], dtype=torch.float32)
     next_done = torch.zeros(args.num_envs)
     episode_successes: list[float] = []
     episode_returns: list[float] = []
     running_return = np.zeros(args.num_envs)
     progress = tqdm(range(start_update, num_updates + 1), initial=start_update - 1, total=num_updates, desc=run_name)
     start_time, start_step = time.time(), global_step
+    env_time = update_time = wall = sps = 0.0
 
     for update in progress:
         optimizer.param_groups[0]["lr"] = args.learning_rate * (1.0 - (update - 1.0) / num_updates)
@@ -220,7 +276,9 @@ def main(args: Args) -> Path:
             with torch.no_grad():
                 action, logprob, _, value = agent.get_action_and_value(next_obs)
             val_buf[step], act_buf[step], logp_buf[step] = value.flatten(), action, logprob
+            tick = time.perf_counter()
             obs, reward, terminations, truncations, infos = envs.step(action.clamp(-1, 1).numpy())
+            env_time += time.perf_counter() - tick
             rew_buf[step] = torch.as_tensor(reward, dtype=torch.float32)
             running_return += reward
             next_obs = torch.as_tensor(obs, dtype=torch.float32)
@@ -236,6 +294,7 @@ def main(args: Args) -> Path:
                         final = torch.as_tensor(infos["final_obs"][i], dtype=torch.float32)[None]
                         rew_buf[step, i] += args.gamma * agent.get_value(final).item()
 
+        tick = time.perf_counter()
         with torch.no_grad():  # generalized advantage estimation
             next_value = agent.get_value(next_obs).flatten()
             advantages = torch.zeros_like(rew_buf)
@@ -266,17 +325,19 @@ def main(args: Args) -> Path:
                 loss = pg_loss - args.ent_coef * entropy.mean() + args.vf_coef * v_loss
                 optimizer.zero_grad()
                 loss.backward()
-                nn.utils.clip_grad_norm_(agent.parameters(), args.max_grad_norm)
+                nn.utils.clip_grad_norm_(agent.parameters(), args.max_grad_norm, foreach=True)
                 optimizer.step()
             if args.target_kl is not None and approx_kl > args.target_kl:
                 break
+        update_time += time.perf_counter() - tick
 
         episode_successes = (episode_successes + finished)[-100:]
         if args.variant == "equiv_guided" and finished:
             level = curriculum.lower_bound
             if curriculum.update(finished) != level:
                 envs.call("set_lower_bound", curriculum.lower_bound)
-        sps = (global_step - start_step) / (time.time() - start_time)
+        wall = time.time() - start_time
+        sps = (global_step - start_step) / wall
         success = float(np.mean(episode_successes)) if episode_successes else 0.0
         writer.add_scalar("charts/success_once", success, global_step)
         writer.add_scalar("charts/success_at_end", success, global_step)  # episodes end on success
@@ -284,15 +345,38 @@ def main(args: Args) -> Path:
             writer.add_scalar("charts/episodic_return", float(np.mean(episode_returns)), global_step)
         writer.add_scalar("charts/curriculum_lower_bound", curriculum.lower_bound, global_step)
         writer.add_scalar("charts/SPS", sps, global_step)
+        if env_sps:
+            writer.add_scalar("charts/sps_ratio", sps / env_sps, global_step)
         writer.add_scalar("losses/value_loss", v_loss.item(), global_step)
         writer.add_scalar("losses/policy_loss", pg_loss.item(), global_step)
         writer.add_scalar("losses/approx_kl", approx_kl.item(), global_step)
         progress.set_postfix(success=f"{success:.2f}", level=f"{curriculum.lower_bound:.1f}", sps=f"{sps:.0f}")
         if update % args.checkpoint_every == 0 or update == num_updates:
-            state = {"update": update, "global_step": global_step, "config": config}
+            state = {"update": update, "global_step": global_step, "config": config, "resumed_at": resumed_at}
             save_checkpoint(ckpt_path, agent, optimizer, {**state, "curriculum": curriculum.state_dict()})
     envs.close()
     writer.close()
+    if env_sps:
+        throughput = {
+            "env_sps": env_sps,
+            "ppo_sps": sps,
+            "sps_ratio": sps / env_sps,
+            "num_envs": args.num_envs,
+            "num_steps": args.num_steps,
+            "measure_env_sps_steps": args.measure_env_sps_steps,
+            "steps_timed": global_step - start_step,
+            "wall_s": wall,
+            "env_step_s": env_time,  # waiting on envs.step during rollouts
+            "env_sps_in_training": (global_step - start_step) / env_time if env_time else None,
+            "update_s": update_time,  # GAE and the PPO epochs
+            "learner_rollout_s": wall - env_time - update_time,  # inference, buffers, logging, resets
+            "torch_threads": args.torch_threads,
+        }
+        (run_dir / "throughput.json").write_text(json.dumps(throughput, indent=2) + "\n")
+        print(
+            f"throughput: env-only {env_sps:.1f} steps/s, PPO {sps:.1f} steps/s, ratio {sps / env_sps:.2f} "
+            f"(env.step {env_time:.1f} s, update {update_time:.1f} s, rest {wall - env_time - update_time:.1f} s)"
+        )
     return ckpt_path
 
 

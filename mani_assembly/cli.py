@@ -84,6 +84,12 @@ def _cmd_demo_peg(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
+    if args.ppo:
+        from mani_assembly.bench.ppo_throughput import format_result, run_ppo_throughput
+
+        result = run_ppo_throughput(env_steps=args.ppo_env_steps)
+        print(json.dumps(result, indent=2) if args.json else format_result(result))
+        return 0
     if args.planner:
         from mani_assembly.bench.planner import run_planner_benchmark
 
@@ -178,6 +184,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bench.add_argument(
         "--planner", action="store_true", help="planning CPU seconds, as a ratio to a fixed reference workload"
+    )
+    bench.add_argument(
+        "--ppo",
+        action="store_true",
+        help="PPO training steps/s vs env-only steps/s of its vector env (a short baselines/ppo.py run)",
+    )
+    bench.add_argument(
+        "--ppo-env-steps", type=int, default=256, help="--ppo: env-only vector steps timed (default 256)"
     )
     bench.set_defaults(func=_cmd_bench)
 

@@ -1,12 +1,16 @@
-"""mani-assembly evaluate: the results document, the Table-1 row, policies from checkpoints, and its errors."""
+"""mani-assembly evaluate: the results document (schema 2: protocol, outcomes, paired interval), the Table-1 row,
+policies from checkpoints, verification seeds, and its errors."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 
 import pytest
 import torch
 
+import mani_assembly
+from mani_assembly.evaluation import RESULTS_SCHEMA_VERSION, verification_seed_start
 from mani_assembly.evaluation.evaluate import evaluate, format_row, main
 from mani_assembly.policies import MLPActorCritic
 
@@ -19,25 +23,91 @@ def test_motion_tracking_without_noise_succeeds_and_writes_the_results_schema(tm
     )
     assert code == 0
     doc = json.loads(out.read_text())
-    assert doc["schema_version"] == 1 and doc["suite"] == "fmb" and doc["policy"] == "motion_tracking"
+    assert doc["schema_version"] == 2 and doc["suite"] == "fmb" and doc["policy"] == "motion_tracking"
     assert list(doc["tasks"]) == ["hexagon", "round"]
     for task in doc["tasks"].values():
         assert task["episodes"] == 2 and task["success_rate"] == 1.0 and task["success_at_end"] == 1.0
+        assert task["outcomes"] == [1, 1]
         lo, hi = task["ci95"]
         assert 0.0 < lo < 1.0 and hi == pytest.approx(1.0)
-    assert doc["mean_success"] == 1.0
+    assert doc["mean_success"] == 1.0 and doc["mean_ci95"] == [1.0, 1.0]
+    assert doc["protocol"]["pose_noise"] == {"position_m": 0.0, "rotation_deg": 0.0} and "--noise 0" in doc["command"]
     printed = capsys.readouterr().out
     assert "| motion_tracking (floating_panda_gripper) | 1.00 [" in printed and "paper's motion-tracking" in printed
+
+
+def test_the_results_record_the_protocol_and_every_episode(monkeypatch):
+    import gymnasium
+
+    seeds, make = [], gymnasium.make
+
+    class RecordSeeds(gymnasium.Wrapper):
+        def reset(self, **kwargs):
+            seeds.append(kwargs.get("seed"))
+            return self.env.reset(**kwargs)
+
+    monkeypatch.setattr(gymnasium, "make", lambda *a, **k: RecordSeeds(make(*a, **k)))
+    doc = evaluate(episodes=2, robot="floating_panda_gripper", workers=1, max_steps=30, tasks=["hexagon"], seed_start=7)
+    assert doc["schema_version"] == RESULTS_SCHEMA_VERSION == 2
+    assert doc["protocol"] == {
+        "robot": "floating_panda_gripper",
+        "preset": "paper",
+        "noise_mode": "observation",
+        "pose_noise": {"position_m": 0.004, "rotation_deg": 4.0},
+        "horizon": 30,
+        "env_horizon_limit": 100,
+        "reset_mode": "nominal",
+        "episodes": 2,
+        "seed_start": 7,
+        "until_success": False,
+    }
+    assert doc["pose_noise"] == doc["protocol"]["pose_noise"]
+    assert doc["package_version"] == mani_assembly.__version__ and doc["checkpoint_sha256"] is None
+    task = doc["tasks"]["hexagon"]
+    assert len(task["outcomes"]) == 2 and set(task["outcomes"]) <= {0, 1}
+    assert task["successes"] == sum(task["outcomes"]) and task["success_rate"] == doc["mean_success"]
+    lo, hi = doc["mean_ci95"]
+    assert 0.0 <= lo <= doc["mean_success"] <= hi <= 1.0
+    assert seeds == [7, 8]  # seed_start .. seed_start + episodes - 1
+    json.dumps(doc)  # the whole document is JSON
+
+
+def test_the_hard_preset_and_in_hand_noise_are_recorded(tmp_path):
+    doc = evaluate(
+        episodes=1, robot="floating_panda_gripper", workers=1, max_steps=3, tasks=["round"], preset="hard",
+        noise_mode="in_hand", until_success=True,
+    )  # fmt: skip
+    proto = doc["protocol"]
+    assert (proto["preset"], proto["noise_mode"], proto["seed_start"], proto["until_success"]) == (
+        "hard",
+        "in_hand",
+        0,
+        True,
+    )
+    assert len(doc["tasks"]["round"]["outcomes"]) == 1 and doc["tasks"]["round"]["success_at_end"] is None
 
 
 def test_a_checkpointed_policy_is_evaluated_through_its_wrapper(tmp_path):
     torch.manual_seed(0)
     path = tmp_path / "policy.pt"
     model = MLPActorCritic(15, 6)
-    torch.save({"model": model.state_dict(), "config": {"obs_dim": 15, "act_dim": 6, "variant": "equiv"}}, path)
+    config = {"obs_dim": 15, "act_dim": 6, "variant": "equiv", "seed": 3}
+    torch.save({"model": model.state_dict(), "config": config}, path)
     doc = evaluate(f"ppo:{path}", episodes=1, robot="floating_panda_gripper", workers=1, max_steps=5, tasks=["oval"])
     assert doc["tasks"]["oval"]["episodes"] == 1 and 0.0 <= doc["mean_success"] <= 1.0
     assert "ppo:" in format_row(doc)
+    sha = hashlib.sha256(path.read_bytes()).hexdigest()
+    assert doc["checkpoint_sha256"] == sha and doc["training_seed"] == 3
+
+
+def test_verification_seeds_come_from_the_checkpoint_hash():
+    sha = hashlib.sha256(b"a checkpoint").hexdigest()
+    start = verification_seed_start(sha)
+    assert start == int(sha[:12], 16) % 1_000_000_000 + 1_000_000 and start >= 1_000_000
+    assert verification_seed_start(sha.upper()) == start != verification_seed_start(hashlib.sha256(b"b").hexdigest())
+    assert 1_000_000 <= verification_seed_start("f" * 64) < 1_001_000_000
+    with pytest.raises(ValueError, match="is not a SHA-256 hex digest"):
+        verification_seed_start("not-a-hash")
 
 
 @pytest.mark.parametrize(
@@ -46,6 +116,9 @@ def test_a_checkpointed_policy_is_evaluated_through_its_wrapper(tmp_path):
         ("--policy dance", "is not one of: motion_tracking"),
         ("--suite lego", "suite 'lego' is not one of: fmb"),
         ("--tasks hexagon,star", "unknown task(s) star"),
+        ("--preset soft", "preset 'soft' is not one of: "),
+        ("--noise-mode both", "noise mode 'both' is not one of: observation, in_hand"),
+        ("--suite beams --preset hard", "preset 'hard' applies to the fmb suite only"),
     ],
 )
 def test_bad_arguments_exit_2_with_a_clear_message(argv, message, capsys):

@@ -1,7 +1,9 @@
-"""baselines/ppo.py end to end: a tiny training run, weights-only checkpoints, and kill-then-resume."""
+"""baselines/ppo.py end to end: a tiny training run with its throughput measured, weights-only checkpoints, and
+kill-then-resume marked on the curve."""
 
 from __future__ import annotations
 
+import json
 import signal
 import subprocess
 import sys
@@ -9,6 +11,7 @@ import time
 from pathlib import Path
 
 import torch
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from mani_assembly.policies import load_policy
 
@@ -17,8 +20,20 @@ PPO = REPO / "baselines" / "ppo.py"
 TINY = ["--num-envs", "2", "--num-steps", "32", "--num-minibatches", "2", "--update-epochs", "2"]
 
 
+def _scalars(run_dir: Path, tag: str) -> list[tuple[int, float]]:
+    """(step, value) of one TensorBoard scalar over every event file of a run (a resumed run has several)."""
+    out = []
+    for path in sorted(run_dir.glob("events.out.tfevents.*")):
+        events = EventAccumulator(str(path))
+        events.Reload()
+        if tag in events.Tags()["scalars"]:
+            out += [(e.step, e.value) for e in events.Scalars(tag)]
+    return out
+
+
 def test_tiny_training_run_writes_a_weights_only_checkpoint(tmp_path):
     cmd = [sys.executable, str(PPO), "--variant", "equiv_guided", "--total-timesteps", "128", "--checkpoint-every", "1"]
+    cmd += ["--measure-env-sps-steps", "8"]
     done = subprocess.run(
         cmd + TINY + ["--runs-dir", str(tmp_path), "--run-name", "smoke"],
         cwd=REPO,
@@ -32,6 +47,14 @@ def test_tiny_training_run_writes_a_weights_only_checkpoint(tmp_path):
     assert checkpoint["global_step"] == 128 and checkpoint["update"] == 2
     model, config = load_policy(path)
     assert config["variant"] == "equiv_guided" and config["obs_dim"] == 15
+    # the paper's protocol by default, recorded where export and evaluation read it
+    assert (config["reward_mode"], config["preset"], config["noise_mode"]) == ("sparse", "paper", "observation")
+    assert checkpoint["resumed_at"] == []
+    # throughput: env-only steps/s of the same vector env, training steps/s, their ratio, logged and written
+    throughput = json.loads((tmp_path / "smoke" / "throughput.json").read_text())
+    assert throughput["env_sps"] > 0 and throughput["ppo_sps"] > 0 and throughput["steps_timed"] == 128
+    assert throughput["sps_ratio"] == throughput["ppo_sps"] / throughput["env_sps"]
+    assert "ratio" in done.stdout and [s for s, _ in _scalars(tmp_path / "smoke", "charts/sps_ratio")] == [64, 128]
     assert model.act(torch.zeros(1, 15)).shape == (1, 6)
     assert any((tmp_path / "smoke").glob("events.out.tfevents.*"))  # TensorBoard log
     # shipping: weights and config only, loadable the same way, acting the same
@@ -66,3 +89,24 @@ def test_killed_run_resumes_from_its_last_checkpoint(tmp_path):
     assert done.returncode == 0, done.stderr[-3000:]
     final = torch.load(ckpt, weights_only=True)
     assert final["update"] == 10 and final["global_step"] == 640
+    # the curve shows where it resumed: in the checkpoint and as a scalar at that step
+    assert final["resumed_at"] == [killed_at * 64]
+    assert _scalars(tmp_path / "killed", "charts/resumed_at") == [(killed_at * 64, 1.0)]
+
+
+def test_bench_ppo_prints_the_ratio(monkeypatch, capsys):
+    from mani_assembly import cli
+    from mani_assembly.bench import ppo_throughput
+
+    calls = []
+
+    def fake(**kwargs):
+        calls.append(kwargs)
+        return {"env_sps": 80.0, "ppo_sps": 68.0, "sps_ratio": 0.85, "env_step_s": 12.0, "update_s": 0.6,
+                "learner_rollout_s": 0.5}  # fmt: skip
+
+    monkeypatch.setattr(ppo_throughput, "run_ppo_throughput", fake)
+    assert cli.main(["bench", "--ppo", "--ppo-env-steps", "64"]) == 0
+    assert calls == [{"env_steps": 64}]
+    assert "env-only 80.0 steps/s, PPO 68.0 steps/s, ratio PPO/env-only = 0.85" in capsys.readouterr().out
+    assert ppo_throughput.PPO_SCRIPT == PPO

@@ -3,10 +3,16 @@
 Suites: ``fmb`` (the 8 pegs of ``FMBPegInsert-v1``), one assembly (``beams``, ``drone``, ...: every step of its plan
 as ``AssemblyStep-v1``, tasks named ``<assembly>/<step>``) and ``assemblies`` (every step of the six).
 
-Protocol: one CPU env per task, no partial resets,
-episodes seeded ``0 .. episodes-1`` and run to the time limit (terminations ignored), reporting ``success_once``
-(success at any step: the rate we rank by) and ``success_at_end``. The JSON written here is the results format
-the leaderboard consumes (``schema_version`` 1). ManiSkill's protocol also reconfigures at every reset: in our tasks
+Protocol: one CPU env per task, no partial resets, every episode starting at the pre-insertion pose
+(``reset_mode="nominal"``), episodes seeded ``seed_start .. seed_start+episodes-1`` (default 0) and run to the time
+limit (terminations ignored), reporting ``success_once`` (success at any step: the rate we rank by, with every
+episode's outcome) and ``success_at_end``. The peg geometry is ``--preset`` (``paper``: a lead-in chamfer and a
+clearance, the default; ``hard``: 0.5 mm, no chamfer; assembly steps use their plan's geometry, recorded as
+``plan``) and the 4 mm / 4 deg pose error is ``--noise-mode`` (``observation``: the grasp is exact, the observed
+held-part pose is off, the default; ``in_hand``: the grasp is off, the observation true). The same seed gives every
+task the same draws, so the suite mean gets a paired bootstrap interval (``mean_ci95``). The JSON written here is the
+results format the leaderboard consumes (``schema_version`` 2, the protocol recorded in full with the package
+version and the checkpoint's SHA-256). ManiSkill's protocol also reconfigures at every reset: in our tasks
 a reconfiguration only re-draws the peg or the step (everything else is drawn at each reset from the seed), and a
 task here is one peg or one step, so ``reconfiguration_freq=0`` gives the same episodes at a third of the cost.
 For assembly suites the results also give, per assembly, the pooled success over its steps and the product of the
@@ -16,6 +22,7 @@ per-step rates (the whole-assembly success that independent steps would give).
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import sys
 import time
@@ -25,9 +32,24 @@ from functools import lru_cache
 from pathlib import Path
 
 from mani_assembly.cad.fmb import PEG_NAMES
-from mani_assembly.evaluation.stats import wilson_interval
+from mani_assembly.evaluation.stats import paired_bootstrap_mean, wilson_interval
 
-RESULTS_SCHEMA_VERSION = 1
+__all__ = [
+    "RESULTS_SCHEMA_VERSION",
+    "evaluate",
+    "evaluate_task",
+    "format_row",
+    "main",
+    "suites",
+    "task_env",
+    "verification_seed_start",
+]
+
+RESULTS_SCHEMA_VERSION = 2
+NOISE_MODES = ("observation", "in_hand")
+DEFAULT_PRESET = "paper"
+ASSEMBLY_PRESET = "plan"  # assembly steps have no preset: their geometry is the plan's
+POSE_NOISE = {"position_m": 0.004, "rotation_deg": 4.0}  # the full error (``noise=1``)
 ASSEMBLY_NAMES = ("beams", "stool", "plumber_block", "gamepad", "toy_car", "drone")
 POLICY_KINDS = ("motion_tracking", "ppo:<checkpoint>", "hybrid:<checkpoint>")
 PAPER_MOTION_TRACKING = {  # Table 1 of the paper, for the printed comparison
@@ -93,12 +115,53 @@ def suites() -> dict[str, tuple[str, ...]]:
     return out
 
 
-def task_env(task: str) -> tuple[str, dict]:
-    """The env id and keyword arguments of one task: a peg name, or ``<assembly>/<step>``."""
+def task_env(task: str, preset: str = DEFAULT_PRESET) -> tuple[str, dict]:
+    """The env id and keyword arguments of one task: a peg name (with its ``preset``), or ``<assembly>/<step>``."""
     if "/" in task:
         assembly, _, step = task.partition("/")
         return "AssemblyStep-v1", {"assembly": assembly, "step": int(step)}
-    return "FMBPegInsert-v1", {"peg": task}
+    return "FMBPegInsert-v1", {"peg": task, "preset": preset}
+
+
+def verification_seed_start(checkpoint_sha256: str) -> int:
+    """The first episode seed of a re-evaluation of a checkpoint: derived from its hash, at least 1e6, so far from
+    the seeds ``0..99`` a submitter evaluates (and could tune) on, yet the same for everyone who re-runs it."""
+    digest = str(checkpoint_sha256).strip().lower()
+    if len(digest) < 12 or any(c not in "0123456789abcdef" for c in digest):
+        raise ValueError(f"verification_seed_start: {checkpoint_sha256!r} is not a SHA-256 hex digest")
+    return int(digest[:12], 16) % 1_000_000_000 + 1_000_000
+
+
+def file_sha256(path: str | Path) -> str:
+    """SHA-256 hex digest of a file (a checkpoint), read in 1 MiB blocks."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _presets() -> tuple[str, ...]:
+    from mani_assembly.cad import fmb
+
+    return tuple(fmb.PRESETS)
+
+
+def check_protocol(suite: str, preset: str, noise_mode: str) -> str:
+    """Validate ``preset`` and ``noise_mode`` for ``suite``; returns the preset to record (``plan`` for assemblies)."""
+    if noise_mode not in NOISE_MODES:
+        raise ValueError(f"noise mode {noise_mode!r} is not one of: {', '.join(NOISE_MODES)}")
+    if suite != "fmb":
+        if preset not in (DEFAULT_PRESET, ASSEMBLY_PRESET):
+            raise ValueError(
+                f"preset {preset!r} applies to the fmb suite only: assembly steps use their plan's geometry "
+                f"(leave --preset at its default; recorded as {ASSEMBLY_PRESET!r})"
+            )
+        return ASSEMBLY_PRESET
+    presets = _presets()
+    if preset not in presets:
+        raise ValueError(f"preset {preset!r} is not one of: {', '.join(presets)}")
+    return preset
 
 
 def evaluate_task(
@@ -109,8 +172,12 @@ def evaluate_task(
     noise: float,
     max_steps: int | None,
     until_success: bool = False,
+    preset: str = DEFAULT_PRESET,
+    noise_mode: str = "observation",
+    seed_start: int = 0,
 ) -> dict:
-    """Run ``episodes`` seeded episodes of one task; returns counts (picklable, for worker processes).
+    """Run ``episodes`` episodes of one task, seeds ``seed_start..``; returns counts, the outcome of every episode
+    and the horizon (picklable, for worker processes).
 
     ``until_success`` ends an episode at its first success (``success_once`` is then known; ``success_at_end`` is
     not measured): the same rate we rank by, for a fraction of the CPU when most episodes succeed early.
@@ -123,22 +190,27 @@ def evaluate_task(
 
     torch.set_num_threads(1)  # one env per process: tiny tensors, extra threads would only spin against the others
     runner = _Runner(policy)
-    env_id, task_kwargs = task_env(task)
+    env_id, task_kwargs = task_env(task, preset)
     env = runner.wrap(
         gym.make(
             env_id,
             **task_kwargs,
             robot_uids=robot,
-            pose_noise_pos=0.004 * noise,
-            pose_noise_rot_deg=4.0 * noise,
+            pose_noise_pos=POSE_NOISE["position_m"] * noise,
+            pose_noise_rot_deg=POSE_NOISE["rotation_deg"] * noise,
+            noise_mode=noise_mode,
+            reset_mode="nominal",
             reconfiguration_freq=0,  # one peg or step per task: reconfiguring would rebuild the same scene
         )
     )
-    horizon = max_steps or gym.spec(env_id).max_episode_steps
+    limit = int(gym.spec(env_id).max_episode_steps)
+    horizon = int(max_steps or limit)
     state, act = runner.controller()
     once = at_end = 0
+    outcomes: list[int] = []
     start = time.perf_counter()
-    for seed in tqdm(range(episodes), desc=f"{policy.split(':')[0]} {task}", unit="episode", leave=False):
+    seeds = range(seed_start, seed_start + episodes)
+    for seed in tqdm(seeds, desc=f"{policy.split(':')[0]} {task}", unit="episode", leave=False):
         obs, _ = env.reset(seed=seed)
         if state is not None:
             state.reset()
@@ -149,9 +221,19 @@ def evaluate_task(
             if hit and until_success:
                 break
         once += int(hit)
+        outcomes.append(int(hit))
         at_end += int(bool(info["success"][0]))
     env.close()
-    return {"task": task, "once": once, "at_end": at_end, "episodes": episodes, "wall_s": time.perf_counter() - start}
+    return {
+        "task": task,
+        "once": once,
+        "at_end": at_end,
+        "episodes": episodes,
+        "outcomes": outcomes,
+        "horizon": horizon,
+        "env_horizon_limit": limit,
+        "wall_s": time.perf_counter() - start,
+    }
 
 
 def evaluate(
@@ -164,22 +246,36 @@ def evaluate(
     max_steps: int | None = None,
     tasks: list[str] | None = None,
     until_success: bool = False,
+    preset: str = DEFAULT_PRESET,
+    noise_mode: str = "observation",
+    seed_start: int = 0,
 ) -> dict:
     """Evaluate ``policy`` on every task of ``suite`` (or the listed ``tasks`` of it); returns the results document.
 
     ``robot`` defaults to the Panda for ``fmb`` and to the floating Panda gripper for the assembly suites.
+    ``preset`` is the peg geometry of the ``fmb`` suite (assembly suites record ``plan``), ``noise_mode`` where the
+    pose error goes, and the episodes use seeds ``seed_start .. seed_start + episodes - 1``.
     """
     known = suites()
     if suite not in known:
         raise ValueError(f"suite {suite!r} is not one of: {', '.join(known)}")
+    recorded_preset = check_protocol(suite, preset, noise_mode)
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
+    if isinstance(seed_start, bool) or not isinstance(seed_start, int) or seed_start < 0:
+        raise ValueError(f"seed_start must be a non-negative integer, got {seed_start!r}")
     robot = robot or ("panda" if suite == "fmb" else "floating_panda_gripper")
     _make_controller(policy)  # fail early on an unknown policy
     unknown = [t for t in tasks or () if t not in known[suite]]
     if unknown:
         raise ValueError(f"unknown task(s) {', '.join(unknown)} in suite {suite!r}; valid: {', '.join(known[suite])}")
     tasks = list(tasks or known[suite])
+    checkpoint = policy.partition(":")[2] or None
     start = time.perf_counter()
-    args = [(t, policy, episodes, robot, noise, max_steps, until_success) for t in tasks]
+    env_preset = preset if suite == "fmb" else DEFAULT_PRESET  # unused by assembly steps
+    args = [
+        (t, policy, episodes, robot, noise, max_steps, until_success, env_preset, noise_mode, seed_start) for t in tasks
+    ]
     if workers > 1:
         with ProcessPoolExecutor(max_workers=workers) as pool:
             rows = list(pool.map(evaluate_task, *zip(*args)))
@@ -195,19 +291,35 @@ def evaluate(
             "ci95": list(wilson_interval(row["once"], row["episodes"])),
             "success_once": rate,
             "success_at_end": None if until_success else row["at_end"] / row["episodes"],
+            "outcomes": row["outcomes"],
             "wall_time_s": round(row["wall_s"], 1),
         }
     mean = sum(r["success_rate"] for r in results.values()) / len(results)
+    _, low, high = paired_bootstrap_mean([r["outcomes"] for r in results.values()])
+    pose_noise = {key: value * noise for key, value in POSE_NOISE.items()}
     doc = {
         "schema_version": RESULTS_SCHEMA_VERSION,
         "suite": suite,
         "policy": policy,
         "robot": robot,
-        "pose_noise": {"position_m": 0.004 * noise, "rotation_deg": 4.0 * noise},
-        "protocol": "one peg or step per task, no partial resets, seeds 0..episodes-1, "
-        + ("episodes end at their first success" if until_success else "full horizon"),
-        "horizon": max_steps or "env limit",
+        "protocol": {
+            "robot": robot,
+            "preset": recorded_preset,
+            "noise_mode": noise_mode,
+            "pose_noise": pose_noise,
+            "horizon": rows[0]["horizon"],
+            "env_horizon_limit": rows[0]["env_horizon_limit"],
+            "reset_mode": "nominal",
+            "episodes": episodes,
+            "seed_start": seed_start,
+            "until_success": bool(until_success),
+        },
+        "pose_noise": pose_noise,
+        "package_version": _package_version(),
+        "checkpoint_sha256": file_sha256(checkpoint) if checkpoint else None,
+        "training_seed": _training_seed(checkpoint),
         "mean_success": mean,
+        "mean_ci95": [low, high],
         "tasks": results,
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "wall_time_s": round(time.perf_counter() - start, 1),
@@ -215,6 +327,22 @@ def evaluate(
     if suite != "fmb":
         doc["assemblies"] = assembly_summaries(results)
     return doc
+
+
+def _package_version() -> str:
+    import mani_assembly
+
+    return str(mani_assembly.__version__)
+
+
+def _training_seed(checkpoint: str | None) -> int | None:
+    """The training seed in a checkpoint's config (``baselines/ppo.py``'s ``seed``), or None."""
+    if not checkpoint:
+        return None
+    from mani_assembly.policies import load_policy
+
+    seed = load_policy(checkpoint)[1].get("seed")
+    return int(seed) if seed is not None else None
 
 
 def assembly_summaries(tasks: dict) -> dict:
@@ -256,7 +384,22 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="mani-assembly evaluate", description=__doc__)
     parser.add_argument("--policy", default="motion_tracking", help=f"one of: {', '.join(POLICY_KINDS)}")
     parser.add_argument("--suite", default="fmb", help="fmb, assemblies, or one assembly (beams, drone, ...)")
-    parser.add_argument("--episodes", type=int, default=100, help="episodes per task (seeds 0..N-1)")
+    parser.add_argument(
+        "--episodes", type=int, default=100, help="episodes per task (seeds seed_start..seed_start+N-1)"
+    )
+    parser.add_argument("--seed-start", type=int, default=0, help="seed of the first episode (default 0)")
+    parser.add_argument(
+        "--preset",
+        default=DEFAULT_PRESET,
+        help="peg geometry of the fmb suite: paper (chamfer and clearance, default) or hard (0.5 mm, no chamfer); "
+        "assembly suites use their plan's geometry",
+    )
+    parser.add_argument(
+        "--noise-mode",
+        default="observation",
+        help="where the 4 mm / 4 deg pose error goes: observation (the observed held-part pose, default) or "
+        "in_hand (the grasp itself)",
+    )
     parser.add_argument(
         "--robot", default=None, help="panda, floating_panda_gripper or xarm7 (default: panda for fmb, else floating)"
     )
@@ -283,12 +426,17 @@ def main(argv: list[str] | None = None) -> int:
             args.max_steps,
             tasks,
             args.until_success,
+            preset=args.preset,
+            noise_mode=args.noise_mode,
+            seed_start=args.seed_start,
         )
     except ValueError as error:
         print(f"mani-assembly evaluate: {error}", file=sys.stderr)
         return 2
     results["command"] = "mani-assembly evaluate " + " ".join(argv if argv is not None else sys.argv[1:])
     print(format_row(results))
+    lo, hi = results["mean_ci95"]
+    print(f"mean {results['mean_success']:.3f}, paired-bootstrap 95 % interval [{lo:.3f}, {hi:.3f}]")
     if args.policy == "motion_tracking" and args.suite == "fmb":
         paper = sum(PAPER_MOTION_TRACKING.values()) / len(PAPER_MOTION_TRACKING)
         print(f"paper's motion-tracking row: mean {paper:.2f} (0.54-0.72)")
