@@ -160,6 +160,7 @@ def make_env(args: Args, rank: int):
             reward_mode=args.reward_mode,
             preset=args.preset,
             noise_mode=args.noise_mode,
+            obs_mode="none",  # the wrappers build the observation
         )
         env = (GlobalWrapper if args.variant == "global" else EquivariantWrapper)(env)
         env = NumpyEnv(env, guided, args.max_episode_steps)

@@ -46,7 +46,8 @@ def _hamilton_table(dtype: torch.dtype, device: torch.device) -> torch.Tensor:
 
 def quaternion_multiply(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """The Hamilton product ``a * b`` (broadcast over leading dimensions), standardized to ``w >= 0``."""
-    a, b = torch.broadcast_tensors(a, b)
+    if a.shape != b.shape:  # torch.broadcast_tensors costs as much as the product itself on one row
+        a, b = torch.broadcast_tensors(a, b)
     outer = (a.unsqueeze(-1) * b.unsqueeze(-2)).flatten(-2)
     out = outer @ _hamilton_table(a.dtype, a.device)
     return out * torch.where(out[..., :1] < 0, -1.0, 1.0)
@@ -54,13 +55,20 @@ def quaternion_multiply(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 
 def quaternion_invert(q: torch.Tensor) -> torch.Tensor:
     """The conjugate (the inverse of a unit quaternion)."""
-    return q * q.new_tensor([1.0, -1.0, -1.0, -1.0])
+    return q * _conjugation(q.dtype, q.device)
+
+
+@functools.lru_cache(maxsize=8)
+def _conjugation(dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+    return torch.tensor([1.0, -1.0, -1.0, -1.0], dtype=dtype, device=device)
 
 
 def quaternion_apply(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     """Rotate the vectors ``v (..., 3)`` by the unit quaternions ``q (..., 4)``."""
-    q, v = torch.broadcast_tensors(q, torch.cat([torch.zeros_like(v[..., :1]), v], dim=-1))
-    w, u, v = q[..., :1], q[..., 1:], v[..., 1:]
+    if q.shape[:-1] != v.shape[:-1]:
+        q, v = torch.broadcast_tensors(q, torch.cat([torch.zeros_like(v[..., :1]), v], dim=-1))
+        v = v[..., 1:]
+    w, u = q[..., :1], q[..., 1:]
     t = 2.0 * torch.linalg.cross(u, v, dim=-1)
     return v + w * t + torch.linalg.cross(u, t, dim=-1)
 

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from mani_assembly.cad.fmb import PEG_NAMES
-from mani_assembly.control.motion_tracking import MotionTracker
+from mani_assembly.control.motion_tracking import MotionTracker, track_until_success
 
 
 def test_spaces_and_shapes(make_env):
@@ -265,3 +265,46 @@ def test_reconfiguring_a_single_peg_task_does_not_change_its_episodes():
         observations.append(torch.cat([env.reset(seed=s)[0] for s in range(3)]))
         env.close()
     assert torch.equal(observations[0], observations[1])
+
+
+def test_observation_noise_hides_the_true_pose_and_in_hand_noise_moves_the_grasp(make_env):
+    """``noise_mode``: the same seeded error, either in the grasp (true pose observed) or in the observed pose (grasp
+    exact); what the wrappers and the motion tracker read is the observed pose in both cases."""
+    from mani_assembly.rotations import compose_raw
+
+    in_hand = make_env(noise_mode="in_hand", obs_mode="state_dict")
+    observed = make_env(noise_mode="observation", obs_mode="state_dict")
+    obs_a, _ = in_hand.reset(seed=3)
+    obs_b, _ = observed.reset(seed=3)
+    a, b = in_hand.unwrapped, observed.unwrapped
+    # in_hand: the controller's grasp is the planned one, the physical one carries the error; the true pose is seen
+    assert not torch.allclose(a.true_grasp, a.nominal_grasp, atol=1e-5)
+    assert torch.allclose(obs_a["extra"]["peg_pose"], a.held_part.pose.raw_pose)
+    # observation: the grasp is exact (the planned grasp of in_hand), the controller's carries the same error
+    assert torch.allclose(b.true_grasp, a.nominal_grasp, atol=1e-6)
+    assert torch.allclose(b.nominal_grasp, a.true_grasp, atol=1e-6)
+    seen = obs_b["extra"]["peg_pose"]
+    assert torch.allclose(seen, compose_raw(b.agent.tcp.pose.raw_pose, b.nominal_grasp), atol=1e-6)
+    error = torch.linalg.norm(seen[0, :3] - b.held_part.pose.raw_pose[0, :3]).item()
+    assert 1e-4 < error <= 0.004 + 0.045 * np.deg2rad(4.0) + 1e-5
+    assert torch.allclose(b.believed_object_pose().raw_pose, seen, atol=1e-6)
+    # the shaping reads the observed pose, not the hidden true one
+    assert b.shaping_potential().item() == pytest.approx(b.insertion.shaping_potential(seen).item())
+    with pytest.raises(ValueError, match="noise_mode 'sensor' is not one of: in_hand, observation"):
+        make_env(noise_mode="sensor")
+
+
+def test_presets_set_the_board_and_paper_adds_a_lead_in(make_env):
+    hard, paper = make_env(preset="hard").unwrapped, make_env(preset="paper").unwrapped
+    assert (hard.preset, hard.clearance, hard.chamfer) == ("hard", 0.0005, 0.0)
+    assert (paper.preset, paper.clearance, paper.chamfer) == ("paper", 0.0005, 0.002)
+    assert make_env(preset="paper", chamfer=0.001).unwrapped.preset == "custom"
+    with pytest.raises(ValueError, match="preset 'easy' is not one of: hard, paper"):
+        make_env(preset="easy")
+
+
+def test_motion_tracker_inserts_through_the_chamfer_without_noise(make_env):
+    env = make_env(preset="paper", pose_noise_pos=0.0, pose_noise_rot_deg=0.0, peg="arch")
+    for seed in range(2):
+        env.reset(seed=seed)
+        assert bool(track_until_success(env, 100)["success"][0])

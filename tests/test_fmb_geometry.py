@@ -96,3 +96,33 @@ def test_unshipped_clearance_is_built_and_gated_in_memory():
 def test_unknown_peg_is_a_clear_error():
     with pytest.raises(ValueError, match="peg 'hex' is not one of: rectangle, round, oval"):
         load_fmb_asset("hex", DEFAULT_CLEARANCE_M)
+
+
+@pytest.mark.parametrize("name", fmb.PEG_NAMES)
+def test_shipped_paper_boards_pass_the_gate(name):
+    preset = fmb.PRESETS["paper"]
+    asset = load_fmb_asset(name, preset.clearance_mm * 1e-3, preset.chamfer_mm * 1e-3)
+    report = verify_fmb_asset(name, preset.clearance_mm, asset.peg_pieces, asset.board_pieces, preset.chamfer_mm)
+    assert report["min_gap_mm"] == pytest.approx(preset.clearance_mm, abs=2e-5)  # 32-gons: 5 nm of facet error
+    assert asset.meta["chamfer"] == pytest.approx(preset.chamfer_mm * 1e-3)
+    assert (assets_dir() / "fmb" / name / board_file_name(preset.clearance_mm, preset.chamfer_mm)).is_file()
+
+
+def test_the_chamfer_catches_a_peg_that_a_sharp_edge_stops():
+    """A peg 1.5 mm off the axis with its tip 0.9 mm below the top face: clear of the chamfered board (it is over the
+    bevel, which will push it in), inside the sharp board's top face."""
+    pegs = peg_pieces("hexagon")
+    pose = np.eye(4)
+    pose[:3, 3] = [0.0015, 0.0, -0.0009]
+    chamfered = board_pieces("hexagon", 0.5, 2.0)
+    assert min_distance(pegs, chamfered, pose).distance > 1e-5
+    assert min_distance(pegs, board_pieces("hexagon", 0.5), pose).distance <= 0.0
+    pose[2, 3] = -0.0015  # deeper at the same offset: the peg is in the bevel (it sits at about -1.2 mm there)
+    assert min_distance(pegs, chamfered, pose).distance <= 0.0
+
+
+def test_a_chamfer_too_wide_for_the_hole_is_a_clear_error():
+    with pytest.raises(ValueError, match="chamfer is too wide for the board: it leaves < 1 mm of rim"):
+        fmb.chamfer_profile("round", 0.5, 25.0)
+    with pytest.raises(ValueError, match=r"chamfer must be in \(0, 30.0\) mm"):
+        fmb.chamfer_profile("round", 0.5, 0.0)

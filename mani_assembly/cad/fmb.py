@@ -151,9 +151,13 @@ def chamfer_profile(name: str, clearance_mm: float, chamfer_mm: float) -> np.nda
     meets its square) rises to a point instead, where its neighbours' bevels meet: a small steeper facet. Raises
     ``ValueError`` if a bevel still is not a convex face.
     """
+    if not 0.0 < chamfer_mm < HOLE_DEPTH:
+        raise ValueError(f"chamfer must be in (0, {HOLE_DEPTH}) mm (the hole's depth), got {chamfer_mm}")
     hole = hole_polygon(name, clearance_mm)
     n = len(hole)
     top = miter_offset(hole, chamfer_mm)
+    if np.abs(top).max() > BOARD_SIZE / 2.0 - 1.0:
+        raise ValueError(f"peg {name!r}: a {chamfer_mm} mm chamfer is too wide for the board: it leaves < 1 mm of rim")
     edges = np.roll(hole, -1, axis=0) - hole
     normals = np.column_stack([edges[:, 1], -edges[:, 0]]) / np.linalg.norm(edges, axis=1, keepdims=True)
 

@@ -201,6 +201,7 @@ def evaluate_task(
             noise_mode=noise_mode,
             reset_mode="nominal",
             reconfiguration_freq=0,  # one peg or step per task: reconfiguring would rebuild the same scene
+            obs_mode="none",  # the controllers read the env (motion tracking) or the wrapper's observation
         )
     )
     limit = int(gym.spec(env_id).max_episode_steps)
