@@ -1,7 +1,11 @@
-"""Learning curves of PPO runs from their TensorBoard logs: training success vs environment steps, one line per run.
+"""Learning curves of PPO runs from their TensorBoard logs: training success vs environment steps.
 
-    python baselines/plot_curves.py runs/ppo_global runs/ppo_equiv runs/ppo_equiv_guided \
+    python baselines/plot_curves.py runs/t1/global_seed1 runs/t1/equiv_guided_seed{1,2,3} ... \
         --out baselines/checkpoints/learning_curves.png
+
+Runs whose folder names differ only by ``_seed<k>`` are one group: its mean over the seeds is drawn with a band from
+the lowest to the highest seed (on the steps all of them reached); a group of one run is a plain line. A run that
+was stopped and continued (``--resume``) has a marker where it continued (``charts/resumed_at``).
 
 The training success is measured on the episodes each run trains on: for ``equiv_guided`` those start along the
 path above the curriculum's lower bound (drawn dashed on a second axis), so its curve is not comparable to
@@ -11,9 +15,11 @@ evaluation from the pre-insertion pose; the evaluation table (``mani-assembly ev
 from __future__ import annotations
 
 import argparse
+import re
 from pathlib import Path
 
 import matplotlib
+import numpy as np
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -32,28 +38,57 @@ def read_scalars(run_dir: Path, tag: str) -> tuple[list[int], list[float]]:
     return steps, [points[s] for s in steps]
 
 
-def plot(runs: list[Path], out: Path) -> None:
-    fig, ax = plt.subplots(figsize=(7, 4))
-    level_ax = None
+def group_runs(runs: list[Path]) -> dict[str, list[Path]]:
+    """Run folders by name without their ``_seed<k>`` part, in the order given."""
+    groups: dict[str, list[Path]] = {}
     for run in runs:
-        steps, success = read_scalars(run, "charts/success_once")
-        if not steps:
-            raise SystemExit(f"{run}: no charts/success_once scalars (not a PPO run folder?)")
-        (line,) = ax.plot(steps, success, label=run.name)
-        lsteps, level = read_scalars(run, "charts/curriculum_lower_bound")
+        groups.setdefault(re.sub(r"_seed\d+$", "", run.name), []).append(run)
+    return groups
+
+
+def seed_band(curves: list[tuple[list[int], list[float]]]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(steps, mean, low, high)`` of several runs' curves on the steps of the first, up to where all have data."""
+    end = min(steps[-1] for steps, _ in curves)
+    grid = np.asarray([s for s in curves[0][0] if s <= end], dtype=float)
+    values = np.stack([np.interp(grid, steps, vals) for steps, vals in curves])
+    return grid, values.mean(0), values.min(0), values.max(0)
+
+
+def plot(runs: list[Path], out: Path, title: str = "FMBPegInsert-v1, all 8 pegs, 4 mm / 4° pose error") -> None:
+    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    level_ax = None
+    for name, members in group_runs(runs).items():
+        curves = []
+        for run in members:
+            steps, success = read_scalars(run, "charts/success_once")
+            if not steps:
+                raise SystemExit(f"{run}: no charts/success_once scalars (not a PPO run folder?)")
+            curves.append((steps, success))
+        if len(curves) == 1:
+            (line,) = ax.plot(*curves[0], label=name)
+        else:
+            grid, mean, low, high = seed_band(curves)
+            (line,) = ax.plot(grid, mean, label=f"{name} (mean of {len(curves)} seeds, band: min-max)")
+            ax.fill_between(grid, low, high, color=line.get_color(), alpha=0.2, linewidth=0)
+        for run in members:
+            resumed, _ = read_scalars(run, "charts/resumed_at")
+            if resumed:
+                steps, success = read_scalars(run, "charts/success_once")
+                ax.plot(resumed, np.interp(resumed, steps, success), "o", color=line.get_color(), markersize=5)
+        lsteps, level = read_scalars(members[0], "charts/curriculum_lower_bound")
         if lsteps and max(level) > 0:
             level_ax = level_ax or ax.twinx()
-            level_ax.plot(lsteps, level, "--", color=line.get_color(), label=f"{run.name}: curriculum lower bound")
+            level_ax.plot(lsteps, level, "--", color=line.get_color(), label=f"{members[0].name}: curriculum bound")
             level_ax.set_ylabel("curriculum lower bound (fraction of the path)")
             level_ax.set_ylim(-0.03, 1.03)
     ax.set_xlabel("environment steps")
     ax.set_ylabel("training success (last 100 episodes)")
     ax.set_ylim(-0.03, 1.03)  # a run stuck at 0 stays visible above the axis
     ax.grid(alpha=0.3)
-    ax.legend(loc="upper left", fontsize=8)
+    ax.legend(loc="upper left", fontsize=7)
     if level_ax is not None:
-        level_ax.legend(loc="lower right", fontsize=8)
-    ax.set_title("FMBPegInsert-v1, all 8 pegs, 4 mm / 4° in-hand error")
+        level_ax.legend(loc="lower right", fontsize=7)
+    ax.set_title(title, fontsize=10)
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=120)
@@ -64,8 +99,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("runs", nargs="+", type=Path, help="run folders (with TensorBoard event files)")
     parser.add_argument("--out", type=Path, default=Path("baselines/checkpoints/learning_curves.png"))
+    parser.add_argument("--title", default="FMBPegInsert-v1, all 8 pegs, 4 mm / 4° pose error")
     args = parser.parse_args(argv)
-    plot(args.runs, args.out)
+    plot(args.runs, args.out, args.title)
     return 0
 
 
