@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import multiprocessing
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -278,7 +279,8 @@ def evaluate(
         (t, policy, episodes, robot, noise, max_steps, until_success, env_preset, noise_mode, seed_start) for t in tasks
     ]
     if workers > 1:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        # spawn: a fork of a process that already runs SAPIEN and torch threads can deadlock (it did, in the tests)
+        with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
             rows = list(pool.map(evaluate_task, *zip(*args)))
     else:
         rows = [evaluate_task(*a) for a in args]
