@@ -1,11 +1,12 @@
-"""Quaternion and rigid-pose arithmetic on batched tensors, in as few torch operations as possible.
+"""Quaternion arithmetic on batched tensors, in as few torch operations as possible.
 
 One CPU control step of an insertion task composes poses and converts rotations a few dozen times on one-row
 tensors, where every torch operation costs microseconds whatever its size. ManiSkill's (pytorch3d's) functions take
 20-40 operations each (unbind, stack, standardize), which made them most of a step's cost (docs/physics.md, "Step
-cost"). These are drop-in replacements with the same conventions: wxyz quaternions, ``(..., 4)``; poses ``(..., 7)``
-``[x, y, z, qw, qx, qy, qz]``; rotation vectors ``(..., 3)`` (axis times angle, rad); products standardized to
-``w >= 0`` as ManiSkill's are. ``tests/test_rotations.py`` checks them against ManiSkill's.
+cost"). These are drop-in replacements with the same conventions: wxyz quaternions ``(..., 4)``, rotation vectors
+``(..., 3)`` (axis times angle, rad); products standardized to
+``w >= 0`` as ManiSkill's are. Poses are composed by ``frames.compose_poses`` and ``frames.invert_pose``, which use
+these. ``tests/test_rotations.py`` checks them against ManiSkill's.
 """
 
 from __future__ import annotations
@@ -16,8 +17,6 @@ import torch
 
 __all__ = [
     "axis_angle_to_quaternion",
-    "compose_raw",
-    "invert_raw",
     "quaternion_apply",
     "quaternion_invert",
     "quaternion_multiply",
@@ -90,19 +89,6 @@ def quaternion_to_axis_angle(q: torch.Tensor) -> torch.Tensor:
     small = norm < _SMALL_ANGLE
     scale = torch.where(small, 2.0 / q[..., :1].clamp(min=_SMALL_ANGLE), angle / torch.where(small, 1.0, norm))
     return q[..., 1:] * scale
-
-
-def compose_raw(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """``a * b`` for poses ``(..., 7)``: ``b`` given in the frame ``a``, expressed in ``a``'s parent frame."""
-    return torch.cat(
-        [a[..., :3] + quaternion_apply(a[..., 3:], b[..., :3]), quaternion_multiply(a[..., 3:], b[..., 3:])], -1
-    )
-
-
-def invert_raw(a: torch.Tensor) -> torch.Tensor:
-    """The inverse rigid transforms of poses ``(..., 7)``."""
-    q_inv = quaternion_invert(a[..., 3:])
-    return torch.cat([-quaternion_apply(q_inv, a[..., :3]), q_inv], dim=-1)
 
 
 def quaternion_to_euler_xyz(q: torch.Tensor) -> torch.Tensor:

@@ -270,7 +270,7 @@ def test_reconfiguring_a_single_peg_task_does_not_change_its_episodes():
 def test_observation_noise_hides_the_true_pose_and_in_hand_noise_moves_the_grasp(make_env):
     """``noise_mode``: the same seeded error, either in the grasp (true pose observed) or in the observed pose (grasp
     exact); what the wrappers and the motion tracker read is the observed pose in both cases."""
-    from mani_assembly.rotations import compose_raw
+    from mani_assembly.frames import compose_poses
 
     in_hand = make_env(noise_mode="in_hand", obs_mode="state_dict")
     observed = make_env(noise_mode="observation", obs_mode="state_dict")
@@ -284,7 +284,7 @@ def test_observation_noise_hides_the_true_pose_and_in_hand_noise_moves_the_grasp
     assert torch.allclose(b.true_grasp, a.nominal_grasp, atol=1e-6)
     assert torch.allclose(b.nominal_grasp, a.true_grasp, atol=1e-6)
     seen = obs_b["extra"]["peg_pose"]
-    assert torch.allclose(seen, compose_raw(b.agent.tcp.pose.raw_pose, b.nominal_grasp), atol=1e-6)
+    assert torch.allclose(seen, compose_poses(b.agent.tcp.pose.raw_pose, b.nominal_grasp), atol=1e-6)
     error = torch.linalg.norm(seen[0, :3] - b.held_part.pose.raw_pose[0, :3]).item()
     assert 1e-4 < error <= 0.004 + 0.045 * np.deg2rad(4.0) + 1e-5
     assert torch.allclose(b.believed_object_pose().raw_pose, seen, atol=1e-6)

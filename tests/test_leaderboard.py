@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _results import POSE_NOISE, protocol_block
 
 from mani_assembly.cad.fmb import PEG_NAMES
 from mani_assembly.evaluation.evaluate import assembly_summaries, suites
@@ -61,25 +62,13 @@ def v2_results(
         for i in rng.permutation(episodes)[:k]:
             outcomes[int(i)] = 1
         doc_tasks[task] = {"outcomes": outcomes, "success_at_end": k / episodes, "wall_time_s": 1.0}
-    noise = {"position_m": 0.004, "rotation_deg": 4.0}
     doc = {
         "schema_version": 2,
         "suite": suite,
         "policy": policy,
         "robot": robot,
-        "protocol": {
-            "robot": robot,
-            "preset": preset or ("paper" if suite == "fmb" else "plan"),
-            "noise_mode": noise_mode,
-            "pose_noise": noise,
-            "horizon": 100,
-            "env_horizon_limit": 100,
-            "reset_mode": "nominal",
-            "episodes": episodes,
-            "seed_start": 0,
-            "until_success": False,
-        },
-        "pose_noise": noise,
+        "protocol": protocol_block(robot, preset or ("paper" if suite == "fmb" else "plan"), noise_mode, episodes),
+        "pose_noise": dict(POSE_NOISE),
         "package_version": "0.1.0",
         "checkpoint_sha256": checkpoint_sha256,
         "tasks": doc_tasks,

@@ -5,6 +5,7 @@ import torch
 from mani_skill.utils.geometry import rotation_conversions as ms
 
 from mani_assembly import rotations as fast
+from mani_assembly.frames import compose_poses, invert_pose
 
 
 def _quats(n: int, seed: int, dtype=torch.float64) -> torch.Tensor:
@@ -42,10 +43,10 @@ def test_pose_compose_and_invert():
     p = torch.randn(16, 3, generator=torch.Generator().manual_seed(4), dtype=torch.float64)
     a = torch.cat([p, _quats(16, 5)], dim=1)
     b = torch.cat([p.flip(0), _quats(16, 6)], dim=1)
-    ab = fast.compose_raw(a, b)
+    ab = compose_poses(a, b)
     ref_p = a[:, :3] + ms.quaternion_apply(a[:, 3:], b[:, :3])
     assert torch.allclose(ab[:, :3], ref_p, atol=1e-12)
-    identity = fast.compose_raw(fast.invert_raw(a), a)
+    identity = compose_poses(invert_pose(a), a)
     assert torch.allclose(identity[:, :3], torch.zeros(16, 3, dtype=torch.float64), atol=1e-12)
     assert torch.allclose(
         identity[:, 3:].abs(), torch.tensor([1.0, 0, 0, 0], dtype=torch.float64).expand(16, 4), atol=1e-12

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _results import protocol_block
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "baselines"))
 import table1  # noqa: E402
@@ -36,18 +37,7 @@ def _doc(policy: str, rates: tuple[float, ...], noise_mode="observation", preset
         "suite": "fmb",
         "policy": policy,
         "robot": robot,
-        "protocol": {
-            "robot": robot,
-            "preset": preset,
-            "noise_mode": noise_mode,
-            "pose_noise": {"position_m": 0.004, "rotation_deg": 4.0},
-            "horizon": 100,
-            "env_horizon_limit": 100,
-            "reset_mode": "nominal",
-            "episodes": episodes,
-            "seed_start": 0,
-            "until_success": False,
-        },
+        "protocol": protocol_block(robot, preset, noise_mode, episodes),
         "mean_success": sum(t["success_rate"] for t in tasks.values()) / len(tasks),
         "tasks": tasks,
     }

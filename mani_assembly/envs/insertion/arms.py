@@ -30,8 +30,8 @@ from mani_skill.utils.geometry.rotation_conversions import (
 from mani_skill.utils.structs.pose import Pose
 
 from mani_assembly.control.ik import ArmIK
-from mani_assembly.frames import pose_matrices
-from mani_assembly.rotations import compose_raw, invert_raw, quaternion_to_euler_xyz
+from mani_assembly.frames import compose_poses, invert_pose, pose_matrices
+from mani_assembly.rotations import quaternion_to_euler_xyz
 
 FLOATING = "floating_panda_gripper"
 ARM_GROUND_CLEARANCE = 0.05  # m, the arm's skeleton (segments between link origins) above the ground
@@ -307,9 +307,9 @@ class ArmDriver:
         if self.floating:
             # exact inverse of the free gripper's chain: translation x, y, z then rotations about x, y, z
             if self._floating_base_inv is None:
-                self._floating_base_inv = invert_raw(self.floating_base.raw_pose)
-                self._tcp_offset_inv = invert_raw(self.floating_tcp_offset().raw_pose)
-            local = compose_raw(self._floating_base_inv, compose_raw(tcp_world.raw_pose, self._tcp_offset_inv))
+                self._floating_base_inv = invert_pose(self.floating_base.raw_pose)
+                self._tcp_offset_inv = invert_pose(self.floating_tcp_offset().raw_pose)
+            local = compose_poses(self._floating_base_inv, compose_poses(tcp_world.raw_pose, self._tcp_offset_inv))
             arm = torch.cat([local[:, :3], quaternion_to_euler_xyz(local[:, 3:])], dim=1)
         elif self.ik is not None:
             arm = self.arm_ik_solve(tcp_world, self.agent.robot.get_qpos())

@@ -28,10 +28,9 @@ from mani_assembly.control.admittance import (
     reset_admittance_state,
     zero_admittance_state,
 )
+from mani_assembly.frames import compose_poses, invert_pose
 from mani_assembly.rotations import (
     axis_angle_to_quaternion,
-    compose_raw,
-    invert_raw,
     quaternion_apply,
     quaternion_invert,
     quaternion_multiply,
@@ -177,7 +176,7 @@ class InsertionCore:
     # ------------------------------------------------------------------ actions
     def believed_object_pose(self, tcp_pose: Pose) -> Pose:
         """The tool pose composed with the *nominal* grasp: where the controller thinks the part is."""
-        return Pose(raw_pose=compose_raw(tcp_pose.raw_pose, self.nominal_grasp))
+        return Pose(raw_pose=compose_poses(tcp_pose.raw_pose, self.nominal_grasp))
 
     def command_reference(self, tcp_pose: Pose) -> Pose:
         """The pose actions are deltas of: the commanded pose under admittance, else the believed pose."""
@@ -215,7 +214,7 @@ class InsertionCore:
 
     def tool_target(self, action: torch.Tensor, tcp_pose: Pose) -> Pose:
         """The tool-frame target of an object action: through the nominal grasp, offset by the admittance law."""
-        tcp_world = compose_raw(self.object_target(action, tcp_pose).raw_pose, invert_raw(self.nominal_grasp))
+        tcp_world = compose_poses(self.object_target(action, tcp_pose).raw_pose, invert_pose(self.nominal_grasp))
         if self.admittance_state is not None:
             tcp_world = apply_admittance_offset(tcp_world, self.admittance_state.offset)
         return Pose(raw_pose=tcp_world)
