@@ -9,6 +9,8 @@ import torch
 
 from mani_assembly.cad.fmb import PEG_NAMES
 from mani_assembly.control.motion_tracking import MotionTracker, track_until_success
+from mani_assembly.envs.fmb_peg_insert import SUCCESS_DEPTH
+from mani_assembly.envs.insertion.env import GUIDED_INSIDE_FRACTION
 
 
 def test_spaces_and_shapes(make_env):
@@ -172,23 +174,43 @@ def test_every_peg_loads_and_steps(make_env, peg):
 def test_guided_reset_starts_along_the_path_between_the_bound_and_the_pre_insertion_pose(make_env):
     env = make_env(reset_mode="guided", pose_noise_pos=0.0, pose_noise_rot_deg=0.0)
     u = env.unwrapped
-    heights = {}
+    inside = GUIDED_INSIDE_FRACTION * SUCCESS_DEPTH
+    fractions = {}
     for lower in (0.0, 0.5, 1.0):
-        hs, pres = [], []
+        fs = []
         for seed in range(12):
             _, info = env.reset(seed=seed, options={"guided_lower_bound": lower})
             tip = u.peg_tip_in_board()[0]
             pre = float(torch.linalg.norm(info["path"][0, 0, :3] - info["board_pose"][0, :3]))
             assert abs(float(tip[0])) < 1e-3 and abs(float(tip[1])) < 1e-3  # on the path
-            hs.append(float(u.start_height[0]) / pre)
-            pres.append(pre)
-        heights[lower] = hs
-        assert min(hs) >= lower - 1e-5 and max(hs) <= 1.0 + 1e-5
-    assert min(heights[0.0]) < 0.5 and all(h == pytest.approx(1.0) for h in heights[1.0])
+            assert float(tip[2]) == pytest.approx(float(u.start_height[0]), abs=1e-4)
+            fs.append((float(u.start_height[0]) + inside) / (pre + inside))
+        fractions[lower] = fs
+        assert min(fs) >= lower - 1e-5 and max(fs) <= 1.0 + 1e-5
+    assert min(fractions[0.0]) < 0.5 and all(f == pytest.approx(1.0) for f in fractions[1.0])
     with pytest.raises(ValueError, match="guided_lower_bound must be in"):
         env.reset(seed=0, options={"guided_lower_bound": 1.5})
     with pytest.raises(ValueError, match="reset_mode 'random' is not one of: nominal, guided"):
         gym.make("FMBPegInsert-v1", reset_mode="random")
+
+
+@pytest.mark.parametrize("noise_mode", ["in_hand", "observation"])
+def test_a_guided_start_inside_the_hole_puts_the_true_peg_on_the_axis_whatever_the_error(make_env, noise_mode):
+    """The path runs on past the entry: with the full 4 mm / 4 deg error the true peg still starts in the hole, clear
+    of its walls, and a push along the axis completes the insertion."""
+    env = make_env(reset_mode="guided", noise_mode=noise_mode)
+    u = env.unwrapped
+    options = {"guided_lower_bound": 0.0}
+    seeds = [s for s in range(400) if u.draw_grasp_noise_and_path([s], options)["start_height"][0] < -1e-3][:2]
+    assert len(seeds) == 2
+    for seed in seeds:
+        env.reset(seed=seed, options=options)
+        tip = u.peg_tip_in_board()[0]
+        assert np.hypot(float(tip[0]), float(tip[1])) < 2e-4 and float(tip[2]) < -1e-3  # inside, on the axis
+        push = u.insertion_axis[0].cpu().numpy()
+        for _ in range(10):
+            _, _, _, _, info = env.step(np.concatenate([0.3 * push, np.zeros(3)]))
+        assert bool(info["success"][0])
 
 
 def test_nominal_reset_starts_at_the_pre_insertion_pose(make_env):

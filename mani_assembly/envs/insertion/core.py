@@ -116,7 +116,8 @@ class InsertionCore:
 
         ``goal_pose (b, 7)``, ``insertion_axis (b, 3)`` unit, ``insertion_length``, ``pre`` and ``start_height``
         ``(b,)`` metres: the path runs from ``pre`` before the entry to the goal, ``insertion_length`` past it; the part
-        starts on the path ``start_height`` before the entry. ``tcp_in_part (b, 7)`` is the planned grasp (tool frame
+        starts on the path ``start_height`` before the entry (negative: inside the joint, where the true part is put on
+        the path whatever the noise mode). ``tcp_in_part (b, 7)`` is the planned grasp (tool frame
         in the part frame); the error ``(noise_translation (b, 3) m, noise_rotation (b, 3) axis-angle rad)`` is applied
         in the tool frame: ``in_hand``, the true grasp is the planned one with the error and the controller knows the
         planned one (``nominal_grasp``); ``observation``, the true grasp is the planned one and the controller's
@@ -143,7 +144,9 @@ class InsertionCore:
         self.start_height[env_idx] = start_height
         self.potential[env_idx] = float("nan")  # the first step of an episode gets no shaping term
         start = Pose.create_from_pq(entry - axis * start_height[:, None], goal_pose[:, 3:])
-        return start * tcp_in_part_pose
+        # a start inside the joint (a guided one) puts the *true* part on the path: no error fits in the clearance
+        through = torch.where((start_height < 0)[:, None], invert_pose(self.true_grasp[env_idx]), tcp_in_part)
+        return Pose(raw_pose=compose_poses(start.raw_pose, through))
 
     def move_instance(self, delta: Pose) -> None:
         """Move every env's joint rigidly by the world-frame motion ``delta`` (the joint is on a body that moves: the

@@ -42,6 +42,10 @@ from mani_assembly.sim.contacts import contact_wrench
 DEFAULT_ADMITTANCE = AdmittanceConfig()  # the paper's compliance layer is on unless admittance=None
 # Collision filtering: the held part collides with the scene (and ground) but not with the robot holding it.
 HELD_GROUP = 1 << 1
+GUIDED_INSIDE_FRACTION = 0.5
+"""A guided reset's path runs on into the joint, to this fraction of the success depth: the paper resets "randomly
+along the planned assembly path", so that "the agent can be reset to positions already close to the goal". Starts
+only above the entry gave a sparse reward no success to learn from (measured in ``docs/physics.md``)."""
 ROBOT_GROUP = 1 << 0
 
 
@@ -180,12 +184,15 @@ class InsertionEnv(CoreViews, BaseEnv):
         noise_t = np.stack([random_translation(r, self.pose_noise_pos) for r in noise])
         noise_r = np.stack([random_rotation(r, self.pose_noise_rot) for r in noise])
         pre = np.array([episode_rng(s, PATH).uniform(*self.pre_insertion_range) for s in seeds])
-        # path-guided reset: the part starts at a distance uniform in [lower_bound * pre, pre] before the entry
+        # path-guided reset: the part starts on the path, from `inside` past the entry (negative height) to `pre`
+        # before it, at a fraction uniform in [lower_bound, 1] of that stretch (see `GUIDED_INSIDE_FRACTION`)
         lower = float(options.get("guided_lower_bound", self.guided_lower_bound))
         if not 0.0 <= lower <= 1.0:
             raise ValueError(f"guided_lower_bound must be in [0, 1], got {lower}")
         if self.reset_mode == "guided":
-            start_height = np.array([episode_rng(s, START).uniform(lower, 1.0) for s in seeds]) * pre
+            inside = GUIDED_INSIDE_FRACTION * float(self.insertion.success_depth.min())  # one depth per task
+            fraction = np.array([episode_rng(s, START).uniform(lower, 1.0) for s in seeds])
+            start_height = fraction * (pre + inside) - inside
         else:
             start_height = pre.copy()
         return dict(grasp_rot=grasp_rot, noise_t=noise_t, noise_r=noise_r, pre=pre, start_height=start_height)
