@@ -18,6 +18,11 @@ import torch
 def export_policy(checkpoint: Path, out: Path) -> None:
     state = torch.load(checkpoint, map_location="cpu", weights_only=True)
     config = {**state["config"], "global_step": int(state["global_step"]), "update": int(state["update"])}
+    config["resumed_at"] = [int(s) for s in state.get("resumed_at", [])]  # where the curve has its resume marks
+    runs_dir = Path(config.get("runs_dir", "runs"))
+    if runs_dir.is_absolute():  # a shipped config names no folder of the machine it was trained on
+        runs_dir = runs_dir.relative_to(Path.cwd()) if runs_dir.is_relative_to(Path.cwd()) else Path(runs_dir.name)
+    config["runs_dir"] = str(runs_dir)
     out.parent.mkdir(parents=True, exist_ok=True)
     torch.save({"model": state["model"], "config": config}, out)
     out.with_suffix(".json").write_text(json.dumps(config, indent=2, sort_keys=True) + "\n")

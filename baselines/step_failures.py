@@ -1,6 +1,6 @@
 """Why a policy fails on assembly steps: each failed episode's end state, classified.
 
-    python baselines/step_failures.py --policy baselines/checkpoints/equiv_guided.pt \
+    python baselines/step_failures.py --policy baselines/checkpoints/in_hand_hard/equiv_guided.pt \
         --tasks stool/1,gamepad/2,drone/5,drone/6 --episodes 10
 
 Floating gripper, the default 4 mm / 4 deg in-hand error, seeds 0..N-1, up to 100 control steps, the episode ending at
@@ -55,7 +55,7 @@ def classify(task: str, policy: str, episodes: int) -> dict[str, int]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--policy", default="baselines/checkpoints/equiv_guided.pt")
+    parser.add_argument("--policy", default="baselines/checkpoints/in_hand_hard/equiv_guided.pt")
     parser.add_argument("--tasks", default="stool/1,gamepad/2,drone/5,drone/6")
     parser.add_argument("--episodes", type=int, default=10)
     args = parser.parse_args()

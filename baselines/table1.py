@@ -1,7 +1,7 @@
 """Table 1 from ``mani-assembly evaluate`` results: one row per policy variant and protocol, in markdown and JSON.
 
     python baselines/table1.py runs/eval/mt.json runs/eval/ppo_equiv_guided_seed*.json ... \
-        --out baselines/checkpoints/table1
+        --out baselines/checkpoints/paper_protocol/table1
 
 Rows are grouped by (policy variant, preset, noise mode, robot). A variant is ``motion_tracking``, the checkpoint's
 name for ``ppo:`` (``global``, ``equiv``, ``equiv_guided``) or ``hybrid:<name>``, with a ``_seed<k>`` suffix of the
@@ -10,8 +10,9 @@ per-task success with its Wilson 95 % interval; a row of several training seeds 
 mean over seeds and its min-max, and its mean with the std and min-max across seeds. Every row has the paired
 bootstrap 95 % interval of its mean over the episodes (paired across tasks and seeds: the same episode seeds); it is
 the evaluation's uncertainty, the spread across seeds is the training's. The paper's means are shown only on rows
-evaluated with the paper's observation noise. Results of ``schema_version`` 1 (no protocol, no outcomes) are read as
-``hard`` preset, ``in_hand`` noise, without a bootstrap interval.
+evaluated with the paper's observation noise on the floating gripper we train on (Table 1 is same-domain). Results
+of ``schema_version`` 1 (no protocol, no outcomes) are read as ``hard`` preset, ``in_hand`` noise, without a
+bootstrap interval.
 
 Writes ``<out>.md`` and ``<out>.json`` (``{"suite", "rows": [row, ...]}``, each row with its numbers and the unchanged
 results documents it was built from).
@@ -29,6 +30,8 @@ from mani_assembly.evaluation.stats import paired_bootstrap_mean, seed_spread
 
 PAPER_MEANS = {"motion_tracking": 0.64, "global": 0.71, "equiv": 0.78, "equiv_guided": 0.89}
 PAPER_NOISE_MODE = "observation"  # the paper perturbs the observed pose of the held part
+# the paper's Table 1 is same-domain: evaluated on the embodiment it trains on; it has no per-arm Table 1 numbers
+PAPER_ROBOT = "floating_panda_gripper"
 SEED_SUFFIX = re.compile(r"^(?P<variant>.+?)_seed(?P<seed>\d+)$")
 # protocol fields that must agree between the training seeds averaged in one row
 SAME_PROTOCOL = ("horizon", "episodes", "seed_start", "pose_noise", "until_success", "reset_mode")
@@ -103,7 +106,7 @@ def _row(key: tuple, members: list[tuple[str, dict]]) -> dict:
         _, low, high = paired_bootstrap_mean(outcomes)
         ci95 = [low, high]
     spread = seed_spread([doc["mean_success"] for doc in docs])
-    paper = PAPER_MEANS.get(paper_row(docs[0])) if noise_mode == PAPER_NOISE_MODE else None
+    paper = PAPER_MEANS.get(paper_row(docs[0])) if (noise_mode, robot) == (PAPER_NOISE_MODE, PAPER_ROBOT) else None
     return {
         "variant": variant,
         "preset": preset,
@@ -140,7 +143,9 @@ def table(rows: list[dict]) -> str:
     header = ["policy", "preset", "noise", *names, "mean", "95 % CI (paired bootstrap)", "paper's mean"]
     lines = ["| " + " | ".join(header) + " |", "|---" * len(header) + "|"]
     for row in rows:
-        seeds = "" if row["n_files"] == 1 else f", seeds {', '.join(str(s) for s in row['training_seeds'])}"
+        seeds = f", seeds {', '.join(str(s) for s in row['training_seeds'])}"
+        if row["n_files"] == 1:  # one run: name its seed, if it has one, so a chosen seed is never an anonymous row
+            seeds = "" if row["training_seeds"][0] is None else f", seed {row['training_seeds'][0]}"
         ci = row["ci95_paired_bootstrap"]
         cells = [
             f"{row['variant']} ({row['robot']}, {row['episodes']} ep.{seeds})",
@@ -157,8 +162,9 @@ def table(rows: list[dict]) -> str:
         "Single-file rows: per-task success with its Wilson 95 % interval. Multi-seed rows: per task the mean over "
         "training seeds (min-max); the mean ± std (min-max) across seeds. The paired bootstrap interval resamples "
         "episode seeds jointly over tasks (and seeds): the evaluation's uncertainty, not the training's.",
-        "The paper's means are shown only for rows with observation noise, the paper's protocol; the paper's "
-        "clearance and chamfer are unknown, so no preset matches it exactly.",
+        "The paper's means are shown only for rows with observation noise on the training embodiment (the floating "
+        "gripper), the paper's Table 1 protocol; the paper's clearance and chamfer are unknown, so no preset matches "
+        "it exactly.",
     ]
     return "\n".join(lines) + "\n"
 

@@ -1,9 +1,13 @@
 """The reverse curriculum of path-guided resets (paper, section 3.4).
 
-With ``reset_mode="guided"`` an insertion task starts the part at a random point of its planned path: its tip at a
-height ``h`` above the hole's opening, uniform in ``[lower_bound * H, H]`` where ``H`` is the pre-insertion height of
-that episode. ``lower_bound = 0`` lets episodes start right at the hole; raising it moves the starts "incrementally
-higher above the hole" until, at 1, every episode starts at the pre-insertion pose (``reset_mode="nominal"``).
+With ``reset_mode="guided"`` an insertion task starts the part at a random point of its planned path, which runs from
+the pre-insertion pose, ``H`` above the hole's opening, on into the hole to ``d`` = half the success depth
+(``GUIDED_INSIDE_FRACTION``): the start is at a fraction uniform in ``[lower_bound, 1]`` of that stretch, counted from
+its inner end. ``lower_bound = 0`` lets episodes start already in the hole, "close to the goal" (the true part on the
+path, whatever the noise), where even a random policy sometimes succeeds (1 of 40,
+``python -m mani_assembly.bench.exploration``, against 0 of 40 when the path stopped at the opening); raising it
+moves the starts "incrementally higher above the hole" until, at 1, every episode starts at the pre-insertion pose
+(``reset_mode="nominal"``).
 
 A training script drives the bound through the reset options of each env:
 ``env.reset(options={"guided_lower_bound": curriculum.lower_bound})`` (with vectorized envs, pass the same options to

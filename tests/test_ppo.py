@@ -67,6 +67,7 @@ def test_tiny_training_run_writes_a_weights_only_checkpoint(tmp_path):
     model2, config2 = load_policy(shipped)
     obs = torch.randn(4, 15)
     assert torch.equal(model2.act(obs), model.act(obs)) and config2["global_step"] == 128
+    assert config2["resumed_at"] == [] and config2["runs_dir"] == tmp_path.name  # no path of this machine
 
 
 def test_killed_run_resumes_from_its_last_checkpoint(tmp_path):

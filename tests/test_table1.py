@@ -82,14 +82,38 @@ def test_seeds_of_one_variant_are_one_row_with_their_spread(tmp_path, capsys):
     # the row's interval: episodes resampled jointly over every seed's and task's outcomes
     stacked = [docs[k]["tasks"][p]["outcomes"] for k in ("s1", "s2", "s3") for p in PEGS]
     assert seeds["ci95_paired_bootstrap"] == list(paired_bootstrap_mean(stacked)[1:])
-    # the paper's means on observation-noise rows only, none for the hybrid
-    assert [r["paper_mean"] for r in rows] == [0.64, None, 0.89, None]
+    # these rows are on the Panda arm: the paper's Table 1 has no numbers for it (next test)
+    assert [r["paper_mean"] for r in rows] == [None, None, None, None]
     markdown = out.with_suffix(".md").read_text()
     lines = markdown.splitlines()
     assert lines[2].startswith("| motion_tracking (panda, 20 ep.) | paper | observation | 0.50 [")  # Wilson cells
     assert "| equiv_guided (panda, 20 ep., seeds 1, 2, 3) | paper | observation | 0.73 (0.60-0.90) |" in markdown
+    assert "| hybrid:equiv_guided (panda, 20 ep., seed 1) | paper | observation |" in markdown  # a lone seed is named
     assert f"{np.mean(means):.2f} ± {np.std(means, ddof=1):.2f} (0.60-0.90, 3 seeds)" in markdown
     assert "clearance and chamfer are unknown" in markdown and "wrote" in capsys.readouterr().out
+
+
+def test_the_papers_mean_stands_only_beside_its_own_protocol(tmp_path):
+    """Observation noise on the floating gripper we train on, and a variant the paper has: not the in-hand reading,
+    not an arm (transfer is not Table 1), not the hybrid."""
+    floating = "floating_panda_gripper"
+    docs = {
+        "mt": _doc("motion_tracking", (0.5, 0.6, 0.7), robot=floating),
+        "mt_in_hand": _doc("motion_tracking", (0.3, 0.3, 0.3), noise_mode="in_hand", robot=floating),
+        "eg": _doc("ppo:ckpt/equiv_guided_seed2.pt", (0.9, 0.8, 1.0), robot=floating),
+        "eg_xarm7": _doc("ppo:ckpt/equiv_guided_seed2.pt", (0.9, 0.8, 1.0), robot="xarm7"),
+        "hyb": _doc("hybrid:ckpt/equiv_guided_seed2.pt", (1.0, 1.0, 0.95), robot=floating),
+    }
+    out = tmp_path / "table"
+    table1.main([*_write(tmp_path, docs), "--out", str(out)])
+    rows = json.loads(out.with_suffix(".json").read_text())["rows"]
+    assert [(r["variant"], r["robot"], r["paper_mean"]) for r in rows] == [
+        ("motion_tracking", floating, 0.64),
+        ("motion_tracking", floating, None),
+        ("equiv_guided", floating, 0.89),
+        ("equiv_guided", "xarm7", None),
+        ("hybrid:equiv_guided", floating, None),
+    ]
 
 
 def test_schema_1_results_are_read_as_the_hard_in_hand_protocol(tmp_path):

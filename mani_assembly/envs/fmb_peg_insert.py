@@ -69,9 +69,11 @@ class FMBPegInsertEnv(InsertionEnv):
       tracker's belief, the shaping) is off by it, the same error all episode;
     - the pre-insertion distance (every reset): tip uniform in ``pre_insertion_range`` (default 5-10 cm) above the hole
       opening along its axis. The planned path is the straight line from there to the inserted pose;
-    - the start on the path (every reset, ``reset_mode="guided"`` only): tip height uniform in
-      ``[guided_lower_bound * pre, pre]`` above the opening, ``options["guided_lower_bound"]`` overriding the knob
-      (the reverse curriculum of ``mani_assembly.curriculum``); ``reset_mode="nominal"`` always starts at ``pre``.
+    - the start on the path (every reset, ``reset_mode="guided"`` only): the path from ``pre`` above the opening to
+      5 mm inside the hole, the tip at a fraction uniform in ``[guided_lower_bound, 1]`` of it from the inner end
+      (``options["guided_lower_bound"]`` overriding the knob; the reverse curriculum of ``mani_assembly.curriculum``).
+      A start inside the hole puts the true peg on the axis, whatever the noise. ``reset_mode="nominal"`` always
+      starts at ``pre``.
     The board pose is drawn from its own random stream: the same seed gives the same grasp, error and path wherever
     the board stands. A reset without a seed draws a new instance, reproducibly from the first seed
     (ManiSkill's ``enhanced_determinism``, on by default here).

@@ -1,0 +1,97 @@
+"""Can a sparse reward be found at all? Success of simple policies from guided starts (docs/physics.md).
+
+    python -m mani_assembly.bench.exploration                         # the table of docs/physics.md
+    python -m mani_assembly.bench.exploration --policies random --log-std -1.5 --episodes 10
+
+PPO learns from the sparse success reward only once its untrained policy succeeds now and then. This measures how
+often that happens from the path-guided starts at the curriculum's first level (``guided_lower_bound=0``), and how
+much the exploration noise costs a policy that already pushes the right way. Policies, in the equivariant action
+space (``EquivariantWrapper``, 1 cm / 0.1 rad per unit):
+
+- ``random``: the untrained PPO policy, a zero-mean Gaussian of standard deviation ``exp(log_std)`` (``ppo.py``'s
+  ``--init-log-std``, default -1), clipped to [-1, 1];
+- ``push``: 5 mm per control step along the insertion axis and nothing else;
+- ``push+random``: both.
+
+Floating Panda gripper, ``paper`` board, every peg drawn by the seed (``peg="all"``, reconfigured at every reset),
+seeds ``1000..1000+episodes-1``, 60 control steps (PPO's training horizon). Prints one JSON line per policy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+import mani_assembly.envs  # noqa: F401  (registers the tasks)
+from mani_assembly.wrappers import EquivariantWrapper
+
+POLICIES = ("random", "push", "push+random")
+PUSH = 0.5  # action units along the frame's -z (the insertion direction): 5 mm per control step
+
+
+def policy_action(policy: str, rng: np.random.Generator, log_std: float) -> np.ndarray:
+    """One equivariant action ``(1, 6)`` of ``policy``."""
+    if policy not in POLICIES:
+        raise ValueError(f"policy {policy!r} is not one of: {', '.join(POLICIES)}")
+    action = np.zeros(6)
+    if "push" in policy:
+        action[2] = -PUSH
+    if "random" in policy:
+        action += rng.normal(0.0, float(np.exp(log_std)), 6)
+    return np.clip(action, -1.0, 1.0).astype(np.float32)[None]
+
+
+def guided_successes(
+    policy: str, episodes: int, noise_mode: str, log_std: float = -1.0, horizon: int = 60, lower_bound: float = 0.0
+) -> tuple[int, int]:
+    """(successes, episodes) of ``policy`` from guided starts with ``lower_bound``."""
+    env = EquivariantWrapper(
+        gym.make(
+            "FMBPegInsert-v1",
+            robot_uids="floating_panda_gripper",
+            reset_mode="guided",
+            reward_mode="sparse",
+            preset="paper",
+            noise_mode=noise_mode,
+            obs_mode="none",
+            reconfiguration_freq=1,
+        )
+    )
+    rng, wins = np.random.default_rng(0), 0
+    for episode in range(episodes):
+        env.reset(seed=1000 + episode, options={"guided_lower_bound": lower_bound})
+        for _ in range(horizon):
+            _, _, _, _, info = env.step(policy_action(policy, rng, log_std))
+            if bool(info["success"][0]):
+                wins += 1
+                break
+    env.close()
+    return wins, episodes
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--policies", nargs="+", default=list(POLICIES), choices=POLICIES)
+    parser.add_argument("--noise-modes", nargs="+", default=["observation", "in_hand"])
+    parser.add_argument("--episodes", type=int, default=40)
+    parser.add_argument("--log-std", type=float, default=-1.0, help="log standard deviation of the random part")
+    parser.add_argument("--lower-bound", type=float, default=0.0, help="the curriculum level of the starts")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)
+    for noise_mode in args.noise_modes:
+        for policy in args.policies:
+            start = time.process_time()
+            wins, n = guided_successes(policy, args.episodes, noise_mode, args.log_std, lower_bound=args.lower_bound)
+            row = dict(policy=policy, noise_mode=noise_mode, log_std=args.log_std, lower_bound=args.lower_bound)
+            row.update(successes=wins, episodes=n, cpu_s=round(time.process_time() - start, 1))
+            print(json.dumps(row), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
