@@ -143,9 +143,11 @@ def table(rows: list[dict]) -> str:
     header = ["policy", "preset", "noise", *names, "mean", "95 % CI (paired bootstrap)", "paper's mean"]
     lines = ["| " + " | ".join(header) + " |", "|---" * len(header) + "|"]
     for row in rows:
-        seeds = f", seeds {', '.join(str(s) for s in row['training_seeds'])}"
-        if row["n_files"] == 1:  # one run: name its seed, if it has one, so a chosen seed is never an anonymous row
-            seeds = "" if row["training_seeds"][0] is None else f", seed {row['training_seeds'][0]}"
+        first = row["training_seeds"][0]
+        if row["n_files"] > 1:
+            seeds = f", seeds {', '.join(str(s) for s in row['training_seeds'])}"
+        else:  # one run: name its seed, if it has one, so a chosen seed is never an anonymous row
+            seeds = "" if first is None else f", seed {first}"
         ci = row["ci95_paired_bootstrap"]
         cells = [
             f"{row['variant']} ({row['robot']}, {row['episodes']} ep.{seeds})",

@@ -112,13 +112,14 @@ class InsertionCore:
         noise_translation: torch.Tensor,
         noise_rotation: torch.Tensor,
     ) -> Pose:
-        """Set the instance of ``env_idx`` and return where the *tool* must start (through the nominal grasp).
+        """Set the instance of ``env_idx`` and return where the *tool* must start (through the planned grasp;
+        inside the joint, through the true one).
 
         ``goal_pose (b, 7)``, ``insertion_axis (b, 3)`` unit, ``insertion_length``, ``pre`` and ``start_height``
         ``(b,)`` metres: the path runs from ``pre`` before the entry to the goal, ``insertion_length`` past it; the part
         starts on the path ``start_height`` before the entry (negative: inside the joint, where the true part is put on
-        the path whatever the noise mode). ``tcp_in_part (b, 7)`` is the planned grasp (tool frame
-        in the part frame); the error ``(noise_translation (b, 3) m, noise_rotation (b, 3) axis-angle rad)`` is applied
+        the path whatever the noise mode). ``tcp_in_part (b, 7)`` is the planned grasp (tool frame in the part frame);
+        the error ``(noise_translation (b, 3) m, noise_rotation (b, 3) axis-angle rad)`` is applied
         in the tool frame: ``in_hand``, the true grasp is the planned one with the error and the controller knows the
         planned one (``nominal_grasp``); ``observation``, the true grasp is the planned one and the controller's
         ``nominal_grasp`` (hence every observed part pose) carries the error.

@@ -42,11 +42,11 @@ from mani_assembly.sim.contacts import contact_wrench
 DEFAULT_ADMITTANCE = AdmittanceConfig()  # the paper's compliance layer is on unless admittance=None
 # Collision filtering: the held part collides with the scene (and ground) but not with the robot holding it.
 HELD_GROUP = 1 << 1
+ROBOT_GROUP = 1 << 0
 GUIDED_INSIDE_FRACTION = 0.5
 """A guided reset's path runs on into the joint, to this fraction of the success depth: the paper resets "randomly
 along the planned assembly path", so that "the agent can be reset to positions already close to the goal". Starts
 only above the entry gave a sparse reward no success to learn from (measured in ``docs/physics.md``)."""
-ROBOT_GROUP = 1 << 0
 
 
 def _is_gpu(kwargs: dict) -> bool:
