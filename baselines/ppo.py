@@ -91,6 +91,11 @@ class Args:
     """gradient clipping"""
     target_kl: float | None = 0.1
     """stop an update early beyond this approximate KL"""
+    policy_step_needs_reward: bool = True
+    """take no policy-gradient step on a rollout whose env rewards are all zero (the value function still learns).
+    Under the sparse reward such a rollout holds no signal, yet each minibatch's normalized advantage turns the value
+    net's small errors into a full-size gradient, and 64 such steps per update walk an untrained policy away from the
+    rare successes it had (docs/baselines.md, "Sparse runs that never learn"). No effect when every step is rewarded"""
     curriculum_step: float = 0.1
     """equiv_guided: raise of the reset lower bound per curriculum level"""
     curriculum_threshold: float = 0.8
@@ -270,6 +275,7 @@ def main(args: Args) -> Path:
     for update in progress:
         optimizer.param_groups[0]["lr"] = args.learning_rate * (1.0 - (update - 1.0) / num_updates)
         finished: list[float] = []
+        rollout_rewarded = False
         for step in range(args.num_steps):
             global_step += args.num_envs
             obs_buf[step], done_buf[step] = next_obs, next_done
@@ -281,6 +287,7 @@ def main(args: Args) -> Path:
             obs, reward, terminations, truncations, infos = envs.step(action.clamp(-1, 1).numpy())
             env_time += time.perf_counter() - tick
             rew_buf[step] = torch.as_tensor(reward, dtype=torch.float32)
+            rollout_rewarded |= bool(np.any(reward != 0))
             running_return += reward
             next_obs = torch.as_tensor(obs, dtype=torch.float32)
             next_done = torch.as_tensor(np.logical_or(terminations, truncations), dtype=torch.float32)
@@ -310,6 +317,7 @@ def main(args: Args) -> Path:
         b_obs, b_act = obs_buf.reshape(-1, obs_dim), act_buf.reshape(-1, act_dim)
         b_logp, b_adv, b_ret = logp_buf.reshape(-1), advantages.reshape(-1), returns.reshape(-1)
         indices = np.arange(batch_size)
+        policy_step = rollout_rewarded or not args.policy_step_needs_reward
         for _ in range(args.update_epochs):
             np.random.shuffle(indices)
             for start in range(0, batch_size, minibatch_size):
@@ -323,7 +331,9 @@ def main(args: Args) -> Path:
                 adv = (adv - adv.mean()) / (adv.std() + 1e-8)
                 pg_loss = torch.max(-adv * ratio, -adv * ratio.clamp(1 - args.clip_coef, 1 + args.clip_coef)).mean()
                 v_loss = 0.5 * ((newvalue.flatten() - b_ret[mb]) ** 2).mean()
-                loss = pg_loss - args.ent_coef * entropy.mean() + args.vf_coef * v_loss
+                loss = args.vf_coef * v_loss
+                if policy_step:
+                    loss = loss + pg_loss - args.ent_coef * entropy.mean()
                 optimizer.zero_grad()
                 loss.backward()
                 nn.utils.clip_grad_norm_(agent.parameters(), args.max_grad_norm, foreach=True)
@@ -351,6 +361,8 @@ def main(args: Args) -> Path:
         writer.add_scalar("losses/value_loss", v_loss.item(), global_step)
         writer.add_scalar("losses/policy_loss", pg_loss.item(), global_step)
         writer.add_scalar("losses/approx_kl", approx_kl.item(), global_step)
+        writer.add_scalar("losses/policy_step", float(policy_step), global_step)
+        writer.add_scalar("charts/policy_std", agent.actor_logstd.exp().mean().item(), global_step)
         progress.set_postfix(success=f"{success:.2f}", level=f"{curriculum.lower_bound:.1f}", sps=f"{sps:.0f}")
         if update % args.checkpoint_every == 0 or update == num_updates:
             state = {"update": update, "global_step": global_step, "config": config, "resumed_at": resumed_at}
