@@ -95,7 +95,8 @@ class Args:
     """take no policy-gradient step on a rollout whose env rewards are all zero (the value function still learns).
     Under the sparse reward such a rollout holds no signal, yet each minibatch's normalized advantage turns the value
     net's small errors into a full-size gradient, and 64 such steps per update walk an untrained policy away from the
-    rare successes it had (docs/baselines.md, "Sparse runs that never learn"). No effect when every step is rewarded"""
+    rare successes it had (baselines/README.md, "Why two sparse seeds of three never learned"). No effect when every
+    step is rewarded"""
     curriculum_step: float = 0.1
     """equiv_guided: raise of the reset lower bound per curriculum level"""
     curriculum_threshold: float = 0.8

@@ -9,6 +9,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from mani_skill.utils.structs.pose import Pose
 
 import mani_assembly.envs  # noqa: F401
 from mani_assembly.control.motion_tracking import MotionTracker
@@ -84,6 +85,51 @@ def test_beams_first_step_picks_inserts_and_releases():
     held = base.parts[base.plan.steps[0].held]
     assert base.carried[1] == base.plan.steps[0].held and float(held.pose.p[0, 2]) > 0.1  # lifted, in the air
     env.close()
+
+
+def _at_first_insertion(noise_mode: str) -> dict:
+    """Beams with the default 4 mm / 4 deg error, run to the start of its first insertion: the grasps and poses."""
+    env = gym.make("Assembly-v1", assembly="beams", noise_mode=noise_mode)
+    base = env.unwrapped
+    env.reset(seed=6)  # its first step's draw: 3.2 mm, 2.3 deg
+    _run(env, lambda b: b.insertion_started)
+    obs = base._get_obs_extra({})
+    out = dict(
+        closed=(Pose.create(base.closed_grasp).inv()).raw_pose,  # the part in the tool frame as the fingers closed
+        true=base.true_grasp.clone(),
+        nominal=base.nominal_grasp.clone(),
+        observed=base.observed_held_pose().clone(),
+        part=base.moving.pose.raw_pose.clone(),
+        obs_part=obs["part_pose"].clone(),
+        error_mm=1e3 * float(np.linalg.norm(base.noise[0][0])),
+    )
+    env.close()
+    return out
+
+
+def _offset(a: torch.Tensor, b: torch.Tensor) -> tuple[float, float]:
+    """Position (mm) and rotation (deg) between two raw poses."""
+    dp = 1e3 * float(torch.linalg.norm(a[0, :3] - b[0, :3]))
+    dot = float(torch.abs((a[0, 3:] * b[0, 3:]).sum()).clamp(max=1.0))
+    return dp, float(np.rad2deg(2 * np.arccos(dot)))
+
+
+def test_the_two_noise_readings_put_the_same_error_in_the_hand_or_in_the_eyes():
+    in_hand, observation = _at_first_insertion("in_hand"), _at_first_insertion("observation")
+    assert in_hand["error_mm"] > 2.0  # this seed's draw is large enough to tell the readings apart
+    # in_hand: the part really moved in the hand; the controller believes the grasp as it closed and sees the truth
+    assert _offset(in_hand["true"], in_hand["closed"])[0] > 1.0
+    assert _offset(in_hand["nominal"], in_hand["closed"]) < (0.01, 0.01)
+    assert torch.allclose(in_hand["observed"], in_hand["part"]) and torch.allclose(in_hand["obs_part"], in_hand["part"])
+    # observation: the part stays where the fingers closed; the belief, and every observed pose, carry the error
+    assert _offset(observation["true"], observation["closed"]) < (0.5, 0.5)
+    assert _offset(observation["observed"], observation["part"])[0] > 1.0
+    assert torch.allclose(observation["obs_part"], observation["observed"])
+    # the same error: where in_hand moved the part is where observation believes it is (both in the tool frame)
+    dp, deg = _offset(observation["nominal"], in_hand["true"])
+    assert dp < 0.5 and deg < 0.5, (dp, deg)
+    with pytest.raises(ValueError, match="noise_mode 'both' is not one of: in_hand, observation"):
+        gym.make("Assembly-v1", assembly="beams", noise_mode="both")
 
 
 def test_a_missed_grasp_is_reported():

@@ -35,7 +35,7 @@ from mani_assembly.envs.assembly_step import (
     step_scene,
 )
 from mani_assembly.envs.insertion.arms import GRIPPER_LOW, ArmDriver, gripper_action
-from mani_assembly.envs.insertion.core import ActionConfig, InsertionCore
+from mani_assembly.envs.insertion.core import NOISE_MODES, ActionConfig, InsertionCore
 from mani_assembly.envs.insertion.env import DEFAULT_ADMITTANCE
 from mani_assembly.envs.insertion.interface import CoreViews
 from mani_assembly.envs.insertion.sampling import NOISE, episode_rng, random_rotation, random_translation
@@ -116,9 +116,12 @@ class AssemblyEnv(CoreViews, BaseEnv):
       the part is weightless while held, as the step tasks' held part). Fingers that close without touching both
       sides fail the episode with ``grasp_missed``. The holding arm takes the first
       part and holds the growing sub-assembly; a part that is inserted is welded to the sub-assembly where it stands;
-    - **in-hand error**: once a part has been lifted out of its fixture, its grasp is shifted by an error drawn per
-      step (up to ``pose_noise_pos`` 4 mm and ``pose_noise_rot_deg`` 4 deg, in the tool frame, as in the step task):
-      the controller knows the grasp as it closed on the part in its fixture, not the error;
+    - **pose error**, drawn per step (up to ``pose_noise_pos`` 4 mm and ``pose_noise_rot_deg`` 4 deg, in the tool
+      frame, as in the step task), where ``noise_mode`` puts it: ``"in_hand"`` (default), once the part has been
+      lifted out of its fixture its grasp is shifted by the error, and the controller knows the grasp as it closed on
+      the part in its fixture, not the error; ``"observation"`` (the paper's reading), the grasp stays as it closed
+      and the controller's grasp, hence every observed pose of the held part (``observed_held_pose``, the
+      ``part_pose`` observation), carries the error;
     - **insertions** (the plan's ``insert`` segments) are the user's: ``env.step(action)`` takes an object delta pose
       ``[-1, 1]^6`` in the world frame, exactly as ``AssemblyStep-v1``; actions are ignored in every other operation
       (``env.inserting`` says when they count). The goal moves with the held part. An insertion succeeds when the part
@@ -146,6 +149,7 @@ class AssemblyEnv(CoreViews, BaseEnv):
         robot_uids=("panda", "panda"),
         pose_noise_pos: float = 0.004,
         pose_noise_rot_deg: float = 4.0,
+        noise_mode: str = "in_hand",
         insertion_horizon: int = 100,
         action_pos_scale: float = 0.01,
         action_rot_scale: float = 0.1,
@@ -158,7 +162,11 @@ class AssemblyEnv(CoreViews, BaseEnv):
         """``assembly``: a shipped assembly, or ``plan``: a plan folder or plan.json; the insertion knobs are those
         of ``AssemblyStep-v1``; ``insertion_horizon``: control steps per insertion; ``follow_held``: the insertion's
         joint moves with the held part at every control step (False: it stays where it was at the start);
-        ``wide_regrasp``: the holding arm opens its fingers fully when it regrasps (False: the plan's opening)."""
+        ``wide_regrasp``: the holding arm opens its fingers fully when it regrasps (False: the plan's opening);
+        ``noise_mode``: ``"in_hand"`` or ``"observation"``, where the pose error goes (see the class docstring)."""
+        if noise_mode not in NOISE_MODES:
+            raise ValueError(f"Assembly-v1: noise_mode {noise_mode!r} is not one of: {', '.join(NOISE_MODES)}")
+        self.noise_mode = noise_mode
         self.plan = resolve_step_plan(assembly, plan, task_id="Assembly-v1")
         if tuple(robot_uids) not in [tuple(r) for r in self.SUPPORTED_ROBOTS]:
             raise ValueError(f"Assembly-v1: robot_uids {robot_uids!r} is not one of {self.SUPPORTED_ROBOTS}")
@@ -211,7 +219,7 @@ class AssemblyEnv(CoreViews, BaseEnv):
         super()._load_agent(options, poses)
         self.arms = [self.agent.agents[INSERTER], self.agent.agents[HOLDER]]
         self.inserter_driver = ArmDriver(self.arms[INSERTER], "panda", self.device, False)
-        self.insertion = InsertionCore(1, self.device, self._actions, CONTROL_FREQ, SIM_FREQ)
+        self.insertion = InsertionCore(1, self.device, self._actions, CONTROL_FREQ, SIM_FREQ, self.noise_mode)
 
     def _load_scene(self, options: dict):
         wc = self.workcell
@@ -371,7 +379,8 @@ class AssemblyEnv(CoreViews, BaseEnv):
     # ------------------------------------------------------------------ the insertion instance
     def _set_insertion_instance(self, index: int, nominal: bool) -> None:
         """Hand step ``index`` to the insertion core: the goal from where the held part really is (or, before any
-        part is held, from the plan), the planned grasp as the controller's belief, the measured grasp as the truth."""
+        part is held, from the plan), the grasp as it closed as the controller's belief (under ``"observation"`` with
+        the step's error), the measured grasp as the truth."""
         step = self.plan.steps[index]
         spec = step_scene(str(self.plan.path), index)
         held_goal = self.assembled_pose[step.held] @ self.frame_in_cad[step.held]
@@ -385,6 +394,9 @@ class AssemblyEnv(CoreViews, BaseEnv):
         pre = max(0.005, float(step.insertion_length_m) - engaged)
         f32 = dict(dtype=torch.float32, device=self.device)
         idx = torch.zeros(1, dtype=torch.long)
+        error = np.zeros((2, 3))
+        if not nominal and self.noise_mode == "observation":
+            error = np.stack(self.noise[index])
         self.insertion.set_instance(
             idx,
             torch.as_tensor(_pose7(goal), **f32)[None],
@@ -393,8 +405,8 @@ class AssemblyEnv(CoreViews, BaseEnv):
             torch.tensor([pre], **f32),
             torch.tensor([pre], **f32),
             self.closed_grasp if not nominal else torch.as_tensor(_pose7(spec.tcp_in_part), **f32)[None],
-            torch.zeros((1, 3), **f32),
-            torch.zeros((1, 3), **f32),
+            torch.as_tensor(error[:1], **f32),
+            torch.as_tensor(error[1:], **f32),
         )
         self.insertion.success_depth[:] = max(1e-4, engaged - SEAT_TOLERANCE_M)
         self.engaged = engaged
@@ -446,7 +458,8 @@ class AssemblyEnv(CoreViews, BaseEnv):
                     if op.kind == "retreat":
                         self._check_assembled()
                     elif op.segment == "lift" and op.arm == "inserter" and self.carried[arm] is not None:
-                        self._apply_in_hand_error(op.step)
+                        if self.noise_mode == "in_hand":
+                            self._apply_in_hand_error(op.step)
                     self._check_waiting_parts()
                     if self.failure is None:
                         self._advance()
@@ -594,7 +607,7 @@ class AssemblyEnv(CoreViews, BaseEnv):
     def _get_obs_extra(self, info: dict):
         return dict(
             tcp_pose=self.arms[INSERTER].tcp.pose.raw_pose,
-            part_pose=self.moving.pose.raw_pose,
+            part_pose=self.observed_held_pose(),
             part_vel=self.held_part_velocity(),
             goal_pose=self.goal_pose,
             insertion_axis=self.insertion_axis,

@@ -66,6 +66,7 @@ def run_rollouts(
     video_dir: str | Path | None = None,
     frame_every: int = FRAME_EVERY,
     progress: bool = True,
+    noise_mode: str = "in_hand",
 ) -> dict:
     """Run ``episodes`` rollouts (seeds ``seed .. seed + episodes - 1``); returns the results document."""
     import gymnasium as gym
@@ -83,6 +84,7 @@ def run_rollouts(
         **kwargs,
         pose_noise_pos=0.004 * noise,
         pose_noise_rot_deg=4.0 * noise,
+        noise_mode=noise_mode,
         insertion_horizon=insertion_horizon,
         render_mode="rgb_array" if video_dir else None,
     )
@@ -116,12 +118,19 @@ def run_rollouts(
             report["failure"] = {"step": int(info["step"][0]), "reason": "timeout", "detail": "episode time limit"}
         records.append({"seed": s, **report, "wall_s": time.perf_counter() - start, "cpu_s": time.process_time() - cpu})
     env.close()
-    return results_document(
-        base.plan.name, controller, noise, insertion_horizon, records, [s.moving for s in base.plan.steps]
-    )
+    moving = [s.moving for s in base.plan.steps]
+    return results_document(base.plan.name, controller, noise, insertion_horizon, records, moving, noise_mode)
 
 
-def results_document(assembly: str, controller: str, noise: float, horizon: int, records: list, moving: list) -> dict:
+def results_document(
+    assembly: str,
+    controller: str,
+    noise: float,
+    horizon: int,
+    records: list,
+    moving: list,
+    noise_mode: str = "in_hand",
+) -> dict:
     """The rollout results: episodes, and summary rates with Wilson intervals."""
     n = len(records)
     whole = sum(r["whole_success"] for r in records)
@@ -153,7 +162,9 @@ def results_document(assembly: str, controller: str, noise: float, horizon: int,
         "protocol": {
             "robots": "two panda (workcell.json)",
             "noise_fraction": noise,
-            "in_hand_error": f"{4 * noise:g} mm / {4 * noise:g} deg per step, applied after the lift",
+            "noise_mode": noise_mode,
+            "pose_error": f"{4 * noise:g} mm / {4 * noise:g} deg per step, "
+            + ("in the grasp after the lift" if noise_mode == "in_hand" else "in the observed pose of the held part"),
             "insertion_horizon": horizon,
             "seeds": [r["seed"] for r in records],
         },
@@ -175,7 +186,8 @@ def format_summary(doc: dict) -> str:
     s = doc["summary"]
     lo, hi = s["whole_wilson95"]
     lines = [
-        f"{doc['assembly']} with {doc['controller']} (noise {doc['protocol']['noise_fraction']:g}): whole assembly "
+        f"{doc['assembly']} with {doc['controller']} (noise {doc['protocol']['noise_fraction']:g}, "
+        f"{doc['protocol'].get('noise_mode', 'in_hand')}): whole assembly "
         f"{s['whole_success']}/{s['episodes']} = {s['whole_rate']:.2f} [{lo:.2f}, {hi:.2f}], "
         f"{s['median_sim_time_s']:.1f} s simulated, {s['median_wall_s']:.1f} s wall per rollout (median)"
     ]
@@ -194,7 +206,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--controller", default="motion_tracking", help="motion_tracking, hybrid:<ckpt> or ppo:<ckpt>")
     parser.add_argument("--episodes", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0, help="first seed (episodes use seed .. seed + episodes - 1)")
-    parser.add_argument("--noise", type=float, default=1.0, help="in-hand error as a fraction of 4 mm / 4 deg")
+    parser.add_argument("--noise", type=float, default=1.0, help="pose error as a fraction of 4 mm / 4 deg")
+    parser.add_argument(
+        "--noise-mode",
+        choices=("in_hand", "observation"),
+        default="in_hand",
+        help="where the error goes: the grasp after the lift (in_hand) or the observed pose of the held part",
+    )
     parser.add_argument("--insertion-horizon", type=int, default=100, help="control steps per insertion")
     parser.add_argument("--video", help="folder for RecordEpisode's mp4 and trajectory (renders: slower)")
     parser.add_argument("--frame-every", type=int, default=FRAME_EVERY, help="control steps per rendered frame")
@@ -210,6 +228,7 @@ def main(argv: list[str] | None = None) -> int:
         args.insertion_horizon,
         args.video,
         args.frame_every,
+        noise_mode=args.noise_mode,
     )
     print(format_summary(doc))
     if args.out:
