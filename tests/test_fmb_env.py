@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -201,7 +203,8 @@ def test_a_guided_start_inside_the_hole_puts_the_true_peg_on_the_axis_whatever_t
     env = make_env(reset_mode="guided", noise_mode=noise_mode)
     u = env.unwrapped
     options = {"guided_lower_bound": 0.0}
-    seeds = [s for s in range(400) if u.draw_grasp_noise_and_path([s], options)["start_height"][0] < -1e-3][:2]
+    inside = (s for s in range(400) if u.draw_grasp_noise_and_path([s], options)["start_height"][0] < -1e-3)
+    seeds = list(itertools.islice(inside, 2))  # the first two seeds whose guided start is inside the hole
     assert len(seeds) == 2
     for seed in seeds:
         env.reset(seed=seed, options=options)
