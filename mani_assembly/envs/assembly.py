@@ -35,7 +35,7 @@ from mani_assembly.envs.assembly_step import (
     step_scene,
 )
 from mani_assembly.envs.insertion.arms import GRIPPER_LOW, ArmDriver, gripper_action
-from mani_assembly.envs.insertion.core import NOISE_MODES, ActionConfig, InsertionCore
+from mani_assembly.envs.insertion.core import ActionConfig, InsertionCore, check_noise_mode
 from mani_assembly.envs.insertion.env import DEFAULT_ADMITTANCE
 from mani_assembly.envs.insertion.interface import CoreViews
 from mani_assembly.envs.insertion.sampling import NOISE, episode_rng, random_rotation, random_translation
@@ -164,9 +164,7 @@ class AssemblyEnv(CoreViews, BaseEnv):
         joint moves with the held part at every control step (False: it stays where it was at the start);
         ``wide_regrasp``: the holding arm opens its fingers fully when it regrasps (False: the plan's opening);
         ``noise_mode``: ``"in_hand"`` or ``"observation"``, where the pose error goes (see the class docstring)."""
-        if noise_mode not in NOISE_MODES:
-            raise ValueError(f"Assembly-v1: noise_mode {noise_mode!r} is not one of: {', '.join(NOISE_MODES)}")
-        self.noise_mode = noise_mode
+        self.noise_mode = check_noise_mode(noise_mode, "Assembly-v1")
         self.plan = resolve_step_plan(assembly, plan, task_id="Assembly-v1")
         if tuple(robot_uids) not in [tuple(r) for r in self.SUPPORTED_ROBOTS]:
             raise ValueError(f"Assembly-v1: robot_uids {robot_uids!r} is not one of {self.SUPPORTED_ROBOTS}")

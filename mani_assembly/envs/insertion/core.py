@@ -44,6 +44,14 @@ grasp (the controller believes the planned one; the true part pose is observed);
 observed pose is off by a per-episode error that every controller sees alike (the true pose is hidden)."""
 
 
+def check_noise_mode(noise_mode: str, task_id: str | None = None) -> str:
+    """``noise_mode`` if it is one of :data:`NOISE_MODES`, else a ValueError naming them (and the task, if given)."""
+    if noise_mode not in NOISE_MODES:
+        prefix = f"{task_id}: " if task_id else ""
+        raise ValueError(f"{prefix}noise_mode {noise_mode!r} is not one of: {', '.join(NOISE_MODES)}")
+    return noise_mode
+
+
 @dataclass(frozen=True)
 class ActionConfig:
     """How a ``[-1, 1]^6`` object action becomes a motion: scales, admittance, and the command's lead."""
@@ -75,9 +83,7 @@ class InsertionCore:
         sim_freq: int,
         noise_mode: str = "in_hand",
     ):
-        if noise_mode not in NOISE_MODES:
-            raise ValueError(f"noise_mode {noise_mode!r} is not one of: {', '.join(NOISE_MODES)}")
-        self.noise_mode = noise_mode
+        self.noise_mode = check_noise_mode(noise_mode)
         if actions.admittance is not None:
             check_admittance_stability(actions.admittance, 1.0 / control_freq)
         self.num_envs, self.device, self.actions = num_envs, device, actions

@@ -24,7 +24,7 @@ from mani_skill.utils.structs.pose import Pose
 import mani_assembly.agents  # noqa: F401  (registers the xarm7 agent)
 from mani_assembly.control.admittance import AdmittanceConfig, check_admittance_stability
 from mani_assembly.envs.insertion.arms import ArmDriver, control_mode_for
-from mani_assembly.envs.insertion.core import NOISE_MODES, ActionConfig, InsertionCore
+from mani_assembly.envs.insertion.core import ActionConfig, InsertionCore, check_noise_mode
 from mani_assembly.envs.insertion.interface import CoreViews
 from mani_assembly.envs.insertion.sampling import (
     GRASP,
@@ -88,10 +88,8 @@ class InsertionEnv(CoreViews, BaseEnv):
             raise ValueError(f"robot_uids {robot_uids!r} is not one of: {', '.join(self.SUPPORTED_ROBOTS)}")
         if reset_mode not in ("nominal", "guided"):
             raise ValueError(f"reset_mode {reset_mode!r} is not one of: nominal, guided")
-        if noise_mode not in NOISE_MODES:
-            raise ValueError(f"noise_mode {noise_mode!r} is not one of: {', '.join(NOISE_MODES)}")
         self.reset_mode = reset_mode
-        self.noise_mode = noise_mode
+        self.noise_mode = check_noise_mode(noise_mode)
         self.guided_lower_bound = float(guided_lower_bound)
         self.grasp_angle = np.deg2rad(grasp_angle_deg)
         self.pose_noise_pos = float(pose_noise_pos)
