@@ -38,6 +38,7 @@ from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
 from mani_assembly.curriculum import SuccessCurriculum
+from mani_assembly.envs.insertion.core import check_noise_mode
 from mani_assembly.policies import MLPActorCritic
 
 
@@ -209,8 +210,7 @@ def measure_env_sps(envs: gym.vector.VectorEnv, steps: int, seed: int, log_std: 
 def main(args: Args) -> Path:
     if args.variant not in ("global", "equiv", "equiv_guided"):
         raise ValueError(f"--variant {args.variant!r} is not one of: global, equiv, equiv_guided")
-    if args.noise_mode not in ("observation", "in_hand"):
-        raise ValueError(f"--noise-mode {args.noise_mode!r} is not one of: observation, in_hand")
+    check_noise_mode(args.noise_mode)
     from mani_assembly.cad.fmb import PRESETS
 
     if args.preset not in PRESETS:

@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import hashlib
 import json
+import subprocess
+import sys
+import time
 
 import pytest
 import torch
@@ -117,10 +120,55 @@ def test_verification_seeds_come_from_the_checkpoint_hash():
         ("--suite lego", "suite 'lego' is not one of: fmb"),
         ("--tasks hexagon,star", "unknown task(s) star"),
         ("--preset soft", "preset 'soft' is not one of: "),
-        ("--noise-mode both", "noise mode 'both' is not one of: observation, in_hand"),
+        ("--noise-mode both", "noise_mode 'both' is not one of: in_hand, observation"),
         ("--suite beams --preset hard", "preset 'hard' applies to the fmb suite only"),
     ],
 )
 def test_bad_arguments_exit_2_with_a_clear_message(argv, message, capsys):
     assert main(argv.split()) == 2
     assert message in capsys.readouterr().err
+
+
+POOL_SCRIPT = """
+import multiprocessing, os, time
+from concurrent.futures import ProcessPoolExecutor
+from mani_assembly.evaluation.evaluate import exit_with_parent
+
+
+def worker_pid(_):
+    time.sleep(0.5)
+    return os.getpid()
+
+
+if __name__ == "__main__":
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(2, mp_context=context, initializer=exit_with_parent, initargs=(os.getpid(),)) as pool:
+        print(" ".join(str(pid) for pid in set(pool.map(worker_pid, range(2)))), flush=True)
+        list(pool.map(time.sleep, [120, 120]))  # a long task, as one task of many episodes is
+"""
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0]
+    except FileNotFoundError:
+        return False
+    return state != "Z"
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the parent-death signal is Linux's")
+def test_pool_workers_end_when_the_evaluating_process_is_killed(tmp_path):
+    script = tmp_path / "pool.py"
+    script.write_text(POOL_SCRIPT)
+    parent = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    try:
+        workers = [int(pid) for pid in parent.stdout.readline().split()]
+        assert workers and all(_alive(pid) for pid in workers)
+        parent.kill()  # SIGKILL: no cleanup of its own runs
+        parent.wait(timeout=10)
+        deadline = time.monotonic() + 10
+        while any(_alive(pid) for pid in workers) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not any(_alive(pid) for pid in workers), "pool workers outlived their parent"
+    finally:
+        parent.kill()

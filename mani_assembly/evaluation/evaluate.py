@@ -25,6 +25,8 @@ import argparse
 import hashlib
 import json
 import multiprocessing
+import os
+import signal
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -47,7 +49,6 @@ __all__ = [
 ]
 
 RESULTS_SCHEMA_VERSION = 2
-NOISE_MODES = ("observation", "in_hand")
 DEFAULT_PRESET = "paper"
 ASSEMBLY_PRESET = "plan"  # assembly steps have no preset: their geometry is the plan's
 POSE_NOISE = {"position_m": 0.004, "rotation_deg": 4.0}  # the full error (``noise=1``)
@@ -148,10 +149,26 @@ def _presets() -> tuple[str, ...]:
     return tuple(fmb.PRESETS)
 
 
+def exit_with_parent(parent_pid: int) -> None:
+    """Pool initializer: end this worker when the evaluating process dies (Linux), even mid-task.
+
+    A pool worker otherwise notices its parent's death only when it next talks to it, which in the middle of a task
+    of many episodes is minutes later; a killed ``mani-assembly evaluate`` left its workers running.
+    """
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        pr_set_pdeathsig = 1
+        ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM)
+    if os.getppid() != parent_pid:  # the parent died before the prctl
+        os._exit(1)
+
+
 def check_protocol(suite: str, preset: str, noise_mode: str) -> str:
     """Validate ``preset`` and ``noise_mode`` for ``suite``; returns the preset to record (``plan`` for assemblies)."""
-    if noise_mode not in NOISE_MODES:
-        raise ValueError(f"noise mode {noise_mode!r} is not one of: {', '.join(NOISE_MODES)}")
+    from mani_assembly.envs.insertion.core import check_noise_mode
+
+    check_noise_mode(noise_mode)
     if suite != "fmb":
         if preset not in (DEFAULT_PRESET, ASSEMBLY_PRESET):
             raise ValueError(
@@ -280,7 +297,12 @@ def evaluate(
     ]
     if workers > 1:
         # spawn: a fork of a process that already runs SAPIEN and torch threads can deadlock (it did, in the tests)
-        with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        with ProcessPoolExecutor(
+            max_workers=workers,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=exit_with_parent,
+            initargs=(os.getpid(),),
+        ) as pool:
             rows = list(pool.map(evaluate_task, *zip(*args)))
     else:
         rows = [evaluate_task(*a) for a in args]
