@@ -50,6 +50,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         out_dir=Path(args.out),
         video=not args.no_video,
         frame_every=args.frame_every,
+        noise_mode=args.noise_mode,
     )
     done = sum(1 for s in summary["steps"] if s["success"])
     if summary["whole_success"]:
@@ -166,6 +167,12 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--controller", default="motion_tracking", help="motion_tracking, hybrid:<ckpt> or ppo:<ckpt>")
     _add_demo_options(demo)
     demo.add_argument("--frame-every", type=int, default=2, help="control steps per rendered frame (default 2)")
+    demo.add_argument(
+        "--noise-mode",
+        choices=("in_hand", "observation"),
+        default="in_hand",
+        help="where the --noise error goes: the grasp after the lift (in_hand, default) or the held part's seen pose",
+    )
     demo.set_defaults(func=_cmd_demo)
 
     demo = sub.add_parser("demo-peg", help="run FMBPegInsert-v1 with the scripted motion tracker; write mp4 + JSON")

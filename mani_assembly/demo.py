@@ -23,8 +23,13 @@ def run_assembly_demo(
     out_dir: Path = Path("runs/demo"),
     video: bool = True,
     frame_every: int = 2,
+    noise_mode: str = "in_hand",
 ) -> dict:
-    """One whole-assembly rollout; returns (and writes) a JSON summary: outcome, per step, the video and picture."""
+    """One whole-assembly rollout; returns (and writes) a JSON summary: outcome, per step, the video and picture.
+
+    ``noise_mode`` is where the ``noise`` fraction of the 4 mm / 4 deg error goes (``Assembly-v1``'s option):
+    ``in_hand`` shifts the grasp after the lift, ``observation`` shifts the held part's observed pose.
+    """
     from mani_assembly.evaluation.rollout import run_rollouts
 
     out_dir = Path(out_dir)
@@ -39,6 +44,7 @@ def run_assembly_demo(
         video_dir=out_dir / "video" if video else None,
         frame_every=frame_every,
         progress=False,
+        noise_mode=noise_mode,
     )
     episode = doc["episodes"][0]
     stem = f"assembly_{assembly}_{controller.split(':')[0]}_seed{seed}"
@@ -48,6 +54,7 @@ def run_assembly_demo(
         "controller": controller,
         "seed": seed,
         "noise_fraction": noise,
+        "noise_mode": noise_mode,
         "whole_success": episode["whole_success"],
         "steps": episode["steps"],
         "failure": episode["failure"],
