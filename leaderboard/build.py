@@ -709,6 +709,7 @@ def verify(
         noise_mode=protocol["noise_mode"],
         seed_start=seed_start,
     )
+    result = {**result, "policy": doc["policy"]}  # as the submission names it, not this machine's absolute path
     got = result.get("protocol") or {}
     differ = [k for k in PROTOCOL_FIELDS if k != "episodes" and k != "seed_start" and got.get(k) != protocol.get(k)]
     if differ or got.get("seed_start") != seed_start:

@@ -145,6 +145,7 @@ def test_verify_re_runs_the_protocol_on_derived_seeds_and_marks_the_row_verified
     (call,) = fake.calls
     assert call["seed_start"] == ev.verification_seed_start(sha) == record["seed_start"]
     assert call["policy"] == f"ppo:{tmp_path / 'ckpt/good.pt'}"
+    assert record["result"]["policy"] == "ppo:ckpt/good.pt"  # recorded as submitted, not as this machine's path
     assert (call["suite"], call["robot"], call["preset"], call["noise_mode"]) == (
         "fmb",
         "panda",
