@@ -33,7 +33,13 @@ def _steps_product(doc: dict, assembly: str) -> tuple[float | None, str]:
 
 def build(rollouts: list[dict], steps: dict[str, dict]) -> tuple[list[dict], str]:
     rows = []
-    for doc in sorted(rollouts, key=lambda d: (d["assembly"], d["controller"], d["protocol"]["noise_fraction"])):
+
+    def noise_mode(doc: dict) -> str:  # results before Assembly-v1 had noise_mode are the in-hand reading
+        return doc["protocol"].get("noise_mode", "in_hand")
+
+    for doc in sorted(
+        rollouts, key=lambda d: (d["assembly"], d["controller"], d["protocol"]["noise_fraction"], noise_mode(d))
+    ):
         s = doc["summary"]
         product, source = _steps_product(steps[_key(doc)], doc["assembly"]) if _key(doc) in steps else (None, "")
         rows.append(
@@ -41,6 +47,7 @@ def build(rollouts: list[dict], steps: dict[str, dict]) -> tuple[list[dict], str
                 "assembly": doc["assembly"],
                 "controller": doc["controller"],
                 "noise_fraction": doc["protocol"]["noise_fraction"],
+                "noise_mode": noise_mode(doc),
                 "episodes": s["episodes"],
                 "whole_success": s["whole_success"],
                 "whole_rate": s["whole_rate"],
@@ -56,9 +63,9 @@ def build(rollouts: list[dict], steps: dict[str, dict]) -> tuple[list[dict], str
             }
         )
     lines = [
-        "| assembly | controller | noise | whole assembly (Wilson 95 %) | per step (successes / reached) "
+        "| assembly | controller | noise | noise mode | whole assembly (Wilson 95 %) | per step (successes / reached) "
         "| product of AssemblyStep-v1 rates | sim s |",
-        "|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lo, hi = r["whole_wilson95"]
@@ -70,7 +77,8 @@ def build(rollouts: list[dict], steps: dict[str, dict]) -> tuple[list[dict], str
         )
         controller = r["controller"].replace("baselines/checkpoints/", "").replace("ppo:", "").replace(".pt", "")
         lines.append(
-            f"| {r['assembly']} | {controller} | {r['noise_fraction']:g} | {r['whole_success']}/{r['episodes']} = "
+            f"| {r['assembly']} | {controller} | {r['noise_fraction']:g} | {r['noise_mode']} | "
+            f"{r['whole_success']}/{r['episodes']} = "
             f"{r['whole_rate']:.2f} [{lo:.2f}, {hi:.2f}] | {per_step} | {product} | {r['median_sim_time_s']:.0f} |"
         )
     return rows, "\n".join(lines) + "\n"

@@ -3,6 +3,7 @@ grasp miss reported as such, and clear errors for bad names and a plan without i
 
 from __future__ import annotations
 
+import hashlib
 import shutil
 
 import gymnasium as gym
@@ -193,3 +194,20 @@ def test_results_document_rates_steps_among_the_episodes_that_reached_them():
     assert s["product_of_step_rates"] == 0.5
     lo, hi = s["whole_wilson95"]
     assert 0.0 < lo < 0.5 < hi < 1.0
+    assert doc["checkpoint_sha256"] is None  # a scripted controller has no checkpoint
+
+
+def test_results_document_pins_the_checkpoint_by_its_hash(tmp_path):
+    checkpoint = tmp_path / "policy.pt"
+    checkpoint.write_bytes(b"weights")
+    records = [
+        {
+            "seed": 0,
+            "whole_success": True,
+            "steps": [{"success": True, "reason": None}],
+            "wall_s": 1.0,
+            "sim_time_s": 1.0,
+        }
+    ]
+    doc = results_document("beams", f"ppo:{checkpoint}", 1.0, 100, records, ["a"])
+    assert doc["checkpoint_sha256"] == hashlib.sha256(b"weights").hexdigest()

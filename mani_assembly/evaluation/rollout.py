@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mani_assembly.evaluation.evaluate import file_sha256
 from mani_assembly.evaluation.stats import wilson_interval
 
 ROLLOUT_SCHEMA_VERSION = 1
@@ -159,6 +160,8 @@ def results_document(
         "task": "Assembly-v1",
         "assembly": assembly,
         "controller": controller,
+        # the bytes behind a checkpoint path, which a shipped name like equiv_guided.pt does not pin down
+        "checkpoint_sha256": file_sha256(path) if (path := controller.partition(":")[2]) else None,
         "protocol": {
             "robots": "two panda (workcell.json)",
             "noise_fraction": noise,
