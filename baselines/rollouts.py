@@ -23,6 +23,11 @@ def _key(doc: dict) -> str:
     return f"{kind}{doc['protocol']['noise_fraction']:g}"
 
 
+def _noise_mode(doc: dict) -> str:
+    """The rollout's noise reading; results written before ``Assembly-v1`` had ``noise_mode`` are the in-hand one."""
+    return doc["protocol"].get("noise_mode", "in_hand")
+
+
 def _steps_product(doc: dict, assembly: str) -> tuple[float | None, str]:
     summary = doc.get("assemblies", {}).get(assembly)
     if summary is None:
@@ -33,12 +38,8 @@ def _steps_product(doc: dict, assembly: str) -> tuple[float | None, str]:
 
 def build(rollouts: list[dict], steps: dict[str, dict]) -> tuple[list[dict], str]:
     rows = []
-
-    def noise_mode(doc: dict) -> str:  # results before Assembly-v1 had noise_mode are the in-hand reading
-        return doc["protocol"].get("noise_mode", "in_hand")
-
     for doc in sorted(
-        rollouts, key=lambda d: (d["assembly"], d["controller"], d["protocol"]["noise_fraction"], noise_mode(d))
+        rollouts, key=lambda d: (d["assembly"], d["controller"], d["protocol"]["noise_fraction"], _noise_mode(d))
     ):
         s = doc["summary"]
         product, source = _steps_product(steps[_key(doc)], doc["assembly"]) if _key(doc) in steps else (None, "")
@@ -47,7 +48,7 @@ def build(rollouts: list[dict], steps: dict[str, dict]) -> tuple[list[dict], str
                 "assembly": doc["assembly"],
                 "controller": doc["controller"],
                 "noise_fraction": doc["protocol"]["noise_fraction"],
-                "noise_mode": noise_mode(doc),
+                "noise_mode": _noise_mode(doc),
                 "episodes": s["episodes"],
                 "whole_success": s["whole_success"],
                 "whole_rate": s["whole_rate"],
