@@ -38,8 +38,8 @@ from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
 from mani_assembly.curriculum import SuccessCurriculum
-from mani_assembly.envs.insertion.core import check_noise_mode
 from mani_assembly.policies import MLPActorCritic
+from mani_assembly.pose_noise import BENCHMARK_NOISE_MODE, check_noise_mode
 
 
 @dataclass
@@ -54,7 +54,7 @@ class Args:
     """sparse (the paper's success-only reward) or normalized_dense (success plus potential-based shaping)"""
     preset: str = "paper"
     """peg geometry: paper (a lead-in chamfer and a clearance) or hard (0.5 mm clearance, no chamfer)"""
-    noise_mode: str = "observation"
+    noise_mode: str = BENCHMARK_NOISE_MODE
     """where the 4 mm / 4 deg pose error goes: observation (the observed held-part pose, the paper's) or in_hand
     (the grasp itself, the observation true)"""
     seed: int = 1

@@ -29,6 +29,7 @@ from pathlib import Path
 
 from mani_assembly.evaluation import evaluate as ev
 from mani_assembly.evaluation import stats
+from mani_assembly.pose_noise import BENCHMARK_NOISE_MODE, NOISE_MODES, POSE_NOISE
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -43,8 +44,6 @@ VERIFICATION_SCHEMA_VERSION = 1
 ROBOTS = ("panda", "floating_panda_gripper", "xarm7")
 PRESETS = {"fmb": ("paper", "hard")}  # the board geometries of FMBPegInsert-v1
 ASSEMBLY_PRESETS = ("plan",)  # an assembly step's geometry is its plan's
-NOISE_MODES = ("observation", "in_hand")  # where the pose error goes: the observed pose, or the grasp
-PROTOCOL_NOISE = {"position_m": 0.004, "rotation_deg": 4.0}
 FMB_EPISODES = 100  # per peg
 ASSEMBLY_STEP_EPISODES = 50  # per step: the assembly suites have 30 steps, 50 episodes each is the CPU's budget
 ENV_HORIZON_LIMITS = {"FMBPegInsert-v1": 100, "AssemblyStep-v1": 100}  # their registered max_episode_steps
@@ -233,7 +232,7 @@ def _check_protocol(doc: dict, suite: str) -> list[str]:
         errors.append(f"protocol.noise_mode {protocol['noise_mode']!r} is not one of: {', '.join(NOISE_MODES)}")
     noise = protocol["pose_noise"]
     if not isinstance(noise, dict) or any(
-        not _is_number(noise.get(k)) or abs(noise[k] - v) > 1e-9 for k, v in PROTOCOL_NOISE.items()
+        not _is_number(noise.get(k)) or abs(noise[k] - v) > 1e-9 for k, v in POSE_NOISE.items()
     ):
         errors.append(f"protocol.pose_noise {noise} is not the protocol's 4 mm / 4 deg")
     env_id = suite_env(suite)
@@ -531,6 +530,7 @@ def _order(key: tuple[str, ...]) -> tuple:
         suites.index(suite),
         ROBOTS.index(robot),
         suite_presets(suite).index(preset),
+        noise_mode != BENCHMARK_NOISE_MODE,  # the benchmark's reading first
         NOISE_MODES.index(noise_mode),
     )
 

@@ -8,6 +8,8 @@ import sys
 import time
 from pathlib import Path
 
+from mani_assembly.pose_noise import NOISE_MODES
+
 
 def _cmd_assets_build(args: argparse.Namespace) -> int:
     from mani_assembly.cad.fmb_assets import build_fmb_assets
@@ -169,7 +171,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--frame-every", type=int, default=2, help="control steps per rendered frame (default 2)")
     demo.add_argument(
         "--noise-mode",
-        choices=("in_hand", "observation"),
+        choices=NOISE_MODES,
         default="in_hand",
         help="where the --noise error goes: the grasp after the lift (in_hand, default) or the held part's seen pose",
     )

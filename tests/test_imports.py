@@ -1,5 +1,6 @@
-"""Light entry points stay light: the planner, ``plan check``, the CLI's help and the leaderboard import neither
-torch nor ManiSkill; only ``import mani_assembly.envs`` registers the tasks (ManiSkill's own convention)."""
+"""Light entry points stay light: the planner, ``plan check``, the CLI's help (the noise-mode choices come from the
+torch-free ``mani_assembly.pose_noise``), a refused ``evaluate`` protocol and the leaderboard import neither torch nor
+ManiSkill; only ``import mani_assembly.envs`` registers the tasks (ManiSkill's own convention)."""
 
 from __future__ import annotations
 
@@ -40,9 +41,21 @@ CLI = "from mani_assembly.cli import main\nsys.exit(main(sys.argv[1:]))"
         (["mani-assembly", "--help"], CLI),
         (["mani-assembly", "plan", "--help"], CLI),
         (["mani-assembly", "plan", "check", "--help"], CLI),
+        (["mani-assembly", "rollout", "--help"], CLI),
+        (["mani-assembly", "demo", "--help"], CLI),
+        (["mani-assembly", "evaluate", "--suite", "fmb", "--policy", "motion_tracking", "--noise-mode", "both"], CLI),
         (["build.py", "--help"], "runpy.run_path('leaderboard/build.py', run_name='__main__')"),
     ],
-    ids=["import", "cli-help", "plan-help", "plan-check-help", "leaderboard-help"],
+    ids=[
+        "import",
+        "cli-help",
+        "plan-help",
+        "plan-check-help",
+        "rollout-help",
+        "demo-help",
+        "evaluate-refuses-a-bad-noise-mode",
+        "leaderboard-help",
+    ],
 )
 def test_entry_point_imports_no_simulator(argv, body):
     assert _loaded(argv, body) == []

@@ -35,13 +35,14 @@ from mani_assembly.envs.assembly_step import (
     step_scene,
 )
 from mani_assembly.envs.insertion.arms import GRIPPER_LOW, ArmDriver, gripper_action
-from mani_assembly.envs.insertion.core import ActionConfig, InsertionCore, check_noise_mode
+from mani_assembly.envs.insertion.core import ActionConfig, InsertionCore
 from mani_assembly.envs.insertion.env import DEFAULT_ADMITTANCE
 from mani_assembly.envs.insertion.interface import CoreViews
 from mani_assembly.envs.insertion.sampling import NOISE, episode_rng, random_rotation, random_translation
 from mani_assembly.frames import pose_matrices
 from mani_assembly.geometry import transform_points
 from mani_assembly.plan_format import load_workcell_spec
+from mani_assembly.pose_noise import check_noise_mode
 from mani_assembly.sim.actors import PiecesActorBuilder
 from mani_assembly.sim.attach import detach, rigid_attach
 from mani_assembly.sim.config import CONTROL_FREQ, SIM_FREQ, contact_sim_config

@@ -36,6 +36,7 @@ from pathlib import Path
 
 from mani_assembly.cad.fmb import PEG_NAMES
 from mani_assembly.evaluation.stats import paired_bootstrap_mean, wilson_interval
+from mani_assembly.pose_noise import BENCHMARK_NOISE_MODE, POSE_NOISE, check_noise_mode
 
 __all__ = [
     "RESULTS_SCHEMA_VERSION",
@@ -51,7 +52,6 @@ __all__ = [
 RESULTS_SCHEMA_VERSION = 2
 DEFAULT_PRESET = "paper"
 ASSEMBLY_PRESET = "plan"  # assembly steps have no preset: their geometry is the plan's
-POSE_NOISE = {"position_m": 0.004, "rotation_deg": 4.0}  # the full error (``noise=1``)
 ASSEMBLY_NAMES = ("beams", "stool", "plumber_block", "gamepad", "toy_car", "drone")
 POLICY_KINDS = ("motion_tracking", "ppo:<checkpoint>", "hybrid:<checkpoint>")
 PAPER_MOTION_TRACKING = {  # Table 1 of the paper, for the printed comparison
@@ -166,8 +166,6 @@ def exit_with_parent(parent_pid: int) -> None:
 
 def check_protocol(suite: str, preset: str, noise_mode: str) -> str:
     """Validate ``preset`` and ``noise_mode`` for ``suite``; returns the preset to record (``plan`` for assemblies)."""
-    from mani_assembly.envs.insertion.core import check_noise_mode
-
     check_noise_mode(noise_mode)
     if suite != "fmb":
         if preset not in (DEFAULT_PRESET, ASSEMBLY_PRESET):
@@ -191,7 +189,7 @@ def evaluate_task(
     max_steps: int | None,
     until_success: bool = False,
     preset: str = DEFAULT_PRESET,
-    noise_mode: str = "observation",
+    noise_mode: str = BENCHMARK_NOISE_MODE,
     seed_start: int = 0,
 ) -> dict:
     """Run ``episodes`` episodes of one task, seeds ``seed_start..``; returns counts, the outcome of every episode
@@ -266,7 +264,7 @@ def evaluate(
     tasks: list[str] | None = None,
     until_success: bool = False,
     preset: str = DEFAULT_PRESET,
-    noise_mode: str = "observation",
+    noise_mode: str = BENCHMARK_NOISE_MODE,
     seed_start: int = 0,
 ) -> dict:
     """Evaluate ``policy`` on every task of ``suite`` (or the listed ``tasks`` of it); returns the results document.
@@ -421,7 +419,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument(
         "--noise-mode",
-        default="observation",
+        default=BENCHMARK_NOISE_MODE,
         help="where the 4 mm / 4 deg pose error goes: observation (the observed held-part pose, default) or "
         "in_hand (the grasp itself)",
     )

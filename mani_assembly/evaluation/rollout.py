@@ -19,6 +19,7 @@ import numpy as np
 
 from mani_assembly.evaluation.evaluate import file_sha256
 from mani_assembly.evaluation.stats import wilson_interval
+from mani_assembly.pose_noise import NOISE_MODES, POSE_NOISE
 
 ROLLOUT_SCHEMA_VERSION = 1
 
@@ -83,8 +84,8 @@ def run_rollouts(
     env = gym.make(
         "Assembly-v1",
         **kwargs,
-        pose_noise_pos=0.004 * noise,
-        pose_noise_rot_deg=4.0 * noise,
+        pose_noise_pos=POSE_NOISE["position_m"] * noise,
+        pose_noise_rot_deg=POSE_NOISE["rotation_deg"] * noise,
         noise_mode=noise_mode,
         insertion_horizon=insertion_horizon,
         render_mode="rgb_array" if video_dir else None,
@@ -212,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--noise", type=float, default=1.0, help="pose error as a fraction of 4 mm / 4 deg")
     parser.add_argument(
         "--noise-mode",
-        choices=("in_hand", "observation"),
+        choices=NOISE_MODES,
         default="in_hand",
         help="where the error goes: the grasp after the lift (in_hand) or the observed pose of the held part",
     )

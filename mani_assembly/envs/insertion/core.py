@@ -29,6 +29,7 @@ from mani_assembly.control.admittance import (
     zero_admittance_state,
 )
 from mani_assembly.frames import compose_poses, invert_pose
+from mani_assembly.pose_noise import check_noise_mode
 from mani_assembly.rotations import (
     axis_angle_to_quaternion,
     quaternion_apply,
@@ -38,18 +39,6 @@ from mani_assembly.rotations import (
 )
 
 PATH_WAYPOINTS = 16
-NOISE_MODES = ("in_hand", "observation")
-"""Readings of the paper's 4 mm / 4 deg pose noise: ``in_hand``, a physical error between the planned and the true
-grasp (the controller believes the planned one; the true part pose is observed); ``observation``, an exact grasp whose
-observed pose is off by a per-episode error that every controller sees alike (the true pose is hidden)."""
-
-
-def check_noise_mode(noise_mode: str, task_id: str | None = None) -> str:
-    """``noise_mode`` if it is one of :data:`NOISE_MODES`, else a ValueError naming them (and the task, if given)."""
-    if noise_mode not in NOISE_MODES:
-        prefix = f"{task_id}: " if task_id else ""
-        raise ValueError(f"{prefix}noise_mode {noise_mode!r} is not one of: {', '.join(NOISE_MODES)}")
-    return noise_mode
 
 
 @dataclass(frozen=True)

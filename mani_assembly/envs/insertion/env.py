@@ -24,7 +24,7 @@ from mani_skill.utils.structs.pose import Pose
 import mani_assembly.agents  # noqa: F401  (registers the xarm7 agent)
 from mani_assembly.control.admittance import AdmittanceConfig, check_admittance_stability
 from mani_assembly.envs.insertion.arms import ArmDriver, control_mode_for
-from mani_assembly.envs.insertion.core import ActionConfig, InsertionCore, check_noise_mode
+from mani_assembly.envs.insertion.core import ActionConfig, InsertionCore
 from mani_assembly.envs.insertion.interface import CoreViews
 from mani_assembly.envs.insertion.sampling import (
     GRASP,
@@ -35,6 +35,7 @@ from mani_assembly.envs.insertion.sampling import (
     random_rotation,
     random_translation,
 )
+from mani_assembly.pose_noise import check_noise_mode
 from mani_assembly.sim.attach import rigid_attach
 from mani_assembly.sim.config import CONTROL_FREQ, SIM_FREQ, contact_sim_config
 from mani_assembly.sim.contacts import contact_wrench
