@@ -13,7 +13,7 @@ import numpy as np
 
 import mani_assembly.envs  # noqa: F401  (registers the tasks, as `import mani_skill.envs` does)
 from mani_assembly.control.motion_tracking import MotionTracker
-from mani_assembly.pose_noise import POSE_NOISE
+from mani_assembly.pose_noise import env_pose_noise
 
 
 def run_assembly_demo(
@@ -99,8 +99,7 @@ def run_demo(
         "FMBPegInsert-v1",
         peg=peg,
         robot_uids=robot,
-        pose_noise_pos=POSE_NOISE["position_m"] * noise,
-        pose_noise_rot_deg=POSE_NOISE["rotation_deg"] * noise,
+        **env_pose_noise(noise),
         render_mode="rgb_array" if video else None,
     )
     base = env.unwrapped

@@ -21,6 +21,14 @@ POSE_NOISE = MappingProxyType({"position_m": 0.004, "rotation_deg": 4.0})
 """The full error (``noise=1``): 4 mm of translation and 4 deg of rotation."""
 
 
+def env_pose_noise(fraction: float) -> dict[str, float]:
+    """The insertion envs' keyword arguments for ``fraction`` of :data:`POSE_NOISE` (``noise`` on the commands)."""
+    return {
+        "pose_noise_pos": POSE_NOISE["position_m"] * fraction,
+        "pose_noise_rot_deg": POSE_NOISE["rotation_deg"] * fraction,
+    }
+
+
 def check_noise_mode(noise_mode: str, task_id: str | None = None) -> str:
     """``noise_mode`` if it is one of :data:`NOISE_MODES`, else a ValueError naming them (and the task, if given)."""
     if noise_mode not in NOISE_MODES:

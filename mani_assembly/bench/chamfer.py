@@ -20,6 +20,7 @@ import torch
 
 import mani_assembly.envs  # noqa: F401  (registers the tasks)
 from mani_assembly.control.motion_tracking import track_until_success
+from mani_assembly.pose_noise import POSE_NOISE, env_pose_noise
 
 GRID_PEGS = ("round", "hexagon", "arch", "double_square")
 
@@ -55,10 +56,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     if args.split:
-        cells = [dict(preset="paper", pose_noise_pos=p, pose_noise_rot_deg=r) for p, r in ((0.004, 0.0), (0.0, 4.0))]
+        pos, rot = POSE_NOISE["position_m"], POSE_NOISE["rotation_deg"]  # each error alone
+        cells = [dict(preset="paper", pose_noise_pos=p, pose_noise_rot_deg=r) for p, r in ((pos, 0.0), (0.0, rot))]
     else:
         cells = [
-            dict(clearance=c * 1e-3, chamfer=ch * 1e-3, pose_noise_pos=0.004 * e, pose_noise_rot_deg=4.0 * e)
+            dict(clearance=c * 1e-3, chamfer=ch * 1e-3, **env_pose_noise(e))
             for c in args.clearances
             for ch in args.chamfers
             for e in (0.0, 1.0)

@@ -42,7 +42,7 @@ from mani_assembly.envs.insertion.sampling import NOISE, episode_rng, random_rot
 from mani_assembly.frames import pose_matrices
 from mani_assembly.geometry import transform_points
 from mani_assembly.plan_format import load_workcell_spec
-from mani_assembly.pose_noise import check_noise_mode
+from mani_assembly.pose_noise import POSE_NOISE, check_noise_mode
 from mani_assembly.sim.actors import PiecesActorBuilder
 from mani_assembly.sim.attach import detach, rigid_attach
 from mani_assembly.sim.config import CONTROL_FREQ, SIM_FREQ, contact_sim_config
@@ -148,8 +148,8 @@ class AssemblyEnv(CoreViews, BaseEnv):
         assembly: str | None = None,
         plan: str | Path | None = None,
         robot_uids=("panda", "panda"),
-        pose_noise_pos: float = 0.004,
-        pose_noise_rot_deg: float = 4.0,
+        pose_noise_pos: float = POSE_NOISE["position_m"],
+        pose_noise_rot_deg: float = POSE_NOISE["rotation_deg"],
         noise_mode: str = "in_hand",
         insertion_horizon: int = 100,
         action_pos_scale: float = 0.01,

@@ -36,7 +36,7 @@ from pathlib import Path
 
 from mani_assembly.cad.fmb import PEG_NAMES
 from mani_assembly.evaluation.stats import paired_bootstrap_mean, wilson_interval
-from mani_assembly.pose_noise import BENCHMARK_NOISE_MODE, POSE_NOISE, check_noise_mode
+from mani_assembly.pose_noise import BENCHMARK_NOISE_MODE, POSE_NOISE, check_noise_mode, env_pose_noise
 
 __all__ = [
     "RESULTS_SCHEMA_VERSION",
@@ -212,8 +212,7 @@ def evaluate_task(
             env_id,
             **task_kwargs,
             robot_uids=robot,
-            pose_noise_pos=POSE_NOISE["position_m"] * noise,
-            pose_noise_rot_deg=POSE_NOISE["rotation_deg"] * noise,
+            **env_pose_noise(noise),
             noise_mode=noise_mode,
             reset_mode="nominal",
             reconfiguration_freq=0,  # one peg or step per task: reconfiguring would rebuild the same scene

@@ -19,7 +19,7 @@ import numpy as np
 
 from mani_assembly.evaluation.evaluate import file_sha256
 from mani_assembly.evaluation.stats import wilson_interval
-from mani_assembly.pose_noise import NOISE_MODES, POSE_NOISE
+from mani_assembly.pose_noise import NOISE_MODES, env_pose_noise
 
 ROLLOUT_SCHEMA_VERSION = 1
 
@@ -84,8 +84,7 @@ def run_rollouts(
     env = gym.make(
         "Assembly-v1",
         **kwargs,
-        pose_noise_pos=POSE_NOISE["position_m"] * noise,
-        pose_noise_rot_deg=POSE_NOISE["rotation_deg"] * noise,
+        **env_pose_noise(noise),
         noise_mode=noise_mode,
         insertion_horizon=insertion_horizon,
         render_mode="rgb_array" if video_dir else None,

@@ -35,7 +35,7 @@ from mani_assembly.envs.insertion.sampling import (
     random_rotation,
     random_translation,
 )
-from mani_assembly.pose_noise import check_noise_mode
+from mani_assembly.pose_noise import POSE_NOISE, check_noise_mode
 from mani_assembly.sim.attach import rigid_attach
 from mani_assembly.sim.config import CONTROL_FREQ, SIM_FREQ, contact_sim_config
 from mani_assembly.sim.contacts import contact_wrench
@@ -70,8 +70,8 @@ class InsertionEnv(CoreViews, BaseEnv):
         *args,
         robot_uids: str = "panda",
         grasp_angle_deg: float = 30.0,
-        pose_noise_pos: float = 0.004,
-        pose_noise_rot_deg: float = 4.0,
+        pose_noise_pos: float = POSE_NOISE["position_m"],
+        pose_noise_rot_deg: float = POSE_NOISE["rotation_deg"],
         pre_insertion_range: tuple[float, float] = (0.05, 0.10),
         action_pos_scale: float = 0.01,
         action_rot_scale: float = 0.1,
