@@ -29,7 +29,7 @@ from pathlib import Path
 
 from mani_assembly.evaluation import evaluate as ev
 from mani_assembly.evaluation import stats
-from mani_assembly.pose_noise import BENCHMARK_NOISE_MODE, NOISE_MODES, POSE_NOISE
+from mani_assembly.pose_noise import BENCHMARK_NOISE_MODE, NOISE_MODES, POSE_NOISE, check_noise_mode
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -228,8 +228,10 @@ def _check_protocol(doc: dict, suite: str) -> list[str]:
     presets = suite_presets(suite)
     if protocol["preset"] not in presets:
         errors.append(f"protocol.preset {protocol['preset']!r} is not one of: {', '.join(presets)} (suite {suite})")
-    if protocol["noise_mode"] not in NOISE_MODES:
-        errors.append(f"protocol.noise_mode {protocol['noise_mode']!r} is not one of: {', '.join(NOISE_MODES)}")
+    try:
+        check_noise_mode(protocol["noise_mode"])
+    except ValueError as error:
+        errors.append(f"protocol.{error}")
     noise = protocol["pose_noise"]
     if not isinstance(noise, dict) or any(
         not _is_number(noise.get(k)) or abs(noise[k] - v) > 1e-9 for k, v in POSE_NOISE.items()
