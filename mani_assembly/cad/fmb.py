@@ -24,7 +24,7 @@ peg profile offset outwards by the clearance (miter joins: the gap is exactly th
 
 A board may have a 45 deg lead-in chamfer of width ``chamfer_mm`` around the hole's opening: every wall of the hole
 is bevelled by a plane through the wall's edge at depth ``chamfer_mm`` and the same edge moved ``chamfer_mm`` outwards
-on the top face (:func:`chamfer_profile`, a miter offset, so each bevel is one flat face). The named presets
+on the top face (:func:`chamfer_profile`, the shared :mod:`mani_assembly.geometry.lead_in`). The named presets
 (:data:`PRESETS`) fix clearance and chamfer together.
 """
 
@@ -35,6 +35,8 @@ from types import MappingProxyType
 
 import numpy as np
 from manifold3d import CrossSection, JoinType, Manifold, OpType
+
+from mani_assembly.geometry.lead_in import ccw_polygon, lead_in_air, lead_in_contour, miter_offset
 
 PEG_NAMES: tuple[str, ...] = (
     "rectangle",
@@ -114,71 +116,21 @@ def hole_polygon(name: str, clearance_mm: float) -> np.ndarray:
     contours = hole_profile(name, clearance_mm).to_polygons()
     if len(contours) != 1:
         raise ValueError(f"peg {name!r}: the hole has {len(contours)} contours, expected 1")
-    points = np.asarray(contours[0], dtype=np.float64)
-    x, y = points[:, 0], points[:, 1]
-    area = 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
-    return points if area > 0 else points[::-1]
-
-
-def miter_offset(polygon: np.ndarray, distance: float) -> np.ndarray:
-    """Every edge of a counter-clockwise polygon ``(N, 2)`` moved ``distance`` outwards, vertex by vertex (miter):
-    vertex ``i`` of the result is where the moved edges ``i-1`` and ``i`` meet, so edge ``i`` keeps its index."""
-    edges = np.roll(polygon, -1, axis=0) - polygon
-    normals = np.column_stack([edges[:, 1], -edges[:, 0]]) / np.linalg.norm(edges, axis=1, keepdims=True)
-    before, after = np.roll(normals, 1, axis=0), normals
-    return polygon + distance * (before + after) / (1.0 + (before * after).sum(axis=1, keepdims=True))
-
-
-def _convex_ccw(points: np.ndarray) -> bool:
-    """Whether a polygon (repeated vertices allowed) is strictly convex and counter-clockwise."""
-    keep = [p for k, p in enumerate(points) if np.linalg.norm(p - points[k - 1]) > 1e-9]
-    n = len(keep)
-    return n >= 3 and all(
-        np.cross(keep[(k + 1) % n] - keep[k], keep[(k + 2) % n] - keep[(k + 1) % n]) > 1e-12 for k in range(n)
-    )
-
-
-def _line_intersection(p: np.ndarray, d: np.ndarray, q: np.ndarray, e: np.ndarray) -> np.ndarray:
-    t = np.linalg.solve(np.column_stack([d, -e]), q - p)[0]
-    return p + t * d
+    return ccw_polygon(contours[0])
 
 
 def chamfer_profile(name: str, clearance_mm: float, chamfer_mm: float) -> np.ndarray:
-    """The hole's contour on the top face of a chamfered board (mm, ``(N, 2)``, vertex ``i`` above hole vertex ``i``).
-
-    Each hole edge ``i`` rises to its miter offset by ``chamfer_mm``: the bevel of edge ``i`` is the 45 deg plane
-    through it. An edge too short for that (its bevel would turn over, as at the tiny edges where a profile's circle
-    meets its square) rises to a point instead, where its neighbours' bevels meet: a small steeper facet. Raises
-    ``ValueError`` if a bevel still is not a convex face.
-    """
+    """The hole's contour on the top face of a chamfered board (mm, ``(N, 2)``, vertex ``i`` above hole vertex ``i``):
+    :func:`mani_assembly.geometry.lead_in.lead_in_contour` of the hole, checked against the board's depth and rim."""
     if not 0.0 < chamfer_mm < HOLE_DEPTH:
         raise ValueError(f"chamfer must be in (0, {HOLE_DEPTH}) mm (the hole's depth), got {chamfer_mm}")
     hole = hole_polygon(name, clearance_mm)
-    n = len(hole)
-    top = miter_offset(hole, chamfer_mm)
-    if np.abs(top).max() > BOARD_SIZE / 2.0 - 1.0:
+    if np.abs(miter_offset(hole, chamfer_mm)).max() > BOARD_SIZE / 2.0 - 1.0:
         raise ValueError(f"peg {name!r}: a {chamfer_mm} mm chamfer is too wide for the board: it leaves < 1 mm of rim")
-    edges = np.roll(hole, -1, axis=0) - hole
-    normals = np.column_stack([edges[:, 1], -edges[:, 0]]) / np.linalg.norm(edges, axis=1, keepdims=True)
-
-    def bevel(i: int) -> np.ndarray:
-        j = (i + 1) % n
-        return np.array([hole[i], top[i], top[j], hole[j]])  # counter-clockwise
-
-    for _ in range(n):
-        bad = [i for i in range(n) if not _convex_ccw(bevel(i)) or np.dot(top[(i + 1) % n] - top[i], edges[i]) < 0]
-        if not bad:
-            return top
-        i = bad[0]
-        before, after = (i - 1) % n, (i + 1) % n
-        point = _line_intersection(
-            hole[before] + chamfer_mm * normals[before],
-            edges[before],
-            hole[after] + chamfer_mm * normals[after],
-            edges[after],
-        )
-        top[i] = top[after] = point
-    raise ValueError(f"peg {name!r}: a {chamfer_mm} mm chamfer is too wide for the hole: bevels {bad} are not convex")
+    try:
+        return lead_in_contour(hole, chamfer_mm)
+    except ValueError as err:
+        raise ValueError(f"peg {name!r}: {err}") from None
 
 
 def peg_solid(name: str) -> Manifold:
@@ -199,13 +151,7 @@ def board_solid(name: str, clearance_mm: float, chamfer_mm: float = 0.0) -> Mani
     if chamfer_mm <= 0.0:
         return block - hole
     bottom, top = hole_polygon(name, clearance_mm), chamfer_profile(name, clearance_mm, chamfer_mm)
-    air = []
-    for i in range(len(bottom)):
-        j = (i + 1) % len(bottom)
-        low = [(*bottom[i], -chamfer_mm), (*bottom[j], -chamfer_mm)]
-        rim = [(*top[i], 0.0), (*top[j], 0.0)]
-        above = [(*p, 1.0) for p in (bottom[i], bottom[j], top[i], top[j])]
-        air.append(Manifold.hull_points(np.array(low + rim + above)))
+    air = [Manifold.hull_points(points) for points in lead_in_air(bottom, top, chamfer_mm)]
     return block - hole - Manifold.batch_boolean(air, OpType.Add)
 
 

@@ -30,6 +30,7 @@ from mani_assembly.geometry import (
     load_pieces,
     save_pieces,
 )
+from mani_assembly.geometry.lead_in import lead_in_wedges
 from mani_assembly.paths import assets_dir
 
 MM = 1e-3
@@ -88,12 +89,7 @@ def board_pieces(name: str, clearance_mm: float, chamfer_mm: float = 0.0) -> lis
             extrude_convex_2d(p * MM, -chamfer_mm * MM, 0.0)
             for p in convex_decomposition_2d(square - CrossSection([top]))
         ]
-        for i in range(len(bottom)):
-            j = (i + 1) % len(bottom)
-            corners = [(*bottom[i], -chamfer_mm), (*bottom[j], -chamfer_mm)]
-            corners += [(*top[k], z) for k in (i, j) for z in (-chamfer_mm, 0.0)]
-            wedge = np.unique(np.round(np.array(corners), 9), axis=0) * MM
-            ring.append(wedge)
+        ring += [wedge * MM for wedge in lead_in_wedges(bottom, top, chamfer_mm)]
     floor_square = CrossSection.square((fmb.BOARD_SIZE, fmb.BOARD_SIZE), center=True)
     floor = [
         extrude_convex_2d(p * MM, -fmb.BOARD_THICKNESS * MM, -fmb.HOLE_DEPTH * MM)
