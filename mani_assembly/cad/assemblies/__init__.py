@@ -4,6 +4,8 @@
 
 - ``parts/<part>.obj``: each part's mesh in the assembled pose, metres (the planner's input);
 - ``collision.json``: the verified exact convex pieces of every part (groups keyed by part name, metres);
+- ``collision_ch<chamfer in um>um.json``: the same with a lead-in chamfer at the opening of every joint's hole (the
+  ``paper`` preset of :data:`mani_assembly.cad.fmb.PRESETS`, :func:`joint_lead_ins`), through the same gate;
 - ``manifest.json``: parts, joints, colours, volumes, and the measured gate numbers;
 - ``preview.png``: the assembled and an exploded view.
 """
@@ -19,8 +21,8 @@ import numpy as np
 import trimesh
 from manifold3d import Manifold
 
-from mani_assembly.cad import DEFAULT_CLEARANCE_M
-from mani_assembly.cad.assemblies._common import Assembly, part_manifold, part_pieces
+from mani_assembly.cad import DEFAULT_CLEARANCE_M, fmb
+from mani_assembly.cad.assemblies._common import Assembly, LeadIn, joint_lead_ins, part_manifold, part_pieces
 from mani_assembly.geometry import GeometryError, check_clearance, check_pieces, save_pieces
 
 ASSEMBLY_NAMES: tuple[str, ...] = ("beams", "stool", "plumber_block", "gamepad", "toy_car", "drone")
@@ -59,21 +61,45 @@ def overlap_report(name_a: str, a: Manifold, name_b: str, b: Manifold) -> tuple[
     return float(vol), float((hi - lo).min())
 
 
-def verify_assembly(spec: Assembly) -> tuple[dict[str, trimesh.Trimesh], dict[str, list[np.ndarray]], dict[str, Any]]:
-    """Meshes and pieces (metres) of every part, after the gate: sound pieces, no overlap, every joint clear."""
-    solids_m = {p.name: part_manifold(p).scale([1e-3] * 3) for p in spec.parts}
+def verify_assembly(
+    spec: Assembly, chamfer_mm: float = 0.0
+) -> tuple[dict[str, trimesh.Trimesh], dict[str, list[np.ndarray]], dict[str, Any]]:
+    """Meshes and pieces (metres) of every part, after the gate: sound pieces, no overlap, every joint clear.
+
+    With ``chamfer_mm`` > 0 every joint's hole gets a lead-in (:func:`joint_lead_ins`), and the gate also checks that
+    the pieces bevel away the volume that the solid's own cut removes (within 2 %).
+    """
+    lead_ins: dict[str, tuple[LeadIn, ...]] = joint_lead_ins(spec, chamfer_mm) if chamfer_mm > 0 else {}
+    solids_m = {p.name: part_manifold(p, lead_ins.get(p.name, ())).scale([1e-3] * 3) for p in spec.parts}
     meshes = {name: manifold_to_trimesh(s) for name, s in solids_m.items()}
-    pieces = {p.name: [piece * 1e-3 for piece in part_pieces(p)] for p in spec.parts}
+    pieces = {p.name: [piece * 1e-3 for piece in part_pieces(p, lead_ins.get(p.name, ()))] for p in spec.parts}
     report: dict[str, Any] = {"parts": {}, "overlaps_checked": 0, "joints": []}
+    union_m3 = {}
     for name, mesh in meshes.items():
         if not mesh.is_watertight:
             raise GeometryError(f"{spec.name}/{name}: the generated mesh is not watertight")
         numbers = check_pieces(f"{spec.name}/{name}", pieces[name], solids_m[name].volume())
+        union_m3[name] = numbers["union_volume"]
         report["parts"][name] = {
             "volume_m3": round(solids_m[name].volume(), 12),
             "pieces": int(numbers["pieces"]),
             "volume_error": round(numbers["volume_error"], 9),
         }
+    for part in spec.parts:
+        if part.name not in lead_ins:
+            continue
+        sharp = part_manifold(part).volume() * 1e-9
+        cut = sharp - solids_m[part.name].volume()
+        removed = sharp - union_m3[part.name]
+        if abs(removed - cut) > 0.02 * cut:
+            raise GeometryError(
+                f"{spec.name}/{part.name}: the pieces bevel {removed:.4g} m^3 away, the lead-in cut is {cut:.4g} m^3"
+            )
+        report["parts"][part.name]["lead_ins"] = [
+            {"prism": lead.prism, "hole": lead.hole, "end": lead.end, "chamfer_m": lead.chamfer * 1e-3}
+            for lead in lead_ins[part.name]
+        ]
+        report["parts"][part.name]["lead_in_volume_m3"] = round(cut, 12)
     names = list(solids_m)
     for i, a in enumerate(names):
         for b in names[i + 1 :]:
@@ -129,10 +155,27 @@ def render_preview(path: Path, meshes: dict[str, trimesh.Trimesh], colors: dict[
     plt.close(fig)
 
 
+ASSEMBLY_PRESETS: tuple[str, ...] = ("plan", "paper")
+"""Joint geometries of ``AssemblyStep-v1(preset=...)``: ``plan``, the pieces the plan was made with (sharp holes for
+the shipped assemblies); ``paper``, the same parts with the FMB ``paper`` board's lead-in at every joint's opening."""
+
+
+def lead_in_collision_name(chamfer_mm: float) -> str:
+    """The file name of an assembly's collision pieces with ``chamfer_mm`` lead-ins (beside ``collision.json``)."""
+    return f"collision_ch{int(round(chamfer_mm * 1000))}um.json"
+
+
 def build_assembly_assets(name: str, assets_root: Path) -> dict[str, Any]:
-    """Generate, verify and write one assembly's assets under ``assets_root/name``; returns a summary."""
+    """Generate, verify and write one assembly's assets under ``assets_root/name``; returns a summary.
+
+    Both geometries are written: sharp holes (``collision.json``, what the plans were made with) and the ``paper``
+    preset's lead-ins (:func:`lead_in_collision_name`). The lead-ins only take material away from the holes'
+    openings, so every planned path stays as clear as it was. The part meshes (``parts/``) are the sharp ones.
+    """
     spec = get_assembly(name)
     meshes, pieces, report = verify_assembly(spec)
+    chamfer_mm = fmb.PRESETS["paper"].chamfer_mm
+    _, lead_in_pieces, lead_in_report = verify_assembly(spec, chamfer_mm)
     out = Path(assets_root) / name
     (out / "parts").mkdir(parents=True, exist_ok=True)
     for old in (out / "parts").glob("*.obj"):
@@ -142,6 +185,8 @@ def build_assembly_assets(name: str, assets_root: Path) -> dict[str, Any]:
         write_obj(out / "parts" / f"{part}.obj", mesh)
     meta = {"assembly": name, "clearance_m": DEFAULT_CLEARANCE_M, "source": "exact (extruded regions)"}
     save_pieces(out / "collision.json", pieces, meta)
+    lead_in_file = lead_in_collision_name(chamfer_mm)
+    save_pieces(out / lead_in_file, lead_in_pieces, {**meta, "preset": "paper", "lead_in_chamfer_m": chamfer_mm * 1e-3})
     colors = {p.name: p.color for p in spec.parts}
     manifest = {
         "schema_version": 1,
@@ -150,8 +195,17 @@ def build_assembly_assets(name: str, assets_root: Path) -> dict[str, Any]:
         "units": "m",
         "clearance_m": DEFAULT_CLEARANCE_M,
         "parts": [{"name": p.name, "mesh": f"parts/{p.name}.obj", "color": list(p.color)} for p in spec.parts],
-        "joints": [{"part": j.part, "section": list(j.section), "other": j.other} for j in spec.joints],
+        "joints": [
+            {"part": j.part, "section": list(j.section), "other": j.other, "insert_along": j.insert_along}
+            for j in spec.joints
+        ],
         "gate": report,
+        "lead_in": {
+            "preset": "paper",
+            "chamfer_m": chamfer_mm * 1e-3,
+            "collision": lead_in_file,
+            "gate": lead_in_report,
+        },
     }
     (out / "manifest.json").write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n")
     render_preview(out / "preview.png", meshes, colors, name)
@@ -166,4 +220,11 @@ def build_assembly_assets(name: str, assets_root: Path) -> dict[str, Any]:
     }
 
 
-__all__ = ["ASSEMBLY_NAMES", "build_assembly_assets", "get_assembly", "verify_assembly"]
+__all__ = [
+    "ASSEMBLY_NAMES",
+    "ASSEMBLY_PRESETS",
+    "build_assembly_assets",
+    "get_assembly",
+    "lead_in_collision_name",
+    "verify_assembly",
+]

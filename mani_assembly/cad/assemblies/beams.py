@@ -52,10 +52,10 @@ def assembly() -> Assembly:
             pin,
         ),
         joints=(
-            Joint("post_left", (0,), "base_beam"),
-            Joint("post_right", (0,), "base_beam"),
-            Joint("post_left", (2,), "top_beam"),
-            Joint("post_right", (2,), "top_beam"),
-            Joint("pin", (0,), "post_left"),
+            Joint("post_left", (0,), "base_beam", "-z"),
+            Joint("post_right", (0,), "base_beam", "-z"),
+            Joint("post_left", (2,), "top_beam", "+z"),
+            Joint("post_right", (2,), "top_beam", "+z"),
+            Joint("pin", (0,), "post_left", "+y"),
         ),
     )

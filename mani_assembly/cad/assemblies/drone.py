@@ -66,6 +66,11 @@ def _propeller(name: str, dx: int, dy: int) -> Part:
     )
 
 
+def _towards_hub(dx: int, dy: int) -> str:
+    """How an arm on side ``(dx, dy)`` goes into its socket: towards the hub."""
+    return ("-" if dx + dy > 0 else "+") + ("x" if dx else "y")
+
+
 def assembly() -> Assembly:
     hub = [Prism(rect(0, 0, 20, 20), "z", 0.0, 30.0), *(_socket(dx, dy) for dx, dy in DIRECTIONS.values())]
     arms = [_arm(f"arm_{k}", dx, dy) for k, (dx, dy) in DIRECTIONS.items()]
@@ -75,7 +80,7 @@ def assembly() -> Assembly:
         description="drone: hub with four sockets, four cantilevered arms inserted sideways, four propellers on top",
         parts=(Part("hub", tuple(hub), (0.2, 0.35, 0.6)), *arms, *props),
         joints=(
-            *(Joint(a.name, (0,), "hub") for a in arms),
-            *(Joint(a.name, (2,), p.name) for a, p in zip(arms, props, strict=True)),
+            *(Joint(f"arm_{k}", (0,), "hub", _towards_hub(dx, dy)) for k, (dx, dy) in DIRECTIONS.items()),
+            *(Joint(a.name, (2,), p.name, "+z") for a, p in zip(arms, props, strict=True)),
         ),
     )

@@ -65,8 +65,8 @@ def assembly() -> Assembly:
             *sticks,
         ),
         joints=(
-            *(Joint("bottom_shell", (5 + i,), "top_shell") for i in range(4)),
-            *(Joint(name, (1,), "top_shell") for name in BUTTONS),
-            *(Joint(name, (0,), "top_shell") for name in STICKS),
+            *(Joint("bottom_shell", (5 + i,), "top_shell", "+z") for i in range(4)),
+            *(Joint(name, (1,), "top_shell", "+z") for name in BUTTONS),
+            *(Joint(name, (0,), "top_shell", "-z") for name in STICKS),
         ),
     )

@@ -42,9 +42,9 @@ def assembly() -> Assembly:
             _bolt("bolt_right", BOLT_Y[1]),
         ),
         joints=(
-            Joint("bolt_left", (0,), "cap"),
-            Joint("bolt_right", (0,), "cap"),
-            Joint("bolt_left", (0,), "base"),
-            Joint("bolt_right", (0,), "base"),
+            Joint("bolt_left", (0,), "cap", "-z"),
+            Joint("bolt_right", (0,), "cap", "-z"),
+            Joint("bolt_left", (0,), "base", "-z"),
+            Joint("bolt_right", (0,), "base", "-z"),
         ),
     )

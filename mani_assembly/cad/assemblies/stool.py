@@ -46,8 +46,8 @@ def assembly() -> Assembly:
             stretcher,
         ),
         joints=(
-            *(Joint(name, (3,), "seat") for name in LEGS),
-            Joint("stretcher", (0,), "leg_front_left"),
-            Joint("stretcher", (0,), "leg_front_right"),
+            *(Joint(name, (3,), "seat", "+z") for name in LEGS),
+            Joint("stretcher", (0,), "leg_front_left", "-x"),
+            Joint("stretcher", (0,), "leg_front_right", "+x"),
         ),
     )

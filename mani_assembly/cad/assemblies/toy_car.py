@@ -47,7 +47,7 @@ def assembly() -> Assembly:
             *wheels,
         ),
         joints=(
-            Joint("cabin", (1, 2), "chassis"),
-            *(Joint(w.name, (0,), "chassis") for w in wheels),
+            Joint("cabin", (1, 2), "chassis", "-z"),
+            *(Joint(w.name, (0,), "chassis", "-y" if w.name.endswith("right") else "+y") for w in wheels),
         ),
     )
