@@ -55,6 +55,25 @@ def test_zero_noise_motion_tracking_inserts(assembly, step):
     env.close()
 
 
+def test_the_paper_preset_bevels_every_joint_and_tracking_still_inserts():
+    plan, paper = (
+        _make(assembly="stool", step=0, **ZERO_NOISE),
+        _make(assembly="stool", step=0, preset="paper", **ZERO_NOISE),
+    )
+    u, v = plan.unwrapped, paper.unwrapped
+    for env in (plan, paper):
+        env.reset(seed=1)
+    assert (u.preset, v.preset) == ("plan", "paper") and v.collision_meta["lead_in_chamfer_m"] == 0.002
+    # the part meets the bevelled opening 2 mm later: it travels 2 mm less inside the joint
+    assert u.step_spec.engaged_m - v.step_spec.engaged_m == pytest.approx(0.002, abs=1e-4)
+    info = track_until_success(paper)
+    assert bool(info["success"][0]) and float(info["depth"][0]) >= float(v.insertion.success_depth[0])
+    with pytest.raises(ValueError, match="preset 'hard' is not one of: plan, paper"):
+        _make(assembly="stool", preset="hard")
+    plan.close()
+    paper.close()
+
+
 def test_success_is_reached_at_the_goal_and_not_beside_the_joint():
     env = _make(assembly="drone", step=4, **ZERO_NOISE)
     u = env.unwrapped

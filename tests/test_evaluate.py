@@ -122,7 +122,7 @@ def test_verification_seeds_come_from_the_checkpoint_hash():
         ("--tasks hexagon,star", "unknown task(s) star"),
         ("--preset soft", "preset 'soft' is not one of: "),
         ("--noise-mode both", "noise_mode 'both' is not one of: in_hand, observation"),
-        ("--suite beams --preset hard", "preset 'hard' applies to the fmb suite only"),
+        ("--suite beams --preset hard", "preset 'hard' is not one of: plan, paper (suite 'beams')"),
     ],
 )
 def test_bad_arguments_exit_2_with_a_clear_message(argv, message, capsys):

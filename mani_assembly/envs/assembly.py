@@ -151,6 +151,7 @@ class AssemblyEnv(CoreViews, BaseEnv):
         pose_noise_pos: float = POSE_NOISE["position_m"],
         pose_noise_rot_deg: float = POSE_NOISE["rotation_deg"],
         noise_mode: str = "in_hand",
+        preset: str = "plan",
         insertion_horizon: int = 100,
         action_pos_scale: float = 0.01,
         action_rot_scale: float = 0.1,
@@ -164,7 +165,9 @@ class AssemblyEnv(CoreViews, BaseEnv):
         of ``AssemblyStep-v1``; ``insertion_horizon``: control steps per insertion; ``follow_held``: the insertion's
         joint moves with the held part at every control step (False: it stays where it was at the start);
         ``wide_regrasp``: the holding arm opens its fingers fully when it regrasps (False: the plan's opening);
-        ``noise_mode``: ``"in_hand"`` or ``"observation"``, where the pose error goes (see the class docstring)."""
+        ``noise_mode``: ``"in_hand"`` or ``"observation"``, where the pose error goes (see the class docstring);
+        ``preset``: the joint geometry, ``"plan"`` (sharp holes) or ``"paper"`` (2 mm lead-ins), as in
+        ``AssemblyStep-v1``."""
         self.noise_mode = check_noise_mode(noise_mode, "Assembly-v1")
         self.plan = resolve_step_plan(assembly, plan, task_id="Assembly-v1")
         if tuple(robot_uids) not in [tuple(r) for r in self.SUPPORTED_ROBOTS]:
@@ -179,7 +182,8 @@ class AssemblyEnv(CoreViews, BaseEnv):
             )
         self.workcell = load_workcell_spec(self.plan.workcell)
         self.fixture_pieces = load_fixture_pieces(self.plan)
-        self.part_pieces, self.collision_meta = load_part_pieces(self.plan)
+        self.preset = preset
+        self.part_pieces, self.collision_meta = load_part_pieces(self.plan, preset)
         self.assembled_pose = {p.name: _matrix(p.assembled_pose) for p in self.plan.parts}  # CAD frames, assembled
         self.script = compile_script(self.plan)
         self.pose_noise_pos = float(pose_noise_pos)
@@ -267,7 +271,7 @@ class AssemblyEnv(CoreViews, BaseEnv):
         frames = {}
         assembled = self.assembled_pose
         for step in self.plan.steps:
-            spec = step_scene(str(self.plan.path), step.index)
+            spec = step_scene(str(self.plan.path), step.index, self.preset)
             frames[step.moving] = np.linalg.inv(assembled[step.moving]) @ spec.goal
         for name, pieces in groups.items():
             if name not in frames and name in assembled:
@@ -381,7 +385,7 @@ class AssemblyEnv(CoreViews, BaseEnv):
         part is held, from the plan), the grasp as it closed as the controller's belief (under ``"observation"`` with
         the step's error), the measured grasp as the truth."""
         step = self.plan.steps[index]
-        spec = step_scene(str(self.plan.path), index)
+        spec = step_scene(str(self.plan.path), index, self.preset)
         held_goal = self.assembled_pose[step.held] @ self.frame_in_cad[step.held]
         moving_goal = spec.goal
         if nominal:

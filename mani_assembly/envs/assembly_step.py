@@ -23,6 +23,8 @@ from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs.pose import Pose
 from scipy.spatial.transform import Rotation
 
+from mani_assembly.cad.assemblies import ASSEMBLY_PRESETS, lead_in_collision_name
+from mani_assembly.cad.fmb import PRESETS
 from mani_assembly.envs.insertion.arms import ObstacleBox
 from mani_assembly.envs.insertion.env import DEFAULT_ADMITTANCE, InsertionEnv
 from mani_assembly.envs.insertion.sampling import (
@@ -99,20 +101,31 @@ class StepScene:
     finger_opening_m: float
 
 
-def collision_path(plan: Plan) -> Path:
-    """The plan's collision pieces file (``collision`` is relative to the plan folder)."""
+def collision_path(plan: Plan, preset: str = "plan") -> Path:
+    """The plan's collision pieces file (``collision`` is relative to the plan folder), or for ``preset="paper"`` the
+    lead-in pieces beside it (``mani-assembly assets build`` writes them for the shipped assemblies)."""
+    if preset not in ASSEMBLY_PRESETS:
+        raise ValueError(f"preset {preset!r} is not one of: {', '.join(ASSEMBLY_PRESETS)}")
     collision = (plan.path.parent / plan.raw["collision"]).resolve()
     if not collision.is_file():
         raise FileNotFoundError(f"{plan.path}: collision pieces {plan.raw['collision']!r} not found ({collision})")
+    if preset == "paper":
+        lead_in = collision.with_name(lead_in_collision_name(PRESETS["paper"].chamfer_mm))
+        if not lead_in.is_file():
+            raise FileNotFoundError(
+                f"{plan.path}: preset 'paper' needs the lead-in pieces {lead_in.name} beside {collision} (the shipped "
+                "assemblies have them; `mani-assembly assets build --set <assembly>` writes them)"
+            )
+        return lead_in
     return collision
 
 
 @lru_cache(maxsize=64)
-def step_scene(plan_path: str, index: int) -> StepScene:
+def step_scene(plan_path: str, index: int, preset: str = "plan") -> StepScene:
     """Load and derive one step of a plan: pieces, meshes, the joint frame at the leading feature, engaged length."""
     plan = load_plan(plan_path)
     step = plan.steps[index]
-    collision = collision_path(plan)
+    collision = collision_path(plan, preset)
     groups, _ = load_pieces(collision)
     missing = [n for n in (step.moving, *step.assembled) if n not in groups]
     if missing:
@@ -167,7 +180,8 @@ class AssemblyStepEnv(InsertionEnv):
     insertion path. The grasp is rigid as in ``FMBPegInsert-v1`` (a locked D6 joint; the part does not collide with
     the robot holding it), the controller knows only the nominal grasp, and actions are object delta poses in the
     world frame through the same admittance layer. Collision comes from the shipped exact convex pieces
-    (``assets/<assembly>/collision.json``).
+    (``assets/<assembly>/collision.json``; with ``preset="paper"``, ``collision_ch2000um.json``: the same parts with
+    a 2 mm x 45 deg lead-in at the opening of every joint's hole, as the FMB ``paper`` board has).
 
     The held part's frame (``held_part.pose``) is its **joint frame**, not its mesh origin: z points against the
     insertion direction, the origin is the centre of the part's leading feature (the vertices within 1 mm of its most
@@ -213,6 +227,7 @@ class AssemblyStepEnv(InsertionEnv):
         assembly: str | None = None,
         plan: str | Path | None = None,
         step: int | str = 0,
+        preset: str = "plan",
         robot_uids: str = "floating_panda_gripper",
         pre_insertion_range: tuple[float, float] = (0.01, 0.02),
         position_low: tuple[float, float, float] = (0.45, -0.15, 0.15),
@@ -225,8 +240,8 @@ class AssemblyStepEnv(InsertionEnv):
         **kwargs,
     ):
         """``assembly``: a shipped assembly (beams, stool, plumber_block, gamepad, toy_car, drone), or ``plan``: a
-        plan folder or plan.json (bring-your-own CAD); ``step``: a step index or ``"all"``. The insertion knobs are
-        those of :class:`InsertionEnv`."""
+        plan folder or plan.json (bring-your-own CAD); ``step``: a step index or ``"all"``; ``preset``: the joint
+        geometry, one of :data:`ASSEMBLY_PRESETS`. The insertion knobs are those of :class:`InsertionEnv`."""
         self.plan = resolve_step_plan(assembly, plan)
         n_steps = len(self.plan.steps)
         if step != "all" and (
@@ -237,7 +252,8 @@ class AssemblyStepEnv(InsertionEnv):
                 f"({', '.join(f'{s.index}: {s.moving}' for s in self.plan.steps)})"
             )
         self.step_choice = step
-        self.collision_meta = load_pieces(collision_path(self.plan))[1]
+        self.preset = preset
+        self.collision_meta = load_pieces(collision_path(self.plan, preset))[1]
         self.position_low = np.asarray(position_low, dtype=np.float64)
         self.position_high = np.asarray(position_high, dtype=np.float64)
         self.tilt = np.deg2rad(tilt_deg)
@@ -282,7 +298,7 @@ class AssemblyStepEnv(InsertionEnv):
         else:
             index = int(self.step_choice)
         self.step_index = index
-        self.step_spec = step_scene(str(self.plan.path), index)
+        self.step_spec = step_scene(str(self.plan.path), index, self.preset)
         far = sapien.Pose(p=[0.0, 0.0, -1.0])
         self.fixed_parts = {}
         self._fixed_origin = {}  # each assembled part's actor frame in the plan world: at its pieces' centre
@@ -444,4 +460,4 @@ class AssemblyStepEnv(InsertionEnv):
         return obs, info
 
 
-__all__ = ["AssemblyStepEnv", "StepScene", "hand_pieces", "step_scene"]
+__all__ = ["ASSEMBLY_PRESETS", "AssemblyStepEnv", "StepScene", "collision_path", "hand_pieces", "step_scene"]

@@ -6,10 +6,11 @@ as ``AssemblyStep-v1``, tasks named ``<assembly>/<step>``) and ``assemblies`` (e
 Protocol: one CPU env per task, no partial resets, every episode starting at the pre-insertion pose
 (``reset_mode="nominal"``), episodes seeded ``seed_start .. seed_start+episodes-1`` (default 0) and run to the time
 limit (terminations ignored), reporting ``success_once`` (success at any step: the rate we rank by, with every
-episode's outcome) and ``success_at_end``. The peg geometry is ``--preset`` (``paper``: a lead-in chamfer and a
-clearance, the default; ``hard``: 0.5 mm, no chamfer; assembly steps use their plan's geometry, recorded as
-``plan``) and the 4 mm / 4 deg pose error is ``--noise-mode`` (``observation``: the grasp is exact, the observed
-held-part pose is off, the default; ``in_hand``: the grasp is off, the observation true). The same seed gives every
+episode's outcome) and ``success_at_end``. The geometry is ``--preset`` (pegs: ``paper``, a lead-in chamfer and a
+clearance, the default, or ``hard``, 0.5 mm and no chamfer; assembly steps: ``plan``, their plan's geometry, the
+default, or ``paper``, the same 2 mm lead-in at every joint's opening) and the 4 mm / 4 deg pose error is
+``--noise-mode`` (``observation``: the grasp is exact, the observed held-part pose is off, the default;
+``in_hand``: the grasp is off, the observation true). The same seed gives every
 task the same draws, so the suite mean gets a paired bootstrap interval (``mean_ci95``). The JSON written here is the
 results format the leaderboard consumes (``schema_version`` 2, the protocol recorded in full with the package
 version and the checkpoint's SHA-256). ManiSkill's protocol also reconfigures at every reset: in our tasks
@@ -51,7 +52,7 @@ __all__ = [
 
 RESULTS_SCHEMA_VERSION = 2
 DEFAULT_PRESET = "paper"
-ASSEMBLY_PRESET = "plan"  # assembly steps have no preset: their geometry is the plan's
+ASSEMBLY_PRESET = "plan"  # an assembly step's default geometry: its plan's (``paper`` adds lead-ins to its joints)
 ASSEMBLY_NAMES = ("beams", "stool", "plumber_block", "gamepad", "toy_car", "drone")
 POLICY_KINDS = ("motion_tracking", "ppo:<checkpoint>", "hybrid:<checkpoint>")
 PAPER_MOTION_TRACKING = {  # Table 1 of the paper, for the printed comparison
@@ -117,11 +118,18 @@ def suites() -> dict[str, tuple[str, ...]]:
     return out
 
 
-def task_env(task: str, preset: str = DEFAULT_PRESET) -> tuple[str, dict]:
-    """The env id and keyword arguments of one task: a peg name (with its ``preset``), or ``<assembly>/<step>``."""
+def default_preset(suite: str) -> str:
+    """The geometry a suite is evaluated on when no ``--preset`` is given: ``paper`` pegs, the plans' joints."""
+    return DEFAULT_PRESET if suite == "fmb" else ASSEMBLY_PRESET
+
+
+def task_env(task: str, preset: str | None = None) -> tuple[str, dict]:
+    """The env id and keyword arguments of one task: a peg name or ``<assembly>/<step>``, with its ``preset``
+    (default :func:`default_preset`)."""
     if "/" in task:
         assembly, _, step = task.partition("/")
-        return "AssemblyStep-v1", {"assembly": assembly, "step": int(step)}
+        return "AssemblyStep-v1", {"assembly": assembly, "step": int(step), "preset": preset or ASSEMBLY_PRESET}
+    preset = preset or DEFAULT_PRESET
     return "FMBPegInsert-v1", {"peg": task, "preset": preset}
 
 
@@ -143,7 +151,11 @@ def file_sha256(path: str | Path) -> str:
     return digest.hexdigest()
 
 
-def _presets() -> tuple[str, ...]:
+def _presets(suite: str) -> tuple[str, ...]:
+    if suite != "fmb":
+        from mani_assembly.cad.assemblies import ASSEMBLY_PRESETS
+
+        return ASSEMBLY_PRESETS
     from mani_assembly.cad import fmb
 
     return tuple(fmb.PRESETS)
@@ -164,19 +176,13 @@ def exit_with_parent(parent_pid: int) -> None:
         os._exit(1)
 
 
-def check_protocol(suite: str, preset: str, noise_mode: str) -> str:
-    """Validate ``preset`` and ``noise_mode`` for ``suite``; returns the preset to record (``plan`` for assemblies)."""
+def check_protocol(suite: str, preset: str | None, noise_mode: str) -> str:
+    """Validate ``preset`` (``None``: :func:`default_preset`) and ``noise_mode`` for ``suite``; returns the preset."""
     check_noise_mode(noise_mode)
-    if suite != "fmb":
-        if preset not in (DEFAULT_PRESET, ASSEMBLY_PRESET):
-            raise ValueError(
-                f"preset {preset!r} applies to the fmb suite only: assembly steps use their plan's geometry "
-                f"(leave --preset at its default; recorded as {ASSEMBLY_PRESET!r})"
-            )
-        return ASSEMBLY_PRESET
-    presets = _presets()
+    preset = preset or default_preset(suite)
+    presets = _presets(suite)
     if preset not in presets:
-        raise ValueError(f"preset {preset!r} is not one of: {', '.join(presets)}")
+        raise ValueError(f"preset {preset!r} is not one of: {', '.join(presets)} (suite {suite!r})")
     return preset
 
 
@@ -262,15 +268,15 @@ def evaluate(
     max_steps: int | None = None,
     tasks: list[str] | None = None,
     until_success: bool = False,
-    preset: str = DEFAULT_PRESET,
+    preset: str | None = None,
     noise_mode: str = BENCHMARK_NOISE_MODE,
     seed_start: int = 0,
 ) -> dict:
     """Evaluate ``policy`` on every task of ``suite`` (or the listed ``tasks`` of it); returns the results document.
 
     ``robot`` defaults to the Panda for ``fmb`` and to the floating Panda gripper for the assembly suites.
-    ``preset`` is the peg geometry of the ``fmb`` suite (assembly suites record ``plan``), ``noise_mode`` where the
-    pose error goes, and the episodes use seeds ``seed_start .. seed_start + episodes - 1``.
+    ``preset`` is the geometry (default :func:`default_preset`: ``paper`` pegs, ``plan`` joints), ``noise_mode``
+    where the pose error goes, and the episodes use seeds ``seed_start .. seed_start + episodes - 1``.
     """
     known = suites()
     if suite not in known:
@@ -288,9 +294,9 @@ def evaluate(
     tasks = list(tasks or known[suite])
     checkpoint = policy.partition(":")[2] or None
     start = time.perf_counter()
-    env_preset = preset if suite == "fmb" else DEFAULT_PRESET  # unused by assembly steps
     args = [
-        (t, policy, episodes, robot, noise, max_steps, until_success, env_preset, noise_mode, seed_start) for t in tasks
+        (t, policy, episodes, robot, noise, max_steps, until_success, recorded_preset, noise_mode, seed_start)
+        for t in tasks
     ]
     if workers > 1:
         # spawn: a fork of a process that already runs SAPIEN and torch threads can deadlock (it did, in the tests)
@@ -412,9 +418,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed-start", type=int, default=0, help="seed of the first episode (default 0)")
     parser.add_argument(
         "--preset",
-        default=DEFAULT_PRESET,
-        help="peg geometry of the fmb suite: paper (chamfer and clearance, default) or hard (0.5 mm, no chamfer); "
-        "assembly suites use their plan's geometry",
+        default=None,
+        help="geometry: for the fmb suite paper (chamfer and clearance, default) or hard (0.5 mm, no chamfer); for "
+        "assembly suites plan (the plan's sharp joints, default) or paper (the same 2 mm lead-in at every joint)",
     )
     parser.add_argument(
         "--noise-mode",

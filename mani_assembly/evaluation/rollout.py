@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mani_assembly.cad.assemblies import ASSEMBLY_PRESETS
 from mani_assembly.evaluation.evaluate import file_sha256
 from mani_assembly.evaluation.stats import wilson_interval
 from mani_assembly.pose_noise import NOISE_MODES, env_pose_noise
@@ -69,8 +70,10 @@ def run_rollouts(
     frame_every: int = FRAME_EVERY,
     progress: bool = True,
     noise_mode: str = "in_hand",
+    preset: str = "plan",
 ) -> dict:
-    """Run ``episodes`` rollouts (seeds ``seed .. seed + episodes - 1``); returns the results document."""
+    """Run ``episodes`` rollouts (seeds ``seed .. seed + episodes - 1``); returns the results document. ``preset``: the
+    joint geometry, ``plan`` (sharp holes) or ``paper`` (2 mm lead-ins)."""
     import gymnasium as gym
     import torch
     from tqdm import tqdm
@@ -86,6 +89,7 @@ def run_rollouts(
         **kwargs,
         **env_pose_noise(noise),
         noise_mode=noise_mode,
+        preset=preset,
         insertion_horizon=insertion_horizon,
         render_mode="rgb_array" if video_dir else None,
     )
@@ -120,7 +124,7 @@ def run_rollouts(
         records.append({"seed": s, **report, "wall_s": time.perf_counter() - start, "cpu_s": time.process_time() - cpu})
     env.close()
     moving = [s.moving for s in base.plan.steps]
-    return results_document(base.plan.name, controller, noise, insertion_horizon, records, moving, noise_mode)
+    return results_document(base.plan.name, controller, noise, insertion_horizon, records, moving, noise_mode, preset)
 
 
 def results_document(
@@ -131,6 +135,7 @@ def results_document(
     records: list,
     moving: list,
     noise_mode: str = "in_hand",
+    preset: str = "plan",
 ) -> dict:
     """The rollout results: episodes, and summary rates with Wilson intervals."""
     n = len(records)
@@ -166,6 +171,7 @@ def results_document(
             "robots": "two panda (workcell.json)",
             "noise_fraction": noise,
             "noise_mode": noise_mode,
+            "preset": preset,
             "pose_error": f"{4 * noise:g} mm / {4 * noise:g} deg per step, "
             + ("in the grasp after the lift" if noise_mode == "in_hand" else "in the observed pose of the held part"),
             "insertion_horizon": horizon,
@@ -216,6 +222,12 @@ def main(argv: list[str] | None = None) -> int:
         default="in_hand",
         help="where the error goes: the grasp after the lift (in_hand) or the observed pose of the held part",
     )
+    parser.add_argument(
+        "--preset",
+        choices=ASSEMBLY_PRESETS,
+        default="plan",
+        help="joint geometry: the plan's sharp holes (plan, default) or a 2 mm lead-in at every joint (paper)",
+    )
     parser.add_argument("--insertion-horizon", type=int, default=100, help="control steps per insertion")
     parser.add_argument("--video", help="folder for RecordEpisode's mp4 and trajectory (renders: slower)")
     parser.add_argument("--frame-every", type=int, default=FRAME_EVERY, help="control steps per rendered frame")
@@ -232,6 +244,7 @@ def main(argv: list[str] | None = None) -> int:
         args.video,
         args.frame_every,
         noise_mode=args.noise_mode,
+        preset=args.preset,
     )
     print(format_summary(doc))
     if args.out:

@@ -76,11 +76,12 @@ def load_fixture_pieces(plan: Plan) -> dict[str, list[np.ndarray]]:
     return {f.part: groups[f.part] for f in plan.fixtures}
 
 
-def load_part_pieces(plan: Plan) -> tuple[dict[str, list[np.ndarray]], dict[str, Any]]:
-    """The parts' physics pieces (CAD frame, metres) and the file's ``meta``, from the plan's ``collision`` file."""
+def load_part_pieces(plan: Plan, preset: str = "plan") -> tuple[dict[str, list[np.ndarray]], dict[str, Any]]:
+    """The parts' physics pieces (CAD frame, metres) and the file's ``meta``, from the plan's ``collision`` file (or
+    its lead-in twin for ``preset="paper"``, :func:`mani_assembly.envs.assembly_step.collision_path`)."""
     from mani_assembly.envs.assembly_step import collision_path  # here: the envs will import this module
 
-    path = collision_path(plan)
+    path = collision_path(plan, preset)
     groups, meta = load_pieces(path)
     missing = [p.name for p in plan.parts if not groups.get(p.name)]
     if missing:
