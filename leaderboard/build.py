@@ -42,8 +42,6 @@ VERIFICATION_SCHEMA_VERSION = 1
 
 # ------------------------------------------------------------------------------------------------- the protocol
 ROBOTS = ("panda", "floating_panda_gripper", "xarm7")
-PRESETS = {"fmb": ("paper", "hard")}  # the board geometries of FMBPegInsert-v1
-ASSEMBLY_PRESETS = ("plan",)  # an assembly step's geometry is its plan's
 FMB_EPISODES = 100  # per peg
 ASSEMBLY_STEP_EPISODES = 50  # per step: the assembly suites have 30 steps, 50 episodes each is the CPU's budget
 ENV_HORIZON_LIMITS = {"FMBPegInsert-v1": 100, "AssemblyStep-v1": 100}  # their registered max_episode_steps
@@ -70,10 +68,6 @@ VERIFIED, FLAGGED, UNVERIFIED, SELF_REPORTED, LEGACY = "verified", "flagged", "u
 
 def protocol_episodes(suite: str) -> int:
     return FMB_EPISODES if suite == "fmb" else ASSEMBLY_STEP_EPISODES
-
-
-def suite_presets(suite: str) -> tuple[str, ...]:
-    return PRESETS.get(suite, ASSEMBLY_PRESETS)
 
 
 def suite_env(suite: str) -> str:
@@ -225,7 +219,7 @@ def _check_protocol(doc: dict, suite: str) -> list[str]:
         errors.append(f"protocol.robot {robot!r} is not one of: {', '.join(ROBOTS)}")
     if doc.get("robot") != robot:
         errors.append(f"robot {doc.get('robot')!r} != protocol.robot {robot!r}")
-    presets = suite_presets(suite)
+    presets = ev.suite_presets(suite)
     if protocol["preset"] not in presets:
         errors.append(f"protocol.preset {protocol['preset']!r} is not one of: {', '.join(presets)} (suite {suite})")
     try:
@@ -513,11 +507,11 @@ class Table:
     def protocol_line(self) -> str:
         if self.legacy:
             return "schema 1 results: no preset, noise mode, horizon or seeds recorded, and no per-episode outcomes"
-        unit = "task" if self.suite == "fmb" else "step"
+        unit, geometry = ("task", "board") if self.suite == "fmb" else ("step", "joint")
         env = suite_env(self.suite)
         return (
             f"{len(ev.suites()[self.suite])} {unit}s of {env}, {protocol_episodes(self.suite)} seeded episodes per "
-            f"{unit}, pose error 4 mm / 4 deg in the {self.key[3].replace('_', '-')} mode, board preset {self.key[2]}, "
+            f"{unit}, pose error 4 mm / 4 deg in the {self.key[3].replace('_', '-')} mode, {geometry} preset {self.key[2]}, "
             f"horizon up to {ENV_HORIZON_LIMITS[env]} steps, nominal resets, full-horizon episodes"
         )
 
@@ -531,7 +525,7 @@ def _order(key: tuple[str, ...]) -> tuple:
         0,
         suites.index(suite),
         ROBOTS.index(robot),
-        suite_presets(suite).index(preset),
+        ev.suite_presets(suite).index(preset),
         noise_mode != BENCHMARK_NOISE_MODE,  # the benchmark's reading first
         NOISE_MODES.index(noise_mode),
     )

@@ -178,10 +178,12 @@ def test_an_off_protocol_or_inconsistent_document_is_rejected_naming_the_reason(
 
 def test_the_assembly_suites_have_their_own_episodes_and_preset():
     assert board.check_results(v2_results(lambda t: 25, suite="assemblies", robot="floating_panda_gripper")) == []
-    wrong = v2_results(lambda t: 50, suite="beams", robot="floating_panda_gripper", preset="paper", episodes=100)
+    bevelled = v2_results(lambda t: 25, suite="beams", robot="floating_panda_gripper", preset="paper")
+    assert board.check_results(bevelled) == []
+    wrong = v2_results(lambda t: 50, suite="beams", robot="floating_panda_gripper", preset="hard", episodes=100)
     errors = board.check_results(wrong)
     assert "protocol.episodes 100 is not the protocol's 50 per step (suite beams)" in errors
-    assert "protocol.preset 'paper' is not one of: plan (suite beams)" in errors
+    assert "protocol.preset 'hard' is not one of: plan, paper (suite beams)" in errors
 
 
 def test_check_prints_one_line_per_reason_naming_the_file_and_exits_1(tmp_path, capsys):
@@ -298,9 +300,6 @@ def test_the_protocol_constants_are_the_packages():
 
     assert {e: gym.spec(e).max_episode_steps for e in board.ENV_HORIZON_LIMITS} == board.ENV_HORIZON_LIMITS
     assert set(board.ROBOTS) == set(InsertionEnv.SUPPORTED_ROBOTS)
-    fmb = pytest.importorskip("mani_assembly.cad.fmb")
-    if hasattr(fmb, "PRESETS"):
-        assert set(board.PRESETS["fmb"]) == set(fmb.PRESETS)
 
 
 def test_assembly_summaries_pool_the_steps_and_multiply_their_rates():

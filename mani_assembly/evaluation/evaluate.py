@@ -151,14 +151,14 @@ def file_sha256(path: str | Path) -> str:
     return digest.hexdigest()
 
 
-def _presets(suite: str) -> tuple[str, ...]:
+def suite_presets(suite: str) -> tuple[str, ...]:
+    """The geometries ``suite`` can be evaluated on, its :func:`default_preset` first."""
     if suite != "fmb":
-        from mani_assembly.cad.assemblies import ASSEMBLY_PRESETS
-
-        return ASSEMBLY_PRESETS
-    from mani_assembly.cad import fmb
-
-    return tuple(fmb.PRESETS)
+        from mani_assembly.cad.assemblies import ASSEMBLY_PRESETS as presets
+    else:
+        from mani_assembly.cad.fmb import PRESETS as presets
+    default = default_preset(suite)
+    return (default, *(preset for preset in presets if preset != default))
 
 
 def exit_with_parent(parent_pid: int) -> None:
@@ -180,7 +180,7 @@ def check_protocol(suite: str, preset: str | None, noise_mode: str) -> str:
     """Validate ``preset`` (``None``: :func:`default_preset`) and ``noise_mode`` for ``suite``; returns the preset."""
     check_noise_mode(noise_mode)
     preset = preset or default_preset(suite)
-    presets = _presets(suite)
+    presets = suite_presets(suite)
     if preset not in presets:
         raise ValueError(f"preset {preset!r} is not one of: {', '.join(presets)} (suite {suite!r})")
     return preset
