@@ -53,6 +53,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         video=not args.no_video,
         frame_every=args.frame_every,
         noise_mode=args.noise_mode,
+        preset=args.preset,
     )
     done = sum(1 for s in summary["steps"] if s["success"])
     if summary["whole_success"]:
@@ -174,6 +175,11 @@ def build_parser() -> argparse.ArgumentParser:
         choices=NOISE_MODES,
         default="in_hand",
         help="where the --noise error goes: the grasp after the lift (in_hand, default) or the held part's seen pose",
+    )
+    demo.add_argument(
+        "--preset",
+        default="plan",
+        help="the joints: plan (the plan's sharp holes, default) or paper (a 2 mm lead-in at every joint)",
     )
     demo.set_defaults(func=_cmd_demo)
 

@@ -25,11 +25,13 @@ def run_assembly_demo(
     video: bool = True,
     frame_every: int = 2,
     noise_mode: str = "in_hand",
+    preset: str = "plan",
 ) -> dict:
     """One whole-assembly rollout; returns (and writes) a JSON summary: outcome, per step, the video and picture.
 
     ``noise_mode`` is where the ``noise`` fraction of the 4 mm / 4 deg error goes (``Assembly-v1``'s option):
-    ``in_hand`` shifts the grasp after the lift, ``observation`` shifts the held part's observed pose.
+    ``in_hand`` shifts the grasp after the lift, ``observation`` shifts the held part's observed pose. ``preset``
+    is the joints' geometry: ``plan`` (sharp) or ``paper`` (the 2 mm lead-in at every joint).
     """
     from mani_assembly.evaluation.rollout import run_rollouts
 
@@ -46,6 +48,7 @@ def run_assembly_demo(
         frame_every=frame_every,
         progress=False,
         noise_mode=noise_mode,
+        preset=preset,
     )
     episode = doc["episodes"][0]
     stem = f"assembly_{assembly}_{controller.split(':')[0]}_seed{seed}"
@@ -56,6 +59,7 @@ def run_assembly_demo(
         "seed": seed,
         "noise_fraction": noise,
         "noise_mode": noise_mode,
+        "preset": preset,
         "whole_success": episode["whole_success"],
         "steps": episode["steps"],
         "failure": episode["failure"],

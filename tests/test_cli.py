@@ -36,3 +36,8 @@ def test_peg_demo_writes_a_summary_without_video(tmp_path, capsys):
     summary = json.loads(next(tmp_path.glob("*.json")).read_text())
     assert summary["task"] == "FMBPegInsert-v1" and summary["success"] is True
     assert "SUCCESS" in capsys.readouterr().out
+
+
+def test_the_assembly_demo_refuses_an_unknown_joint_preset_by_name(tmp_path):
+    with pytest.raises(ValueError, match="preset 'hard' is not one of: plan, paper"):
+        main(["demo", "--preset", "hard", "--no-video", "--out", str(tmp_path)])
