@@ -18,6 +18,7 @@ from mani_assembly.envs.assembly_script import compile_script, interpolate_joint
 from mani_assembly.envs.insertion.interface import InsertionTask
 from mani_assembly.evaluation.rollout import assembly_tracking, results_document
 from mani_assembly.paths import tasks_dir
+from mani_assembly.sim.fixtures import load_part_pieces
 from mani_assembly.tasks import load_plan
 
 ZERO_NOISE = dict(pose_noise_pos=0.0, pose_noise_rot_deg=0.0)
@@ -68,10 +69,15 @@ def test_interpolation_bounds_every_joint_step():
     np.testing.assert_allclose(targets[-1], waypoints[-1])
 
 
-def test_beams_first_step_picks_inserts_and_releases():
-    env = gym.make("Assembly-v1", assembly="beams", **ZERO_NOISE)
+@pytest.mark.parametrize("preset", ["plan", "paper"])
+def test_beams_first_step_picks_inserts_and_releases(preset):
+    env = gym.make("Assembly-v1", assembly="beams", preset=preset, **ZERO_NOISE)
     base = env.unwrapped
     _, info = env.reset(seed=0)
+    if preset == "paper":  # the held part's holes are bevelled: more pieces than the plan's sharp ones
+        sharp, _ = load_part_pieces(base.plan)
+        held_name = base.plan.steps[0].held
+        assert len(base.part_pieces[held_name]) > len(sharp[held_name])
     assert isinstance(base, InsertionTask)
     moving = base.plan.steps[0].moving
     start = base.parts[moving].pose.p.clone()
