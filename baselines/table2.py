@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 from pathlib import Path
 
 from mani_assembly.evaluation.evaluate import ASSEMBLY_NAMES, assembly_summaries
@@ -42,14 +43,39 @@ LABELS = {"motion_tracking": "Motion Tracking", "global": "Global", "equiv": "Eq
 
 
 def label(doc: dict) -> str:
-    """The row's name: the method and its episodes per step."""
-    return f"{LABELS.get(method(doc), method(doc))} ({min(t['episodes'] for t in doc['tasks'].values())} ep.)"
+    """The row's name: the method, its joint preset where the results record one, and its episodes per step."""
+    protocol = doc.get("protocol")
+    preset = f", {protocol['preset']} joints" if isinstance(protocol, dict) else ""
+    episodes = min(t["episodes"] for t in doc["tasks"].values())
+    return f"{LABELS.get(method(doc), method(doc))}{preset} ({episodes} ep.)"
 
 
 def method(doc: dict) -> str:
-    """``motion_tracking``, ``global``, ``equiv`` or ``equiv_guided`` (from the policy kind or checkpoint name)."""
+    """``motion_tracking``, ``global``, ``equiv`` or ``equiv_guided`` (from the policy kind or checkpoint name; a
+    training run's ``<variant>_seed<k>`` is its variant)."""
     kind, _, path = doc["policy"].partition(":")
-    return kind if kind == "motion_tracking" else (Path(path).stem if kind == "ppo" else f"hybrid_{Path(path).stem}")
+    stem = re.sub(r"_seed\d+$", "", Path(path).stem)
+    return kind if kind == "motion_tracking" else (stem if kind == "ppo" else f"hybrid_{stem}")
+
+
+def protocol_text(doc: dict) -> str:
+    """The header's description of the protocol: where the pose error goes, the horizon and how episodes end."""
+    protocol = doc.get("protocol")
+    noise = doc["pose_noise"]
+    error = f"{noise['position_m'] * 1000:.0f} mm / {noise['rotation_deg']:.0f} deg"
+    if not isinstance(protocol, dict):  # schema 1: the error was in the grasp, the protocol a sentence
+        horizon = doc.get("horizon", "env limit")
+        horizon = "100 (the env limit)" if horizon in (None, "env limit") else horizon
+        return (
+            f"in-hand error {error}, {{episodes}} episodes per step (seeds from 0), horizon {horizon} control steps, "
+            f"{protocol or ''}"
+        )
+    ends = "episodes end at their first success" if protocol["until_success"] else "full-horizon episodes"
+    return (
+        f"pose error {error} ({protocol['noise_mode'].replace('_', '-')} reading), {{episodes}} episodes per step "
+        f"(seeds from {protocol['seed_start']}), horizon {protocol['horizon']} control steps, "
+        f"{protocol['reset_mode']} resets, {ends}"
+    )
 
 
 def tables(docs: list[dict], paper_columns: bool = True) -> str:
@@ -58,14 +84,10 @@ def tables(docs: list[dict], paper_columns: bool = True) -> str:
     counts = sorted({min(t["episodes"] for t in d["tasks"].values()) for d in docs})
     episodes = f"{counts[0]}" if len(counts) == 1 else "/".join(str(c) for c in counts) + " (see each row)"
     robot = docs[0]["robot"]
-    noise = docs[0]["pose_noise"]
-    horizon = docs[0].get("horizon", "env limit")
-    horizon = "100 (the env limit)" if horizon in (None, "env limit") else horizon
     lines = [
-        f"{'Zero-shot, ' if paper_columns else ''}{robot}, in-hand error {noise['position_m'] * 1000:.0f} mm / "
-        f"{noise['rotation_deg']:.0f} deg, {episodes} episodes per step (seeds from 0), horizon {horizon} "
-        f"control steps, {docs[0].get('protocol', '')}. Cell: mean per-step success [Wilson 95 % of the pooled "
-        f"episodes]{' (paper)' if paper_columns else ''}; product: the product of the per-step rates.",
+        f"{'Zero-shot, ' if paper_columns else ''}{robot}, {protocol_text(docs[0]).format(episodes=episodes)}. "
+        f"Cell: mean per-step success [Wilson 95 % of the pooled episodes]{' (paper)' if paper_columns else ''}; "
+        "product: the product of the per-step rates.",
         "",
         "| method | " + " | ".join(names) + " | mean |",
         "|---" * (len(names) + 2) + "|",
@@ -79,7 +101,8 @@ def tables(docs: list[dict], paper_columns: bool = True) -> str:
             ref = f" ({paper[a]:.2f})" if a in paper else ""
             cells.append(f"{s['mean_step_success']:.2f} [{s['ci95'][0]:.2f}, {s['ci95'][1]:.2f}]{ref}")
         mean = sum(summary[a]["mean_step_success"] for a in names) / len(names)
-        paper_mean = f" ({sum(paper.values()) / len(paper):.2f})" if paper else ""
+        shown = [paper[a] for a in names if a in paper]  # the paper's mean over the same columns as ours
+        paper_mean = f" ({sum(shown) / len(shown):.2f})" if shown else ""
         lines.append(f"| {label(doc)} | " + " | ".join(cells) + f" | {mean:.2f}{paper_mean} |")
     lines += ["", "Product of the per-step rates (whole-assembly success if steps were independent):", ""]
     lines += ["| method | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]
