@@ -3,9 +3,10 @@
     python baselines/step_failures.py --policy baselines/checkpoints/in_hand_hard/equiv_guided.pt \
         --tasks stool/1,gamepad/2,drone/5,drone/6 --episodes 10
 
-Floating gripper, the default 4 mm / 4 deg in-hand error, seeds 0..N-1, up to 100 control steps, the episode ending at
-its first success. A failure is ``beside the joint`` (past the entry but > 2 mm off the axis), ``tilted`` (> 10 deg),
-``never entered`` (the part never passed the joint's entry), or ``entered, stuck short of the depth``.
+Floating gripper, the default 4 mm / 4 deg error (in the grasp, or with ``--noise-mode observation`` in the observed
+pose), the plan's joints (``--preset paper``: the bevelled ones), seeds 0..N-1, up to 100 control steps, the episode
+ending at its first success. A failure is ``beside the joint`` (past the entry but > 2 mm off the axis), ``tilted``
+(> 10 deg), ``never entered`` (the part never passed the joint's entry), or ``entered, stuck short of the depth``.
 """
 
 from __future__ import annotations
@@ -13,7 +14,9 @@ from __future__ import annotations
 import argparse
 
 
-def classify(task: str, policy: str, episodes: int) -> dict[str, int]:
+def classify(
+    task: str, policy: str, episodes: int, preset: str = "plan", noise_mode: str = "in_hand"
+) -> dict[str, int]:
     """Counts of outcomes over ``episodes`` seeded episodes of one ``<assembly>/<step>``."""
     import gymnasium as gym
     import torch
@@ -26,7 +29,14 @@ def classify(task: str, policy: str, episodes: int) -> dict[str, int]:
     model, _ = load_policy(policy)
     assembly, _, step = task.partition("/")
     env = EquivariantWrapper(
-        gym.make("AssemblyStep-v1", assembly=assembly, step=int(step), robot_uids="floating_panda_gripper")
+        gym.make(
+            "AssemblyStep-v1",
+            assembly=assembly,
+            step=int(step),
+            robot_uids="floating_panda_gripper",
+            preset=preset,
+            noise_mode=noise_mode,
+        )
     )
     kinds: dict[str, int] = {}
     for seed in range(episodes):
@@ -58,9 +68,11 @@ def main() -> None:
     parser.add_argument("--policy", default="baselines/checkpoints/in_hand_hard/equiv_guided.pt")
     parser.add_argument("--tasks", default="stool/1,gamepad/2,drone/5,drone/6")
     parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--preset", default="plan", help="the joints: plan (sharp, default) or paper (bevelled)")
+    parser.add_argument("--noise-mode", default="in_hand", help="in_hand (default) or observation")
     args = parser.parse_args()
     for task in [t for t in args.tasks.split(",") if t]:
-        print(task, classify(task, args.policy, args.episodes), flush=True)
+        print(task, classify(task, args.policy, args.episodes, args.preset, args.noise_mode), flush=True)
 
 
 if __name__ == "__main__":
