@@ -8,7 +8,8 @@ Each rollout results file (``mani-assembly rollout --out``) gives one row: whole
 interval, and per step the success among the rollouts that reached it. ``--steps KEY=FILE`` names step results
 (``mani-assembly evaluate --out``) whose per-assembly product of step rates is printed beside the rows of the same
 controller kind and noise (``mt0``: motion tracking at zero noise, ``mt1`` / ``eg1``: motion tracking / the
-Equiv+Guided policy at the default noise), with their robot, since the step tasks' protocol is not the rollout's.
+Equiv+Guided policy at the default noise; ``-paper`` appended for rollouts on the bevelled joints), with their robot,
+since the step tasks' protocol is not the rollout's.
 """
 
 from __future__ import annotations
@@ -19,8 +20,15 @@ from pathlib import Path
 
 
 def _key(doc: dict) -> str:
+    """The ``--steps`` key of a rollout: controller kind and noise, ``-paper`` on bevelled joints (``mt1-paper``)."""
     kind = "mt" if doc["controller"] == "motion_tracking" else "eg" if "equiv_guided" in doc["controller"] else "x"
-    return f"{kind}{doc['protocol']['noise_fraction']:g}"
+    joints = "" if _preset(doc) == "plan" else f"-{_preset(doc)}"
+    return f"{kind}{doc['protocol']['noise_fraction']:g}{joints}"
+
+
+def _preset(doc: dict) -> str:
+    """The rollout's joint geometry; results written before ``Assembly-v1`` had ``preset`` are the plan's."""
+    return doc["protocol"].get("preset", "plan")
 
 
 def _noise_mode(doc: dict) -> str:
@@ -39,7 +47,8 @@ def _steps_product(doc: dict, assembly: str) -> tuple[float | None, str]:
 def build(rollouts: list[dict], steps: dict[str, dict]) -> tuple[list[dict], str]:
     rows = []
     for doc in sorted(
-        rollouts, key=lambda d: (d["assembly"], d["controller"], d["protocol"]["noise_fraction"], _noise_mode(d))
+        rollouts,
+        key=lambda d: (d["assembly"], d["controller"], d["protocol"]["noise_fraction"], _noise_mode(d), _preset(d)),
     ):
         s = doc["summary"]
         product, source = _steps_product(steps[_key(doc)], doc["assembly"]) if _key(doc) in steps else (None, "")
@@ -49,6 +58,7 @@ def build(rollouts: list[dict], steps: dict[str, dict]) -> tuple[list[dict], str
                 "controller": doc["controller"],
                 "noise_fraction": doc["protocol"]["noise_fraction"],
                 "noise_mode": _noise_mode(doc),
+                "preset": _preset(doc),
                 "episodes": s["episodes"],
                 "whole_success": s["whole_success"],
                 "whole_rate": s["whole_rate"],
@@ -64,9 +74,9 @@ def build(rollouts: list[dict], steps: dict[str, dict]) -> tuple[list[dict], str
             }
         )
     lines = [
-        "| assembly | controller | noise | noise mode | whole assembly (Wilson 95 %) | per step (successes / reached) "
-        "| product of AssemblyStep-v1 rates | sim s |",
-        "|---|---|---|---|---|---|---|---|",
+        "| assembly | controller | noise | noise mode | joints | whole assembly (Wilson 95 %) | per step (successes / "
+        "reached) | product of AssemblyStep-v1 rates | sim s |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lo, hi = r["whole_wilson95"]
@@ -78,7 +88,7 @@ def build(rollouts: list[dict], steps: dict[str, dict]) -> tuple[list[dict], str
         )
         controller = r["controller"].replace("baselines/checkpoints/", "").replace("ppo:", "").replace(".pt", "")
         lines.append(
-            f"| {r['assembly']} | {controller} | {r['noise_fraction']:g} | {r['noise_mode']} | "
+            f"| {r['assembly']} | {controller} | {r['noise_fraction']:g} | {r['noise_mode']} | {r['preset']} | "
             f"{r['whole_success']}/{r['episodes']} = "
             f"{r['whole_rate']:.2f} [{lo:.2f}, {hi:.2f}] | {per_step} | {product} | {r['median_sim_time_s']:.0f} |"
         )
@@ -88,7 +98,12 @@ def build(rollouts: list[dict], steps: dict[str, dict]) -> tuple[list[dict], str
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("rollouts", nargs="+", help="rollout results JSON files")
-    parser.add_argument("--steps", action="append", default=[], help="KEY=FILE step results (mt0, mt1, eg1)")
+    parser.add_argument(
+        "--steps",
+        action="append",
+        default=[],
+        help="KEY=FILE step results (mt0, mt1, eg1; mt1-paper, eg1-paper on the bevelled joints)",
+    )
     parser.add_argument("--out", required=True, help="output stem: writes .md and .json")
     args = parser.parse_args(argv)
     docs = [json.loads(Path(p).read_text()) for p in args.rollouts]
