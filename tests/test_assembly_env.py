@@ -110,6 +110,9 @@ def _at_first_insertion(noise_mode: str) -> dict:
         obs_part=obs["part_pose"].clone(),
         error_mm=1e3 * float(np.linalg.norm(base.noise[0][0])),
     )
+    for _ in range(2):  # hold still: what the controllers see as the part's velocity
+        env.step(torch.zeros((1, 6)))
+    out["velocity"] = base.held_part_velocity().clone()
     env.close()
     return out
 
@@ -135,6 +138,10 @@ def test_the_two_noise_readings_put_the_same_error_in_the_hand_or_in_the_eyes():
     # the same error: where in_hand moved the part is where observation believes it is (both in the tool frame)
     dp, deg = _offset(observation["nominal"], in_hand["true"])
     assert dp < 0.5 and deg < 0.5, (dp, deg)
+    # the observed velocity is the part's motion, not the error over one control period (3 mm at 25 Hz: 0.08 m/s)
+    for reading in (in_hand, observation):
+        linear, angular = (float(torch.linalg.norm(v)) for v in reading["velocity"][0].split(3))
+        assert linear < 0.02 and angular < 0.2, (linear, angular)
     with pytest.raises(ValueError, match="noise_mode 'both' is not one of: in_hand, observation"):
         gym.make("Assembly-v1", assembly="beams", noise_mode="both")
 

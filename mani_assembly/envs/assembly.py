@@ -439,9 +439,6 @@ class AssemblyEnv(CoreViews, BaseEnv):
             actions[f"panda-{i}"] = torch.cat([arm_q, gripper], dim=1).float()
         return super()._step_action(actions)
 
-    def _before_control_step(self):
-        self.insertion.prev_pose = self.moving.pose.raw_pose.clone()
-
     def _after_control_step(self):
         self.control_steps += 1
         self.insertion_started = False

@@ -249,9 +249,6 @@ class InsertionEnv(CoreViews, BaseEnv):
             action = self.arm.tool_target_to_action(self.tool_target_of(action), self.finger_half_width())
         return super()._step_action(action)
 
-    def _before_control_step(self):
-        self.insertion.prev_pose = self.observed_held_pose().clone()
-
     def _after_control_step(self):
         if self.insertion.admittance_state is not None:
             wrench = contact_wrench(self.scene, self.held_part, self.agent.tcp.pose.p, 1.0 / self._sim_freq)

@@ -129,6 +129,13 @@ class CoreViews:
         """Linear and angular velocity ``(B, 6)`` of the observed held part (world), from pose differences."""
         return self.insertion.velocity(self.observed_held_pose())
 
+    def _before_control_step(self):
+        """Remember the *observed* pose as the velocity reference (BaseEnv's hook, before each control step).
+
+        The velocity is a difference of observed poses: a true pose here would put the observation error, divided
+        by one control period, into the velocity the controllers see (0.1 m/s for 4 mm at 25 Hz)."""
+        self.insertion.prev_pose = self.observed_held_pose().clone()
+
     def tool_target_of(self, action) -> Pose:
         """The tool-frame target of an env action (array-like, ``(B, 6)`` or ``(6,)``), clamped to ``[-1, 1]``;
         raises before any simulation step when an entry is NaN or inf."""
