@@ -511,7 +511,8 @@ class Table:
         env = suite_env(self.suite)
         return (
             f"{len(ev.suites()[self.suite])} {unit}s of {env}, {protocol_episodes(self.suite)} seeded episodes per "
-            f"{unit}, pose error 4 mm / 4 deg in the {self.key[3].replace('_', '-')} mode, {geometry} preset {self.key[2]}, "
+            f"{unit}, pose error 4 mm / 4 deg in the {self.key[3].replace('_', '-')} mode, "
+            f"{geometry} preset {self.key[2]}, "
             f"horizon up to {ENV_HORIZON_LIMITS[env]} steps, nominal resets, full-horizon episodes"
         )
 

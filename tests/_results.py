@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from mani_assembly.evaluation.stats import wilson_interval
+
 POSE_NOISE = {"position_m": 0.004, "rotation_deg": 4.0}
 
 
@@ -18,4 +20,14 @@ def protocol_block(robot: str, preset: str, noise_mode: str, episodes: int) -> d
         "episodes": episodes,
         "seed_start": 0,
         "until_success": False,
+    }
+
+
+def task_result(successes: int, episodes: int) -> dict:
+    """One task's entry in a results document: the rate, the counts and the Wilson 95 % interval."""
+    return {
+        "success_rate": successes / episodes,
+        "episodes": episodes,
+        "successes": successes,
+        "ci95": list(wilson_interval(successes, episodes)),
     }

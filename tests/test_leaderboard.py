@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _results import POSE_NOISE, protocol_block
+from _results import POSE_NOISE, protocol_block, task_result
 
 from mani_assembly.cad.fmb import PEG_NAMES
 from mani_assembly.evaluation.evaluate import assembly_summaries, suites
@@ -83,15 +83,7 @@ def v2_results(
 
 def v1_results(successes: list[int], episodes: int = 100, noise: float = 1.0) -> dict:
     """A schema-1 document (what the committed submissions are): no protocol fields, no outcomes."""
-    tasks = {
-        peg: {
-            "success_rate": k / episodes,
-            "episodes": episodes,
-            "successes": k,
-            "ci95": list(wilson_interval(k, episodes)),
-        }
-        for peg, k in zip(PEG_NAMES, successes, strict=True)
-    }
+    tasks = {peg: task_result(k, episodes) for peg, k in zip(PEG_NAMES, successes, strict=True)}
     return {
         "schema_version": 1,
         "suite": "fmb",

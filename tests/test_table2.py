@@ -6,24 +6,14 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from _results import POSE_NOISE, protocol_block
+from _results import POSE_NOISE, protocol_block, task_result
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "baselines"))
 import table2  # noqa: E402
 
-from mani_assembly.evaluation.stats import wilson_interval  # noqa: E402
-
 
 def _doc(policy: str, wins: dict[str, int], preset: str | None, episodes: int = 20) -> dict:
-    tasks = {
-        task: {
-            "success_rate": w / episodes,
-            "episodes": episodes,
-            "successes": w,
-            "ci95": list(wilson_interval(w, episodes)),
-        }
-        for task, w in wins.items()
-    }
+    tasks = {task: task_result(w, episodes) for task, w in wins.items()}
     doc = {"suite": "beams", "policy": policy, "robot": "floating_panda_gripper", "pose_noise": dict(POSE_NOISE)}
     if preset is None:  # schema 1: a sentence for a protocol, the error in the grasp
         return {**doc, "schema_version": 1, "tasks": tasks, "protocol": "episodes end at their first success"}
