@@ -31,29 +31,32 @@ import matplotlib.pyplot as plt  # noqa: E402
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator  # noqa: E402
 
 
-def read_scalars(run_dir: Path, tag: str) -> tuple[list[int], list[float]]:
-    """(steps, values) of one scalar tag over all event files of a run folder, in step order."""
-    points: dict[int, float] = {}
+def read_scalars(run_dir: Path, tags: tuple[str, ...]) -> dict[str, tuple[list[int], list[float]]]:
+    """``tag -> (steps, values)`` in step order, for each of ``tags``, over all event files of a run folder (each file
+    read once)."""
+    points: dict[str, dict[int, float]] = {tag: {} for tag in tags}
     for events in sorted(run_dir.glob("events.out.tfevents.*")):
         acc = EventAccumulator(str(events), size_guidance={"scalars": 0})
         acc.Reload()
-        if tag in acc.Tags()["scalars"]:
-            points.update({e.step: e.value for e in acc.Scalars(tag)})
-    steps = sorted(points)
-    return steps, [points[s] for s in steps]
+        present = acc.Tags()["scalars"]
+        for tag in tags:
+            if tag in present:
+                points[tag].update({e.step: e.value for e in acc.Scalars(tag)})
+    return {tag: (sorted(p), [p[s] for s in sorted(p)]) for tag, p in points.items()}
 
 
 def read_run(run_dir: Path) -> dict:
     """The curves of one run folder that the figure draws: ``{"name", "success", "resumed_at", "curriculum"}``, each
     curve a ``[steps, values]`` pair (``resumed_at``: the steps where the run was continued)."""
-    success = read_scalars(run_dir, "charts/success_once")
+    scalars = read_scalars(run_dir, ("charts/success_once", "charts/resumed_at", "charts/curriculum_lower_bound"))
+    success = scalars["charts/success_once"]
     if not success[0]:
         raise SystemExit(f"{run_dir}: no charts/success_once scalars (not a PPO run folder?)")
     return {
         "name": run_dir.name,
         "success": list(success),
-        "resumed_at": read_scalars(run_dir, "charts/resumed_at")[0],
-        "curriculum": list(read_scalars(run_dir, "charts/curriculum_lower_bound")),
+        "resumed_at": scalars["charts/resumed_at"][0],
+        "curriculum": list(scalars["charts/curriculum_lower_bound"]),
     }
 
 
@@ -120,7 +123,7 @@ def plot(runs: list[dict], out: Path, title: str = "FMBPegInsert-v1, all 8 pegs,
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=120)
     data = out.with_suffix(".json")
-    data.write_text(json.dumps({"title": title, "runs": runs}, separators=(",", ":")) + "\n")
+    data.write_text(json.dumps({"runs": runs}, separators=(",", ":")) + "\n")
     print(f"wrote {out} and {data}")
 
 
