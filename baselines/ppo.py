@@ -38,8 +38,8 @@ from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
 from mani_assembly.curriculum import SuccessCurriculum
+from mani_assembly.evaluation.protocol import DEFAULT_NOISE_MODE, FMB_PRESET, check_noise_mode
 from mani_assembly.policies import MLPActorCritic
-from mani_assembly.pose_noise import BENCHMARK_NOISE_MODE, check_noise_mode
 
 
 @dataclass
@@ -52,11 +52,12 @@ class Args:
     """an FMB peg name, or all for the generalist"""
     reward_mode: str = "sparse"
     """sparse (the paper's success-only reward) or normalized_dense (success plus potential-based shaping)"""
-    preset: str = "paper"
+    preset: str = FMB_PRESET
     """peg geometry: paper (a lead-in chamfer and a clearance) or hard (0.5 mm clearance, no chamfer)"""
-    noise_mode: str = BENCHMARK_NOISE_MODE
-    """where the 4 mm / 4 deg pose error goes: observation (the observed held-part pose, the paper's) or in_hand
-    (the grasp itself, the observation true)"""
+    noise_mode: str = DEFAULT_NOISE_MODE
+    """where the 4 mm / 4 deg pose error goes (mani_assembly.evaluation.protocol): in_hand (the grasp itself, the
+    true pose observed; the benchmark's), hidden (the grasp, only the believed pose observed) or observation (only
+    the observed pose; unranked, a blind push passes it)"""
     seed: int = 1
     """seed of the run (torch, numpy, env seeds)"""
     total_timesteps: int = 1_000_000

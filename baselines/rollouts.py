@@ -7,9 +7,10 @@
 Each rollout results file (``mani-assembly rollout --out``) gives one row: whole-assembly success with its Wilson
 interval, and per step the success among the rollouts that reached it. ``--steps KEY=FILE`` names step results
 (``mani-assembly evaluate --out``) whose per-assembly product of step rates is printed beside the rows of the same
-controller kind and noise (``mt0``: motion tracking at zero noise, ``mt1`` / ``eg1``: motion tracking / the
-Equiv+Guided policy at the default noise; ``-paper`` appended for rollouts on the bevelled joints), with their robot,
-since the step tasks' protocol is not the rollout's.
+controller kind and noise (``mt0``: motion tracking at zero noise, ``mt1`` / ``eg1`` / ``bp1`` / ``rnd1``: motion
+tracking / the Equiv+Guided policy / the blind push / random actions at the default noise; ``-paper`` appended for
+rollouts on the bevelled joints), with their robot, since the step tasks' protocol is not the rollout's. The two
+floors (``blind_push``, ``random``) are marked as such.
 """
 
 from __future__ import annotations
@@ -18,10 +19,14 @@ import argparse
 import json
 from pathlib import Path
 
+from mani_assembly.evaluation.protocol import FLOOR_POLICIES
+
+KEY_OF_CONTROLLER = {"motion_tracking": "mt", "blind_push": "bp", "random": "rnd"}
+
 
 def _key(doc: dict) -> str:
     """The ``--steps`` key of a rollout: controller kind and noise, ``-paper`` on bevelled joints (``mt1-paper``)."""
-    kind = "mt" if doc["controller"] == "motion_tracking" else "eg" if "equiv_guided" in doc["controller"] else "x"
+    kind = KEY_OF_CONTROLLER.get(doc["controller"], "eg" if "equiv_guided" in doc["controller"] else "x")
     joints = "" if _preset(doc) == "plan" else f"-{_preset(doc)}"
     return f"{kind}{doc['protocol']['noise_fraction']:g}{joints}"
 
@@ -87,6 +92,7 @@ def build(rollouts: list[dict], steps: dict[str, dict]) -> tuple[list[dict], str
             else f"{r['assembly_step_product']:.2g} ({r['assembly_step_source']})"
         )
         controller = r["controller"].replace("baselines/checkpoints/", "").replace("ppo:", "").replace(".pt", "")
+        controller += " (floor)" if r["controller"] in FLOOR_POLICIES else ""
         lines.append(
             f"| {r['assembly']} | {controller} | {r['noise_fraction']:g} | {r['noise_mode']} | {r['preset']} | "
             f"{r['whole_success']}/{r['episodes']} = "
@@ -102,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
         "--steps",
         action="append",
         default=[],
-        help="KEY=FILE step results (mt0, mt1, eg1; mt1-paper, eg1-paper on the bevelled joints)",
+        help="KEY=FILE step results (mt0, mt1, eg1, bp1, rnd1; mt1-paper, eg1-paper, ... on the bevelled joints)",
     )
     parser.add_argument("--out", required=True, help="output stem: writes .md and .json")
     args = parser.parse_args(argv)

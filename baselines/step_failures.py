@@ -3,19 +3,21 @@
     python baselines/step_failures.py --policy baselines/checkpoints/in_hand_hard/equiv_guided.pt \
         --tasks stool/1,gamepad/2,drone/5,drone/6 --episodes 10
 
-Floating gripper, the default 4 mm / 4 deg error (in the grasp, or with ``--noise-mode observation`` in the observed
-pose), the plan's joints (``--preset paper``: the bevelled ones), seeds 0..N-1, up to 100 control steps, the episode
-ending at its first success. A failure is ``beside the joint`` (past the entry but > 2 mm off the axis), ``tilted``
-(> 10 deg), ``never entered`` (the part never passed the joint's entry), or ``entered, stuck short of the depth``.
+Floating gripper, the default 4 mm / 4 deg error (in the grasp; ``--noise-mode`` takes the other readings), the
+plan's joints (``--preset paper``: the bevelled ones), seeds 0..N-1, up to 100 control steps, the episode ending
+at its first success. A failure is ``beside the joint`` (past the entry but > 2 mm off the axis), ``tilted`` (> 10
+deg), ``never entered`` (the part never passed the joint's entry), or ``entered, stuck short of the depth``.
 """
 
 from __future__ import annotations
 
 import argparse
 
+from mani_assembly.evaluation.protocol import ASSEMBLY_PRESET, DEFAULT_NOISE_MODE, NOISE_MODES
+
 
 def classify(
-    task: str, policy: str, episodes: int, preset: str = "plan", noise_mode: str = "in_hand"
+    task: str, policy: str, episodes: int, preset: str = ASSEMBLY_PRESET, noise_mode: str = DEFAULT_NOISE_MODE
 ) -> dict[str, int]:
     """Counts of outcomes over ``episodes`` seeded episodes of one ``<assembly>/<step>``."""
     import gymnasium as gym
@@ -69,7 +71,7 @@ def main() -> None:
     parser.add_argument("--tasks", default="stool/1,gamepad/2,drone/5,drone/6")
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--preset", default="plan", help="the joints: plan (sharp, default) or paper (bevelled)")
-    parser.add_argument("--noise-mode", default="in_hand", help="in_hand (default) or observation")
+    parser.add_argument("--noise-mode", default=DEFAULT_NOISE_MODE, help=f"one of: {', '.join(NOISE_MODES)}")
     args = parser.parse_args()
     for task in [t for t in args.tasks.split(",") if t]:
         print(task, classify(task, args.policy, args.episodes, args.preset, args.noise_mode), flush=True)

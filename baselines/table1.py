@@ -10,7 +10,7 @@ per-task success with its Wilson 95 % interval; a row of several training seeds 
 mean over seeds and its min-max, and its mean with the std and min-max across seeds. Every row has the paired
 bootstrap 95 % interval of its mean over the episodes (paired across tasks and seeds: the same episode seeds); it is
 the evaluation's uncertainty, the spread across seeds is the training's. The paper's means are shown only on rows
-evaluated with the paper's observation noise on the floating gripper we train on (Table 1 is same-domain). Results
+evaluated under the physical (in_hand) error on the floating gripper we train on (Table 1 is same-domain). Results
 of ``schema_version`` 1 (no protocol, no outcomes) are read as ``hard`` preset, ``in_hand`` noise, without a
 bootstrap interval.
 
@@ -26,10 +26,11 @@ import re
 from pathlib import Path
 
 from mani_assembly.evaluation.evaluate import task_cells
+from mani_assembly.evaluation.protocol import DEFAULT_NOISE_MODE, FLOOR_POLICIES, SCRIPTED_POLICIES, is_ranked
 from mani_assembly.evaluation.stats import paired_bootstrap_mean, seed_spread
 
 PAPER_MEANS = {"motion_tracking": 0.64, "global": 0.71, "equiv": 0.78, "equiv_guided": 0.89}
-PAPER_NOISE_MODE = "observation"  # the paper perturbs the observed pose of the held part
+PAPER_NOISE_MODE = DEFAULT_NOISE_MODE  # the paper's error is physical: "noise to the pose of the object to be inserted"
 # the paper's Table 1 is same-domain: evaluated on the embodiment it trains on; it has no per-arm Table 1 numbers
 PAPER_ROBOT = "floating_panda_gripper"
 SEED_SUFFIX = re.compile(r"^(?P<variant>.+?)_seed(?P<seed>\d+)$")
@@ -40,7 +41,7 @@ SAME_PROTOCOL = ("horizon", "episodes", "seed_start", "pose_noise", "until_succe
 def variant_and_seed(doc: dict) -> tuple[str, int | None]:
     """The policy variant of a results document and its training seed (None if unknown or not trained)."""
     kind, _, path = doc["policy"].partition(":")
-    if kind == "motion_tracking":
+    if kind in SCRIPTED_POLICIES:
         return kind, None
     stem = Path(path).stem
     match = SEED_SUFFIX.match(stem)
@@ -61,7 +62,7 @@ def paper_row(doc: dict) -> str | None:
     """The paper's Table 1 row this result corresponds to (``motion_tracking``, ``global``, ``equiv`` or
     ``equiv_guided``); None for the hybrid, which has no paper row."""
     variant, _ = variant_and_seed(doc)
-    return None if variant.startswith("hybrid:") else variant
+    return None if variant.startswith("hybrid:") or variant in FLOOR_POLICIES else variant
 
 
 def group_rows(docs: list[dict], names: list[str] | None = None) -> list[dict]:
@@ -138,9 +139,17 @@ def _mean_cell(row: dict) -> str:
     return f"{spread['mean']:.2f} ± {spread['std']:.2f} ({spread['min']:.2f}-{spread['max']:.2f}, {spread['n']} seeds)"
 
 
+def blind_push_floor(rows: list[dict], row: dict) -> float | None:
+    """The blind push's mean under ``row``'s protocol (preset, noise reading, robot), if it is among ``rows``."""
+    for other in rows:
+        if other["variant"] == "blind_push" and all(other[k] == row[k] for k in ("preset", "noise_mode", "robot")):
+            return other["mean_success"]
+    return None
+
+
 def table(rows: list[dict]) -> str:
     names = list(rows[0]["tasks"])
-    header = ["policy", "preset", "noise", *names, "mean", "95 % CI (paired bootstrap)", "paper's mean"]
+    header = ["policy", "preset", "noise", *names, "mean", "95 % CI (paired bootstrap)", "blind push", "paper's mean"]
     lines = ["| " + " | ".join(header) + " |", "|---" * len(header) + "|"]
     for row in rows:
         first = row["training_seeds"][0]
@@ -149,13 +158,16 @@ def table(rows: list[dict]) -> str:
         else:  # one run: name its seed, if it has one, so a chosen seed is never an anonymous row
             seeds = "" if first is None else f", seed {first}"
         ci = row["ci95_paired_bootstrap"]
+        floor = blind_push_floor(rows, row)
+        kind = " (floor)" if row["variant"] in FLOOR_POLICIES else ""
         cells = [
-            f"{row['variant']} ({row['robot']}, {row['episodes']} ep.{seeds})",
+            f"{row['variant']}{kind} ({row['robot']}, {row['episodes']} ep.{seeds})",
             row["preset"],
-            row["noise_mode"],
+            row["noise_mode"] + ("" if is_ranked(row["noise_mode"]) else " (unranked)"),
             *_cells(row),
             _mean_cell(row),
             f"[{ci[0]:.2f}, {ci[1]:.2f}]" if ci else "",
+            f"{floor:.2f}" if floor is not None else "not run",
             f"{row['paper_mean']:.2f}" if row["paper_mean"] is not None else "",
         ]
         lines.append("| " + " | ".join(cells) + " |")
@@ -164,9 +176,12 @@ def table(rows: list[dict]) -> str:
         "Single-file rows: per-task success with its Wilson 95 % interval. Multi-seed rows: per task the mean over "
         "training seeds (min-max); the mean ± std (min-max) across seeds. The paired bootstrap interval resamples "
         "episode seeds jointly over tasks (and seeds): the evaluation's uncertainty, not the training's.",
-        "The paper's means are shown only for rows with observation noise on the training embodiment (the floating "
-        "gripper), the paper's Table 1 protocol; the paper's clearance and chamfer are unknown, so no preset matches "
-        "it exactly.",
+        "The blind push column is the floor of the row's own protocol (preset, noise reading, robot): a controller "
+        "that reads no observation and pushes 1 cm a step along the axis. A reading whose floor scores near the "
+        "methods measures nothing: the observation reading (unranked) is one.",
+        "The paper's means are shown only for rows under the physical (in_hand) error on the training embodiment (the "
+        "floating gripper), the paper's Table 1 protocol as we read it; the paper's clearance and chamfer are unknown, "
+        "so no preset matches it exactly.",
     ]
     return "\n".join(lines) + "\n"
 

@@ -16,7 +16,8 @@ import json
 import re
 from pathlib import Path
 
-from mani_assembly.evaluation.evaluate import ASSEMBLY_NAMES, assembly_summaries
+from mani_assembly.evaluation.evaluate import assembly_summaries
+from mani_assembly.evaluation.protocol import ASSEMBLY_NAMES, SCRIPTED_POLICIES
 
 # Table 2 of the paper: mean (+- std over steps) success per assembly step, zero-shot after training on FMB pegs
 PAPER = {
@@ -39,7 +40,14 @@ PAPER = {
         "drone": 0.86,
     },
 }
-LABELS = {"motion_tracking": "Motion Tracking", "global": "Global", "equiv": "Equiv", "equiv_guided": "Equiv + Guided"}
+LABELS = {
+    "motion_tracking": "Motion Tracking",
+    "blind_push": "Blind push (floor)",
+    "random": "Random actions (floor)",
+    "global": "Global",
+    "equiv": "Equiv",
+    "equiv_guided": "Equiv + Guided",
+}
 
 
 def label(doc: dict) -> str:
@@ -51,11 +59,11 @@ def label(doc: dict) -> str:
 
 
 def method(doc: dict) -> str:
-    """``motion_tracking``, ``global``, ``equiv`` or ``equiv_guided`` (from the policy kind or checkpoint name; a
-    training run's ``<variant>_seed<k>`` is its variant)."""
+    """A scripted controller's name (``motion_tracking``, ``blind_push``, ``random``), or ``global``, ``equiv`` or
+    ``equiv_guided`` (from the checkpoint name; a training run's ``<variant>_seed<k>`` is its variant)."""
     kind, _, path = doc["policy"].partition(":")
     stem = re.sub(r"_seed\d+$", "", Path(path).stem)
-    return kind if kind == "motion_tracking" else (stem if kind == "ppo" else f"hybrid_{stem}")
+    return kind if kind in SCRIPTED_POLICIES else (stem if kind == "ppo" else f"hybrid_{stem}")
 
 
 def protocol_text(doc: dict) -> str:
@@ -87,13 +95,15 @@ def tables(docs: list[dict], paper_columns: bool = True) -> str:
     lines = [
         f"{'Zero-shot, ' if paper_columns else ''}{robot}, {protocol_text(docs[0]).format(episodes=episodes)}. "
         f"Cell: mean per-step success [Wilson 95 % of the pooled episodes]{' (paper)' if paper_columns else ''}; "
-        "product: the product of the per-step rates.",
+        "mean over assemblies: the mean of those cells, as the paper averages; mean over steps: every step weighted "
+        "alike (the leaderboard's mean); product: the product of the per-step rates.",
         "",
-        "| method | " + " | ".join(names) + " | mean |",
-        "|---" * (len(names) + 2) + "|",
+        "| method | " + " | ".join(names) + " | mean over assemblies | mean over steps |",
+        "|---" * (len(names) + 3) + "|",
     ]
     for doc in docs:
         summary = assembly_summaries(doc["tasks"])
+        steps = [t for t in doc["tasks"] if t.partition("/")[0] in names]
         paper = PAPER.get(method(doc), {}) if paper_columns else {}
         cells = []
         for a in names:
@@ -103,7 +113,8 @@ def tables(docs: list[dict], paper_columns: bool = True) -> str:
         mean = sum(summary[a]["mean_step_success"] for a in names) / len(names)
         shown = [paper[a] for a in names if a in paper]  # the paper's mean over the same columns as ours
         paper_mean = f" ({sum(shown) / len(shown):.2f})" if shown else ""
-        lines.append(f"| {label(doc)} | " + " | ".join(cells) + f" | {mean:.2f}{paper_mean} |")
+        step_mean = sum(doc["tasks"][t]["success_rate"] for t in steps) / len(steps)
+        lines.append(f"| {label(doc)} | " + " | ".join(cells) + f" | {mean:.2f}{paper_mean} | {step_mean:.2f} |")
     lines += ["", "Product of the per-step rates (whole-assembly success if steps were independent):", ""]
     lines += ["| method | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]
     for doc in docs:

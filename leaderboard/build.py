@@ -1,18 +1,22 @@
-"""The leaderboard: check the results files under ``leaderboard/submissions/``, rank them within one protocol, re-run
-the ones that can be re-run, and render ``LEADERBOARD.md`` and the static site ``leaderboard/site/``.
+"""The leaderboard: check the results files under ``leaderboard/submissions/``, re-run what can be re-run, rank it
+within one protocol, and render ``LEADERBOARD.md`` and the static site ``leaderboard/site/``.
 
     python leaderboard/build.py                      # check everything, write LEADERBOARD.md and site/
     python leaderboard/build.py --check FILE         # check one results file, exit 1 with one line per problem
-    python leaderboard/build.py --verify [FILE ...]  # re-evaluate on fresh seeds (default: every verifiable entry
-                                                     # not verified yet), write verified/<name>.json, rebuild
-        --episodes N   episodes per task for a quicker verification (recorded; default: the protocol's)
-        --salt TEXT    mixed into the verification seeds (recorded), for seeds nobody could compute beforehand
+    python leaderboard/build.py --verify [FILE ...]  # re-evaluate on fresh salted seeds (default: every verifiable
+                                                     # entry not verified yet), write verified/<name>.json, rebuild
+        --episodes N   episodes per task of a verification (recorded; default: the protocol's, at least half of it)
+    python leaderboard/build.py --audit K            # re-run K random episodes of every claim and every verified
+                                                     # record; any outcome that differs refuses the board
+        --audit-seed S fix the choice of episodes (default: drawn at random each time, and printed)
 
-A submission is the JSON that ``mani-assembly evaluate ... --out FILE`` writes (``schema_version`` 2), unchanged,
-with an optional top-level ``"name"`` (what the tables call it). Entries are ranked by ``mean_success`` (success at
-any step, averaged over the suite's tasks) within one protocol: one table per suite x robot x preset x noise mode.
-Anything off-protocol is rejected (exit 1, one line per reason, naming the file). Schema-1 files carry no protocol
-fields: they are listed, unranked, as legacy. See leaderboard/README.md for the protocol and what the badges mean.
+A submission is the JSON that ``mani-assembly evaluate ... --out FILE`` writes (``schema_version`` 2), unchanged, with
+an optional top-level ``"name"`` (what the tables call it) and ``"zero_shot": true`` for a checkpoint evaluated under
+another robot or protocol than the one it was trained with. One table per protocol (suite x robot x preset x noise
+mode); only entries this leaderboard can re-run are ranked, verified ones first; self-reported entries are listed
+apart, unranked, and so is every entry under the ``observation`` reading. Anything off-protocol is rejected (exit 1,
+one line per reason, naming the file). Schema-1 files carry no protocol fields: they are listed, unranked, as legacy.
+See leaderboard/README.md for the protocol, the verification records, the audit and what the badges mean.
 """
 
 from __future__ import annotations
@@ -22,14 +26,31 @@ import hashlib
 import json
 import math
 import numbers
+import random
+import secrets
 import sys
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
 
 from mani_assembly.evaluation import evaluate as ev
 from mani_assembly.evaluation import stats
-from mani_assembly.pose_noise import BENCHMARK_NOISE_MODE, NOISE_MODES, POSE_NOISE, check_noise_mode
+from mani_assembly.evaluation.protocol import (
+    CHECKPOINT_KINDS,
+    ENV_HORIZON_LIMITS,
+    FLOOR_POLICIES,
+    NOISE_MODES,
+    POSE_NOISE,
+    RESET_MODE,
+    ROBOTS,
+    SCRIPTED_POLICIES,
+    check_noise_mode,
+    is_ranked,
+    protocol_episodes,
+    suite_presets,
+    suites,
+)
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -38,14 +59,8 @@ if str(HERE) not in sys.path:  # html_site.py sits next to this script, which al
 
 SCHEMA_VERSION = 2
 LEGACY_SCHEMA_VERSION = 1
-VERIFICATION_SCHEMA_VERSION = 1
+VERIFICATION_SCHEMA_VERSION = 2  # 2: salted seeds from the canonical weights; 1 (unsalted, file-hash seeds) refused
 
-# ------------------------------------------------------------------------------------------------- the protocol
-ROBOTS = ("panda", "floating_panda_gripper", "xarm7")
-FMB_EPISODES = 100  # per peg
-ASSEMBLY_STEP_EPISODES = 50  # per step: the assembly suites have 30 steps, 50 episodes each is the CPU's budget
-ENV_HORIZON_LIMITS = {"FMBPegInsert-v1": 100, "AssemblyStep-v1": 100}  # their registered max_episode_steps
-RESET_MODE = "nominal"
 PROTOCOL_FIELDS = (
     "robot",
     "preset",
@@ -58,20 +73,29 @@ PROTOCOL_FIELDS = (
     "seed_start",
     "until_success",
 )
+TRAINING_FIELDS = ("robot", "preset", "noise_mode")  # what a checkpoint's config may say it was trained under
 BOOTSTRAP_TOLERANCE = 0.02  # mean_ci95 vs our recomputation: room for another bootstrap seed or resample count
-SCRIPTED_POLICIES = ("motion_tracking",)
-CHECKPOINT_KINDS = ("ppo", "hybrid")
+SALT_HEX_DIGITS = 32  # secrets.token_hex(16): nobody, the submitter included, knows the seeds before --verify runs
 
 # Trust levels, best first: how much of a row's claim this leaderboard has checked itself.
 VERIFIED, FLAGGED, UNVERIFIED, SELF_REPORTED, LEGACY = "verified", "flagged", "unverified", "self-reported", "legacy"
 
+# What a blind push (a 1 cm push along the insertion axis, reading no observation) scores under the observation
+# reading where no blind_push entry measures it: (mean success, episodes), measured with evaluate.
+BLIND_PUSH_OBSERVATION = {("fmb", "floating_panda_gripper", "paper", "observation"): (0.975, 40)}
+OBSERVATION_REASON = (
+    "a blind push that reads no observation passes this reading: it does not measure adaptation (rows not audited: "
+    "an episode here depends on the episodes run before it)"
+)
 
-def protocol_episodes(suite: str) -> int:
-    return FMB_EPISODES if suite == "fmb" else ASSEMBLY_STEP_EPISODES
+
+def min_verification_episodes(suite: str) -> int:
+    """The fewest episodes per task a verification may run: half the protocol's, so a re-measurement means something."""
+    return math.ceil(protocol_episodes(suite) / 2)
 
 
 def suite_env(suite: str) -> str:
-    return ev.task_env(ev.suites()[suite][0])[0]
+    return ev.task_env(suites()[suite][0])[0]
 
 
 def sha256_file(path: Path) -> str:
@@ -90,21 +114,26 @@ def _is_number(value) -> bool:
     return isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
 
 
-# ------------------------------------------------------------------------------------------------- trust
+def _is_hex(value, digits: int) -> bool:
+    return isinstance(value, str) and len(value) >= digits and all(c in "0123456789abcdef" for c in value)
+
+
+# ------------------------------------------------------------------------------------------------- checkpoints
 @dataclass(frozen=True)
 class Trust:
     """Whether this leaderboard can re-run an entry: ``level`` is ``unverified`` (it can: a shipped weights-only
-    checkpoint or a scripted policy), ``self-reported`` (it cannot, ``reason`` says why) or ``legacy``."""
+    checkpoint or a scripted policy), ``self-reported`` (it cannot, ``reason`` says why) or ``legacy``.
+    ``weights_sha256`` is known when the checkpoint was opened (see :func:`weights_sha256`)."""
 
     level: str
     reason: str
     checkpoint: str | None = None  # repo-relative path of a shipped checkpoint
+    weights_sha256: str | None = None
 
 
-def weights_only_problem(path: Path, shown: str | None = None) -> str | None:
-    """Why ``path`` is refused as a checkpoint (None when it loads with ``weights_only=True`` and looks like a
-    policy). Nothing in it is executed: the weights-only unpickler rejects any global outside tensors and
-    containers before building it."""
+def read_checkpoint(path: Path, shown: str | None = None) -> tuple[dict | None, str | None]:
+    """The checkpoint at ``path`` and None, or None and why it is refused. Nothing in it is executed: the
+    weights-only unpickler rejects any global outside tensors and containers before building it."""
     import torch
 
     shown = shown or str(path)
@@ -114,15 +143,64 @@ def weights_only_problem(path: Path, shown: str | None = None) -> str | None:
         lines = [line.strip() for line in str(error).splitlines() if line.strip()]
         detail = next((line for line in lines if "WeightsUnpickler error" in line), lines[0] if lines else "")
         detail = detail.split(". Please use", 1)[0]  # drop torch's advice to allowlist the global
-        return (
+        return None, (
             f"checkpoint {shown} is not weights-only: torch.load(weights_only=True) refused it "
             f"({type(error).__name__}: {detail})"
         )
-    if not isinstance(checkpoint, dict) or not {"model", "config"} <= set(checkpoint):
-        return (
-            f"checkpoint {shown} is not a policy checkpoint (a dict of 'model' and 'config', as baselines/ppo.py saves)"
+    if (
+        not isinstance(checkpoint, dict)
+        or not {"model", "config"} <= set(checkpoint)
+        or not isinstance(checkpoint["model"], Mapping)
+        or not isinstance(checkpoint["config"], Mapping)
+        or not all(isinstance(t, torch.Tensor) for t in checkpoint["model"].values())
+    ):
+        return None, (
+            f"checkpoint {shown} is not a policy checkpoint (a dict of 'model', a state dict of tensors, and "
+            "'config', as baselines/ppo.py saves)"
         )
-    return None
+    return checkpoint, None
+
+
+def weights_only_problem(path: Path, shown: str | None = None) -> str | None:
+    """Why ``path`` is refused as a checkpoint, None when it loads weights-only and looks like a policy."""
+    return read_checkpoint(path, shown)[1]
+
+
+def weights_sha256(state: Mapping) -> str:
+    """SHA-256 over a state dict in sorted name order, each tensor as name, dtype, shape and raw bytes.
+
+    The verification seeds come from this, not from the file: a config edit (a new ``run_name``) or a re-save
+    leaves the weights, and so the seeds, unchanged, so re-labelled copies of one policy cannot fish for seeds."""
+    import torch
+
+    digest = hashlib.sha256()
+    for name in sorted(state):
+        tensor = state[name].detach().cpu().contiguous()
+        header = json.dumps([name, str(tensor.dtype), list(tensor.shape)], separators=(",", ":")).encode()
+        digest.update(len(header).to_bytes(8, "little") + header)
+        data = tensor.reshape(-1).view(torch.uint8).numpy().tobytes()
+        digest.update(len(data).to_bytes(8, "little") + data)
+    return digest.hexdigest()
+
+
+def transfer_problems(doc: dict, config: Mapping, shown: str) -> list[str]:
+    """The claim's robot, preset and noise mode against what the checkpoint's config says it was trained with.
+
+    Evaluating under another one is legitimate (a gripper-trained policy on the Panda), but only declared: a
+    top-level ``"zero_shot": true``, shown in the row. An undeclared difference is a relabelled result."""
+    protocol = doc["protocol"]
+    differ = {f: config[f] for f in TRAINING_FIELDS if f in config and config[f] != protocol[f]}
+    declared = doc.get("zero_shot", False)
+    if differ and declared is not True:
+        fields = ", ".join(f"{f} {protocol[f]!r} (trained: {trained!r})" for f, trained in differ.items())
+        return [
+            f"checkpoint {shown} was trained under another protocol than claimed: {fields}; "
+            'a zero-shot transfer must say so with a top-level "zero_shot": true'
+        ]
+    stated = [f for f in TRAINING_FIELDS if f in config]
+    if declared is True and stated and not differ:
+        return [f"zero_shot is true but checkpoint {shown} was trained with this {', '.join(stated)}"]
+    return []
 
 
 def _checkpoint_trust(doc: dict, kind: str, rel: str, root: Path, load: bool) -> tuple[list[str], Trust]:
@@ -138,15 +216,21 @@ def _checkpoint_trust(doc: dict, kind: str, rel: str, root: Path, load: bool) ->
     actual = sha256_file(file)
     if claimed != actual:
         return [f"checkpoint_sha256 {claimed} is not the sha256 of {rel} ({actual})"], Trust(SELF_REPORTED, "")
-    problem = weights_only_problem(file, rel) if load else None
-    if problem:
-        return [problem], Trust(SELF_REPORTED, "")
-    return [], Trust(UNVERIFIED, f"{kind} checkpoint {rel} (sha256 {actual[:12]})", checkpoint=rel)
+    weights = None
+    if load:
+        checkpoint, problem = read_checkpoint(file, rel)
+        if problem:
+            return [problem], Trust(SELF_REPORTED, "")
+        problems = transfer_problems(doc, checkpoint["config"], rel)
+        if problems:
+            return problems, Trust(SELF_REPORTED, "")
+        weights = weights_sha256(checkpoint["model"])
+    return [], Trust(UNVERIFIED, f"{kind} checkpoint {rel} (sha256 {actual[:12]})", rel, weights)
 
 
 def trust_of(doc: dict, root: Path = ROOT, load_checkpoints: bool = True) -> tuple[list[str], Trust]:
     """Errors about the checkpoint a v2 document names, and whether it can be re-run. ``load_checkpoints=False``
-    skips the weights-only load (and torch's import): the hash is still checked."""
+    skips the weights-only load (and torch's import, and the config and weights checks): the hash is still checked."""
     policy = doc.get("policy")
     if not isinstance(policy, str) or not policy:
         return [], Trust(SELF_REPORTED, "no policy named")
@@ -155,7 +239,8 @@ def trust_of(doc: dict, root: Path = ROOT, load_checkpoints: bool = True) -> tup
     kind, sep, rel = policy.partition(":")
     if sep and kind in CHECKPOINT_KINDS:
         return _checkpoint_trust(doc, kind, rel, root, load_checkpoints)
-    return [], Trust(SELF_REPORTED, f"policy {policy!r} cannot be re-run here (not motion_tracking, ppo: or hybrid:)")
+    kinds = ", ".join((*SCRIPTED_POLICIES, *(f"{k}:" for k in CHECKPOINT_KINDS)))
+    return [], Trust(SELF_REPORTED, f"policy {policy!r} cannot be re-run here (not one of: {kinds})")
 
 
 # ------------------------------------------------------------------------------------------------- checks
@@ -165,7 +250,7 @@ def _check_tasks(doc: dict, suite: str, outcomes_required: bool) -> list[str]:
     tasks = doc.get("tasks")
     if not isinstance(tasks, dict) or not tasks:
         return ["tasks missing"]
-    known = ev.suites()[suite]
+    known = suites()[suite]
     missing = [t for t in known if t not in tasks]
     if missing:
         errors.append(f"tasks missing from suite {suite!r}: {', '.join(missing)}")
@@ -219,7 +304,7 @@ def _check_protocol(doc: dict, suite: str) -> list[str]:
         errors.append(f"protocol.robot {robot!r} is not one of: {', '.join(ROBOTS)}")
     if doc.get("robot") != robot:
         errors.append(f"robot {doc.get('robot')!r} != protocol.robot {robot!r}")
-    presets = ev.suite_presets(suite)
+    presets = suite_presets(suite)
     if protocol["preset"] not in presets:
         errors.append(f"protocol.preset {protocol['preset']!r} is not one of: {', '.join(presets)} (suite {suite})")
     try:
@@ -256,6 +341,8 @@ def _check_protocol(doc: dict, suite: str) -> list[str]:
         errors.append(
             f"protocol.until_success is {protocol['until_success']!r}: the protocol runs every episode to the horizon"
         )
+    if doc.get("zero_shot", False) not in (True, False):
+        errors.append(f"zero_shot {doc['zero_shot']!r} must be true or false")
     return errors
 
 
@@ -278,18 +365,19 @@ def _check_mean(doc: dict, with_interval: bool) -> list[str]:
     return []
 
 
-def inspect(doc: dict, root: Path = ROOT, load_checkpoints: bool = True) -> tuple[list[str], Trust]:
+def check_submission(doc: dict, root: Path = ROOT, load_checkpoints: bool = True) -> tuple[list[str], Trust]:
     """Everything wrong with one results document (empty when it is a valid submission), and its trust level.
 
-    ``load_checkpoints`` opens a shipped checkpoint with ``torch.load(weights_only=True)``; the plain build skips
-    that to stay free of torch (tests/test_imports.py), ``--check``, ``--verify`` and the test suite do it."""
+    ``load_checkpoints`` opens a shipped checkpoint with ``torch.load(weights_only=True)`` and checks its config
+    against the claim; the plain build skips that to stay free of torch (tests/test_imports.py), ``--check``,
+    ``--verify``, ``--audit`` and the test suite do it."""
     if not isinstance(doc, dict):
         return ["not a JSON object"], Trust(SELF_REPORTED, "")
     version = doc.get("schema_version")
     if version not in (SCHEMA_VERSION, LEGACY_SCHEMA_VERSION):
         return [f"schema_version is {version!r}, expected {SCHEMA_VERSION}"], Trust(SELF_REPORTED, "")
     suite = doc.get("suite")
-    known = ev.suites()
+    known = suites()
     if suite not in known:
         return [f"suite {suite!r} is not one of: {', '.join(known)}"], Trust(SELF_REPORTED, "")
     legacy = version == LEGACY_SCHEMA_VERSION
@@ -301,8 +389,10 @@ def inspect(doc: dict, root: Path = ROOT, load_checkpoints: bool = True) -> tupl
         for key in ("package_version", "checkpoint_sha256"):
             if key not in doc:
                 errors.append(f"{key} missing")
-        checkpoint_errors, trust = trust_of(doc, root, load_checkpoints)
-        errors += checkpoint_errors
+        trust = Trust(SELF_REPORTED, "")
+        if not errors:
+            checkpoint_errors, trust = trust_of(doc, root, load_checkpoints)
+            errors += checkpoint_errors
     if not errors:
         errors += _check_mean(doc, with_interval=not legacy)
     return errors, trust
@@ -310,58 +400,44 @@ def inspect(doc: dict, root: Path = ROOT, load_checkpoints: bool = True) -> tupl
 
 def check_results(doc: dict, root: Path = ROOT) -> list[str]:
     """What is wrong with one results document (empty when it is a valid submission)."""
-    return inspect(doc, root)[0]
+    return check_submission(doc, root)[0]
 
 
-# ------------------------------------------------------------------------------------------------- entries
-@dataclass
-class Entry:
-    """One valid submission file: its document, trust and (when re-run) its verification."""
-
-    file: str
-    doc: dict
-    trust: Trust
-    sha256: str  # of the submission file's bytes: a verification is of exactly this file
-    verification: dict | None = None
-    stale: bool = False  # a verification exists but of an earlier version of the file
-
-    @property
-    def name(self) -> str:
-        return str(self.doc.get("name") or Path(self.file).stem)
-
-    @property
-    def legacy(self) -> bool:
-        return self.trust.level == LEGACY
-
-    @property
-    def key(self) -> tuple[str, ...]:
-        """The protocol it is ranked in: (suite, robot, preset, noise_mode); (suite,) for legacy files."""
-        if self.legacy:
-            return (self.doc["suite"],)
-        p = self.doc["protocol"]
-        return (self.doc["suite"], p["robot"], p["preset"], p["noise_mode"])
-
-    @cached_property  # a bootstrap: computed once (load_submissions sets verification and stale before any use)
-    def comparison(self) -> dict | None:
-        return None if self.verification is None or self.stale else compare(self.doc, self.verification["result"])
-
-    @property
-    def status(self) -> str:
-        if self.trust.level != UNVERIFIED:
-            return self.trust.level
-        comparison = self.comparison
-        if comparison is None:
-            return UNVERIFIED
-        return VERIFIED if comparison["consistent"] else FLAGGED
+# ------------------------------------------------------------------------------------------------- seeds
+def seed_base(doc: dict, weights: str | None = None) -> str:
+    """What a verification's seeds follow from before the salt: the canonical weights of a checkpoint policy
+    (:func:`weights_sha256`), or the sha256 of a scripted policy's name and protocol."""
+    if doc["policy"].partition(":")[0] in CHECKPOINT_KINDS:
+        if not _is_hex(weights, 64):
+            raise ValueError(f"a checkpoint policy's seeds need its weights_sha256, got {weights!r}")
+        return weights
+    scripted = {"policy": doc["policy"], "protocol": doc["protocol"]}
+    canonical = json.dumps(scripted, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(canonical.encode()).hexdigest()
 
 
+def seed_key(doc: dict, salt: str, weights: str | None = None) -> str:
+    """The hex digest the verification seeds come from: sha256 of :func:`seed_base` and the salt."""
+    return hashlib.sha256(f"{seed_base(doc, weights)}:{salt}".encode()).hexdigest()
+
+
+def _overlap(first: range, second: range) -> bool:
+    return first.start < second.stop and second.start < first.stop
+
+
+def claimed_seeds(doc: dict) -> range:
+    protocol = doc["protocol"]
+    return range(protocol["seed_start"], protocol["seed_start"] + protocol["episodes"])
+
+
+# ------------------------------------------------------------------------------------------------- comparison
 def columns(doc: dict) -> dict[str, tuple[float, float, float]]:
     """The table's columns, ``name -> (rate, low, high)``: per task (per step for one assembly), or per assembly
     (mean step success and the pooled Wilson interval) for the ``assemblies`` suite."""
     tasks = doc["tasks"]
     if doc["suite"] == "assemblies":
         return {n: (a["mean_step_success"], *a["ci95"]) for n, a in ev.assembly_summaries(tasks).items()}
-    return {t: (tasks[t]["success_rate"], *tasks[t]["ci95"]) for t in ev.suites()[doc["suite"]] if t in tasks}
+    return {t: (tasks[t]["success_rate"], *tasks[t]["ci95"]) for t in suites()[doc["suite"]] if t in tasks}
 
 
 def measured_interval(result: dict) -> tuple[float, float, float]:
@@ -396,36 +472,130 @@ def compare(claim: dict, result: dict) -> dict:
     }
 
 
+# ------------------------------------------------------------------------------------------------- records
+def check_record(record: dict, file: str, doc: dict, trust: Trust) -> list[str]:
+    """What is wrong with ``verified/<file>`` (written by :func:`verify`) for the submission ``doc``.
+
+    Everything the record says is re-derived: the seed key from the weights (or the policy and protocol) and the
+    salt, the first seed from the key, the episode counts, the protocol. What it measured is checked by ``--audit``,
+    which re-runs some of its episodes."""
+    if not isinstance(record, dict):
+        return ["not a JSON object"]
+    schema = record.get("verification_schema")
+    if schema != VERIFICATION_SCHEMA_VERSION:
+        return [
+            f"verification_schema is {schema!r}, expected {VERIFICATION_SCHEMA_VERSION} "
+            "(salted seeds from the canonical weights): re-run build.py --verify"
+        ]
+    if record.get("submission") != file:
+        return [f"submission {record.get('submission')!r} is not {file!r}"]
+    if record.get("policy") != doc["policy"]:
+        return [f"policy {record.get('policy')!r} is not the submission's {doc['policy']!r}"]
+    if record.get("checkpoint_sha256") != doc["checkpoint_sha256"]:
+        return [f"checkpoint_sha256 {record.get('checkpoint_sha256')!r} is not the submission's"]
+    salt = record.get("salt")
+    if not _is_hex(salt, SALT_HEX_DIGITS):
+        return [
+            f"salt {salt!r} is not a random salt of {SALT_HEX_DIGITS} hex digits: without one the submitter knows "
+            "the verification seeds in advance; re-run build.py --verify"
+        ]
+    weights = record.get("weights_sha256")
+    checkpoint_policy = doc["policy"].partition(":")[0] in CHECKPOINT_KINDS
+    if checkpoint_policy and not _is_hex(weights, 64):
+        return [f"weights_sha256 {weights!r} is not a SHA-256 hex digest of the checkpoint's weights"]
+    if not checkpoint_policy and weights is not None:
+        return [f"weights_sha256 {weights!r} for the scripted policy {doc['policy']!r}: expected null"]
+    if trust.weights_sha256 is not None and weights != trust.weights_sha256:
+        return [f"weights_sha256 {weights} is not that of {trust.checkpoint}'s weights ({trust.weights_sha256})"]
+    key = seed_key(doc, salt, weights)
+    if record.get("seed_key") != key:
+        what = "weights" if checkpoint_policy else "policy and protocol"
+        return [f"seed_key {record.get('seed_key')!r} is not sha256(<{what}>:<salt>) = {key}"]
+    seed_start = ev.verification_seed_start(key)
+    if record.get("seed_start") != seed_start:
+        return [f"seed_start {record.get('seed_start')!r} is not the one the seed key gives ({seed_start})"]
+    result = record.get("result")
+    if not isinstance(result, dict) or result.get("suite") != doc["suite"]:
+        return ["result missing or of another suite"]
+    errors = _check_tasks(result, result["suite"], outcomes_required=True)
+    if errors:
+        return [f"result: {e}" for e in errors]
+    if result.get("policy") != doc["policy"]:
+        return [f"result.policy {result.get('policy')!r} is not the submission's {doc['policy']!r}"]
+    counts = {t["episodes"] for t in result["tasks"].values()}
+    if len(counts) != 1:
+        return [f"result: every task needs the same episodes (paired seeds), got {sorted(counts)}"]
+    (episodes,) = counts
+    least = min_verification_episodes(doc["suite"])
+    if record.get("episodes") != episodes:
+        return [f"episodes {record.get('episodes')!r} is not the result's {episodes} per task"]
+    if episodes < least:
+        return [f"result has {episodes} episodes per task: a verification runs at least {least} (half the protocol's)"]
+    mine, theirs = doc["protocol"], result.get("protocol") or {}
+    differ = [k for k in PROTOCOL_FIELDS if k not in ("episodes", "seed_start") and theirs.get(k) != mine.get(k)]
+    if differ:
+        return [f"result was measured under another protocol ({', '.join(differ)} differ)"]
+    if theirs.get("seed_start") != seed_start or theirs.get("episodes") != episodes:
+        seeds = f"{theirs.get('seed_start')!r}, {theirs.get('episodes')!r} episodes"
+        return [f"result's seeds ({seeds}) are not the record's ({seed_start}, {episodes} episodes)"]
+    window, claimed = range(seed_start, seed_start + episodes), claimed_seeds(doc)
+    if _overlap(window, claimed):
+        return [f"verification seeds {window.start}..{window.stop - 1} overlap the claim's {claimed.start}.."]
+    return []
+
+
+# ------------------------------------------------------------------------------------------------- entries
+@dataclass
+class Entry:
+    """One valid submission file: its document, trust and (when re-run) its verification."""
+
+    file: str
+    doc: dict
+    trust: Trust
+    sha256: str  # of the submission file's bytes: a verification is of exactly this file
+    verification: dict | None = None
+    stale: bool = False  # a verification exists but of an earlier version of the file
+
+    @property
+    def name(self) -> str:
+        return str(self.doc.get("name") or Path(self.file).stem)
+
+    @property
+    def legacy(self) -> bool:
+        return self.trust.level == LEGACY
+
+    @property
+    def floor(self) -> bool:
+        """A sanity floor (blind push, random): shown beside the entries, never ranked among them."""
+        return not self.legacy and self.doc.get("policy") in FLOOR_POLICIES
+
+    @property
+    def key(self) -> tuple[str, ...]:
+        """The protocol it is measured under: (suite, robot, preset, noise_mode); (suite,) for legacy files."""
+        if self.legacy:
+            return (self.doc["suite"],)
+        p = self.doc["protocol"]
+        return (self.doc["suite"], p["robot"], p["preset"], p["noise_mode"])
+
+    @cached_property  # a bootstrap: computed once (load_submissions sets verification and stale before any use)
+    def comparison(self) -> dict | None:
+        return None if self.verification is None or self.stale else compare(self.doc, self.verification["result"])
+
+    @property
+    def status(self) -> str:
+        if self.trust.level != UNVERIFIED:
+            return self.trust.level
+        comparison = self.comparison
+        if comparison is None:
+            return UNVERIFIED
+        return VERIFIED if comparison["consistent"] else FLAGGED
+
+
 def _read_json(path: Path) -> tuple[dict | None, str | None]:
     try:
         return json.loads(path.read_text()), None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
         return None, f"{path.name}: not JSON ({error})"
-
-
-def _check_verification(record: dict, entry: Entry) -> list[str]:
-    """What is wrong with a verified/<name>.json record (written by :func:`verify`)."""
-    if not isinstance(record, dict):
-        return ["not a JSON object"]
-    if record.get("verification_schema") != VERIFICATION_SCHEMA_VERSION:
-        return [f"verification_schema is {record.get('verification_schema')!r}, expected {VERIFICATION_SCHEMA_VERSION}"]
-    result = record.get("result")
-    if not isinstance(result, dict) or result.get("suite") != entry.doc["suite"]:
-        return ["result missing or of another suite"]
-    errors = _check_tasks(result, result["suite"], outcomes_required=True)
-    if errors:
-        return [f"result: {e}" for e in errors]
-    if record.get("policy") != entry.doc.get("policy"):
-        return [f"policy {record.get('policy')!r} is not the submission's {entry.doc.get('policy')!r}"]
-    if len({t["episodes"] for t in result["tasks"].values()}) != 1:
-        return ["result: every task needs the same episodes (paired seeds)"]
-    mine, theirs = entry.doc["protocol"], result.get("protocol") or {}
-    differ = [k for k in PROTOCOL_FIELDS if k not in ("episodes", "seed_start") and theirs.get(k) != mine.get(k)]
-    if differ:
-        return [f"result was measured under another protocol ({', '.join(differ)} differ)"]
-    if theirs.get("seed_start") != record.get("seed_start"):
-        return [f"result's seed_start {theirs.get('seed_start')!r} is not the record's {record.get('seed_start')!r}"]
-    return []
 
 
 def load_submissions(
@@ -440,7 +610,7 @@ def load_submissions(
         if problem:
             errors.append(problem)
             continue
-        problems, trust = inspect(doc, root, load_checkpoints)
+        problems, trust = check_submission(doc, root, load_checkpoints)
         if problems:
             errors += [f"{path.name}: {p}" for p in problems]
             continue
@@ -454,7 +624,7 @@ def load_submissions(
             if trust.level != UNVERIFIED:
                 errors.append(f"verified/{path.name}: {path.name} is {trust.level}, it cannot have a verification")
                 continue
-            bad = _check_verification(record, entry)
+            bad = check_record(record, path.name, doc, trust)
             if bad:
                 errors += [f"verified/{path.name}: {p}" for p in bad]
                 continue
@@ -469,9 +639,15 @@ def load_submissions(
 
 
 # ------------------------------------------------------------------------------------------------- tables
+RANKED, UNRANKED, SELF_REPORTED_TABLE, LEGACY_TABLE = "ranked", "unranked", "self-reported", "legacy"
+TABLE_KINDS = (RANKED, UNRANKED, SELF_REPORTED_TABLE, LEGACY_TABLE)  # the order the tables are shown in
+STATUS_TIERS = {VERIFIED: 0, UNVERIFIED: 1, FLAGGED: 2}  # within a ranked table: re-measured first, contradicted last
+FLOOR = "floor"
+
+
 @dataclass
 class Row:
-    rank: str
+    rank: str  # a number in a ranked table, "floor" for a floor, "–" where nothing is ranked
     entry: Entry
     note: str
     cells: list[tuple[float, float, float]]
@@ -480,13 +656,24 @@ class Row:
 
 @dataclass
 class Table:
-    key: tuple[str, ...]
+    kind: str  # one of TABLE_KINDS
+    key: tuple[str, ...]  # the protocol, (suite,) for legacy
     columns: list[str]
     rows: list[Row] = field(default_factory=list)
+    blind_push: str = ""  # unranked (observation) tables: what a blind push scores there
 
     @property
     def legacy(self) -> bool:
-        return len(self.key) == 1
+        return self.kind == LEGACY_TABLE
+
+    @property
+    def ranked(self) -> bool:
+        return self.kind == RANKED
+
+    @property
+    def remeasured(self) -> bool:
+        """Whether the rows can carry a re-measurement (a column for it)."""
+        return self.kind in (RANKED, UNRANKED)
 
     @property
     def suite(self) -> str:
@@ -497,11 +684,16 @@ class Table:
         if self.legacy:
             return f"{self.suite} (legacy, unranked: no protocol fields)"
         suite, robot, preset, noise_mode = self.key
-        return f"{suite} · {robot} · preset {preset} · noise {noise_mode}"
+        title = f"{suite} · {robot} · preset {preset} · noise {noise_mode}"
+        return (
+            title
+            + {RANKED: "", UNRANKED: " (unranked)", SELF_REPORTED_TABLE: " · self-reported (not ranked)"}[self.kind]
+        )
 
     @property
     def slug(self) -> str:
-        return "-".join(("legacy", *self.key) if self.legacy else self.key).replace("_", "-").replace("/", "-")
+        prefix = () if self.ranked else (self.kind,)
+        return "-".join((*prefix, *self.key)).replace("_", "-").replace("/", "-")
 
     @property
     def protocol_line(self) -> str:
@@ -510,26 +702,42 @@ class Table:
         unit, geometry = ("task", "board") if self.suite == "fmb" else ("step", "joint")
         env = suite_env(self.suite)
         return (
-            f"{len(ev.suites()[self.suite])} {unit}s of {env}, {protocol_episodes(self.suite)} seeded episodes per "
+            f"{len(suites()[self.suite])} {unit}s of {env}, {protocol_episodes(self.suite)} seeded episodes per "
             f"{unit}, pose error 4 mm / 4 deg in the {self.key[3].replace('_', '-')} mode, "
             f"{geometry} preset {self.key[2]}, "
             f"horizon up to {ENV_HORIZON_LIMITS[env]} steps, nominal resets, full-horizon episodes"
         )
 
+    @property
+    def ranking_line(self) -> str:
+        """How the rows are ordered, or why they are not ranked."""
+        if self.kind == RANKED:
+            return (
+                "Ranked by claimed mean success among the entries this leaderboard can re-run: verified rows first, "
+                "then rows not re-run yet, then flagged ones; floors (blind push, random) below, unranked"
+            )
+        if self.kind == UNRANKED:
+            return f"Unranked. Blind push: {self.blind_push}; {OBSERVATION_REASON}"
+        if self.kind == SELF_REPORTED_TABLE:
+            return "Not ranked: nothing here can be re-run by this leaderboard, the numbers are the submitters'"
+        return "Not ranked: no protocol recorded"
 
-def _order(key: tuple[str, ...]) -> tuple:
-    suites = list(ev.suites())
-    if len(key) == 1:
-        return (1, suites.index(key[0]))
-    suite, robot, preset, noise_mode = key
-    return (
-        0,
-        suites.index(suite),
-        ROBOTS.index(robot),
-        ev.suite_presets(suite).index(preset),
-        noise_mode != BENCHMARK_NOISE_MODE,  # the benchmark's reading first
-        NOISE_MODES.index(noise_mode),
-    )
+
+def _table_kind(entry: Entry) -> str:
+    if entry.legacy:
+        return LEGACY_TABLE
+    if entry.trust.level == SELF_REPORTED:
+        return SELF_REPORTED_TABLE
+    return RANKED if is_ranked(entry.key[3]) else UNRANKED
+
+
+def _order(table: Table) -> tuple:
+    suite_names = list(suites())
+    position = (TABLE_KINDS.index(table.kind), suite_names.index(table.suite))
+    if table.legacy:
+        return position
+    _, robot, preset, noise_mode = table.key
+    return (*position, ROBOTS.index(robot), suite_presets(table.suite).index(preset), NOISE_MODES.index(noise_mode))
 
 
 def _note(entry: Entry) -> str:
@@ -538,6 +746,10 @@ def _note(entry: Entry) -> str:
         noise = entry.doc.get("pose_noise", {}).get("position_m", 0.0) * 1000
         return f"{entry.doc.get('robot', '?')}, {episodes} episodes per task, {noise:.0f} mm noise"
     notes = []
+    if entry.floor:
+        notes.append("floor: a scripted controller no benchmark should let pass")
+    if entry.doc.get("zero_shot") is True:
+        notes.append("zero-shot transfer: trained under another robot or protocol")
     protocol = entry.doc["protocol"]
     if protocol["horizon"] < protocol["env_horizon_limit"]:
         notes.append(f"horizon {protocol['horizon']} of {protocol['env_horizon_limit']}")
@@ -548,29 +760,57 @@ def _note(entry: Entry) -> str:
     return "; ".join(notes)
 
 
-def tables(entries: list[Entry]) -> list[Table]:
-    """One table per protocol (suite x robot x preset x noise mode), ranked by claimed mean (ties share a rank),
-    then one legacy table per suite; tables in suite, robot, preset, noise-mode order."""
-    out: dict[tuple[str, ...], Table] = {}
-    for entry in entries:
-        key = entry.key
-        if key not in out:
-            out[key] = Table(key, list(columns(entry.doc)))
-        out[key].rows.append(Row("", entry, _note(entry), [], []))
-    for table in out.values():
+def _blind_push_line(key: tuple[str, ...], entries: list[Entry]) -> str:
+    pushes = [e for e in entries if e.key == key and e.doc.get("policy") == "blind_push"]
+    if pushes:
+        best = max(pushes, key=lambda e: e.doc["mean_success"])
+        return f"{best.doc['mean_success']:.3f} mean success (entry {best.name})"
+    if key in BLIND_PUSH_OBSERVATION:
+        mean, episodes = BLIND_PUSH_OBSERVATION[key]
+        return f"{mean:.3f} mean success (measured over {episodes} episodes)"
+    return "not measured for this protocol (submit a blind_push entry)"
+
+
+def _rank_rows(table: Table) -> None:
+    """Order the rows; number them in a ranked table (equal tier and mean share a rank), floors last."""
+    if not table.ranked:
         table.rows.sort(key=lambda r: (-r.entry.doc["mean_success"], r.entry.name))
-        previous, rank = None, 0
-        for i, row in enumerate(table.rows, 1):
-            mean = row.entry.doc["mean_success"]
-            if mean != previous:
-                rank, previous = i, mean
-            row.rank = "–" if table.legacy else str(rank)
+        for row in table.rows:
+            row.rank = "–"
+        return
+    table.rows.sort(
+        key=lambda r: (r.entry.floor, STATUS_TIERS[r.entry.status], -r.entry.doc["mean_success"], r.entry.name)
+    )
+    previous, rank = None, 0
+    for i, row in enumerate(table.rows, 1):
+        if row.entry.floor:
+            row.rank = FLOOR
+            continue
+        place = (STATUS_TIERS[row.entry.status], row.entry.doc["mean_success"])
+        if place != previous:
+            rank, previous = i, place
+        row.rank = str(rank)
+
+
+def tables(entries: list[Entry]) -> list[Table]:
+    """One table per protocol and kind: the ranked readings (``in_hand`` first, then ``hidden``), then the unranked
+    ``observation`` tables, then the self-reported entries, then one legacy table per suite."""
+    out: dict[tuple, Table] = {}
+    for entry in entries:
+        kind = _table_kind(entry)
+        if (kind, entry.key) not in out:
+            blind_push = _blind_push_line(entry.key, entries) if kind == UNRANKED else ""
+            out[kind, entry.key] = Table(kind, entry.key, list(columns(entry.doc)), blind_push=blind_push)
+        out[kind, entry.key].rows.append(Row("", entry, _note(entry), [], []))
+    for table in out.values():
+        _rank_rows(table)
+        for row in table.rows:
             cols = columns(row.entry.doc)
             row.cells = [cols[c] for c in table.columns]
             comparison = row.entry.comparison
             flags = comparison["columns"] if comparison else {}
             row.cell_flags = [flags[c]["inside"] if c in flags else None for c in table.columns]
-    return [out[k] for k in sorted(out, key=_order)]
+    return sorted(out.values(), key=_order)
 
 
 def _md(text: str) -> str:
@@ -594,26 +834,28 @@ def _remeasured(entry: Entry) -> str:
 
 
 def render_markdown(board: list[Table]) -> str:
-    """The markdown leaderboard: one ranked table per protocol, then the legacy results."""
+    """The markdown leaderboard: the ranked tables, the unranked readings, the self-reported entries, legacy."""
     lines = [
         "# Leaderboard",
         "",
         "Generated by `python leaderboard/build.py` from `leaderboard/submissions/` (and `leaderboard/verified/`);",
         "the same tables with charts: `leaderboard/site/index.html`. What the protocol is and what the status",
-        "column means: [README.md](README.md).",
+        "column means: [README.md](README.md). Only entries this leaderboard can re-run are ranked, verified ones",
+        "first; the `observation` reading and self-reported entries are listed apart, never ranked.",
         "",
     ]
     if not board:
         lines += ["No submissions yet.", ""]
     for table in board:
-        lines += [f"## {table.title}", "", table.protocol_line + ".", ""]
+        lines += [f"## {table.title}", "", table.protocol_line + ".", "", table.ranking_line + ".", ""]
         cols = table.columns
+        head = "| # | entry | status | " + " | ".join(cols)
         if table.legacy:
-            lines.append("| # | entry | status | " + " | ".join(cols) + " | mean |")
-            lines.append("|---" * (len(cols) + 4) + "|")
+            lines += [head + " | mean |", "|---" * (len(cols) + 4) + "|"]
+        elif table.remeasured:
+            lines += [head + " | mean [95% CI] | re-measured |", "|---" * (len(cols) + 5) + "|"]
         else:
-            lines.append("| # | entry | status | " + " | ".join(cols) + " | mean [95% CI] | re-measured |")
-            lines.append("|---" * (len(cols) + 5) + "|")
+            lines += [head + " | mean [95% CI] |", "|---" * (len(cols) + 4) + "|"]
         for row in table.rows:
             doc = row.entry.doc
             name = _md(row.entry.name) + (f" ({_md(row.note)})" if row.note else "")
@@ -626,7 +868,9 @@ def render_markdown(board: list[Table]) -> str:
                 line += f" | **{doc['mean_success']:.2f}** |"
             else:
                 low, high = doc["mean_ci95"]
-                line += f" | **{doc['mean_success']:.2f}** [{low:.2f}, {high:.2f}] | {_remeasured(row.entry)} |"
+                line += f" | **{doc['mean_success']:.2f}** [{low:.2f}, {high:.2f}] |"
+                if table.remeasured:
+                    line += f" {_remeasured(row.entry)} |"
             lines.append(line)
         lines.append("")
     return "\n".join(lines)
@@ -637,17 +881,11 @@ class VerificationRefused(Exception):
     """A submission this leaderboard will not (or cannot) re-run; the message says why."""
 
 
-def seed_key(doc: dict, salt: str | None = None) -> str:
-    """The hex digest the verification seeds come from: the checkpoint's sha256, or for a scripted policy the
-    sha256 of its policy name and protocol; with a ``salt``, the sha256 of that digest and the salt."""
-    if doc.get("checkpoint_sha256") and doc["policy"].partition(":")[0] in CHECKPOINT_KINDS:
-        key = doc["checkpoint_sha256"]
-    else:
-        canonical = json.dumps(
-            {"policy": doc["policy"], "protocol": doc["protocol"]}, sort_keys=True, separators=(",", ":")
-        )
-        key = hashlib.sha256(canonical.encode()).hexdigest()
-    return key if salt is None else hashlib.sha256(f"{key}:{salt}".encode()).hexdigest()
+def _runnable_policy(trust: Trust, policy: str, root: Path) -> str:
+    """The policy as ``evaluate`` loads it on this machine: a shipped checkpoint by its absolute path."""
+    if trust.checkpoint is None:
+        return policy
+    return f"{policy.partition(':')[0]}:{root / trust.checkpoint}"
 
 
 def verify(
@@ -657,43 +895,40 @@ def verify(
     episodes: int | None = None,
     workers: int = 2,
     salt: str | None = None,
-    evaluate_fn=None,
+    evaluate_fn: Callable[..., dict] | None = None,
 ) -> dict:
-    """Re-evaluate the submission at ``path`` under its own protocol on seeds derived from its checkpoint (or its
-    policy and protocol), with ``episodes`` per task (default: the protocol's), and write ``verified/<file>``.
+    """Re-evaluate the submission at ``path`` under its own protocol on seeds nobody knew before this call, with
+    ``episodes`` per task (default: the protocol's), and write ``verified/<file>``.
 
-    Refuses (:class:`VerificationRefused`) an invalid submission, a legacy or self-reported one, and a checkpoint
-    that is not weights-only. Returns the written record.
-    """
+    The seeds follow from the canonical weights (or the policy and protocol) and ``salt``, by default a fresh
+    ``secrets.token_hex(16)``: recorded after the run, so anyone can re-derive them, nobody could tune on them.
+    Refuses (:class:`VerificationRefused`) an invalid submission, a legacy or self-reported one, a checkpoint that
+    is not weights-only, fewer episodes than :func:`min_verification_episodes`. Returns the written record."""
     doc, problem = _read_json(path)
     if problem:
         raise VerificationRefused(problem)
-    problems, trust = inspect(doc, root)
+    problems, trust = check_submission(doc, root)
     if problems:
         raise VerificationRefused(f"{path.name}: " + "; ".join(problems))
     if trust.level != UNVERIFIED:
         raise VerificationRefused(f"{path.name}: {trust.level} ({trust.reason}): nothing this leaderboard can re-run")
-    policy = doc["policy"]
-    if trust.checkpoint is not None:  # weights-only: inspect() just loaded it with weights_only=True
-        policy = f"{policy.partition(':')[0]}:{root / trust.checkpoint}"
-    if evaluate_fn is None and ev.RESULTS_SCHEMA_VERSION < SCHEMA_VERSION:
-        raise VerificationRefused("mani_assembly.evaluation.evaluate does not write schema-2 results yet")
-    if not hasattr(ev, "verification_seed_start"):
-        raise VerificationRefused("mani_assembly.evaluation.evaluate has no verification_seed_start yet")
     protocol = doc["protocol"]
-    key = seed_key(doc, salt)
-    seed_start = int(ev.verification_seed_start(key))
     n = protocol["episodes"] if episodes is None else int(episodes)
-    if n < 1:
-        raise VerificationRefused(f"--episodes must be >= 1, got {n}")
-    claimed = range(protocol["seed_start"], protocol["seed_start"] + protocol["episodes"])
-    if seed_start < claimed.stop and claimed.start < seed_start + n:
+    least = min_verification_episodes(doc["suite"])
+    if n < least:
+        raise VerificationRefused(f"--episodes {n}: a verification runs at least {least} per task (half the protocol)")
+    salt = secrets.token_hex(SALT_HEX_DIGITS // 2) if salt is None else salt
+    if not _is_hex(salt, SALT_HEX_DIGITS):
+        raise VerificationRefused(f"salt {salt!r} is not {SALT_HEX_DIGITS} hex digits")
+    key = seed_key(doc, salt, trust.weights_sha256)
+    seed_start = ev.verification_seed_start(key)
+    window, claimed = range(seed_start, seed_start + n), claimed_seeds(doc)
+    if _overlap(window, claimed):  # about one salt in 10^7 for a claim on seeds 0..99: draw another
         raise VerificationRefused(
-            f"{path.name}: the submission was measured on seeds {claimed.start}..{claimed.stop - 1}, which overlap "
-            f"the verification seeds from {seed_start}: pass --salt for seeds of its own"
+            f"{path.name}: the verification seeds {window.start}.. overlap the claim's {claimed.start}..: run again"
         )
     result = (evaluate_fn or ev.evaluate)(
-        policy,
+        _runnable_policy(trust, doc["policy"], root),
         doc["suite"],
         n,
         protocol["robot"],
@@ -707,35 +942,129 @@ def verify(
         seed_start=seed_start,
     )
     result = {**result, "policy": doc["policy"]}  # as the submission names it, not this machine's absolute path
-    got = result.get("protocol") or {}
-    differ = [k for k in PROTOCOL_FIELDS if k != "episodes" and k != "seed_start" and got.get(k) != protocol.get(k)]
-    if differ or got.get("seed_start") != seed_start:
-        raise RuntimeError(f"evaluate ran another protocol than asked ({', '.join(differ) or 'seed_start'} differ)")
     record = {
         "verification_schema": VERIFICATION_SCHEMA_VERSION,
         "submission": path.name,
         "submission_sha256": sha256_file(path),
         "policy": doc["policy"],
-        "checkpoint_sha256": doc.get("checkpoint_sha256"),
-        "seed_key": key,
+        "checkpoint_sha256": doc["checkpoint_sha256"],
+        "weights_sha256": trust.weights_sha256,
         "salt": salt,
+        "seed_key": key,
         "seed_start": seed_start,
         "episodes": n,
         "protocol_episodes": protocol["episodes"],
         "comparison": compare(doc, result),
         "result": result,
     }
+    problems = check_record(record, path.name, doc, trust)
+    if problems:
+        raise RuntimeError(f"evaluate ran another protocol than asked: {'; '.join(problems)}")
     verified.mkdir(parents=True, exist_ok=True)
     (verified / path.name).write_text(json.dumps(record, indent=2) + "\n")
     return record
 
 
+# ------------------------------------------------------------------------------------------------- the audit
+@dataclass(frozen=True)
+class AuditEpisode:
+    """One claimed episode to re-run: ``source`` is the file that claims ``outcome`` for (task, seed)."""
+
+    source: str
+    policy: str  # as evaluate loads it here
+    protocol: dict
+    task: str
+    seed: int
+    outcome: int
+
+
+def run_episode(policy: str, protocol: dict, task: str, seed: int) -> int:
+    """The outcome (1: success at any step) of one episode: evaluation is deterministic per (policy, task, seed,
+    protocol), so it is what any earlier run of that episode measured."""
+    row = ev.evaluate_task(
+        task,
+        policy,
+        1,
+        protocol["robot"],
+        1.0,
+        protocol["horizon"],
+        False,
+        protocol["preset"],
+        protocol["noise_mode"],
+        seed,
+    )
+    return int(row["outcomes"][0])
+
+
+def _claimed_episodes(source: str, policy: str, result: dict) -> list[AuditEpisode]:
+    protocol = result["protocol"]
+    return [
+        AuditEpisode(source, policy, protocol, task, protocol["seed_start"] + i, outcome)
+        for task, row in result["tasks"].items()
+        for i, outcome in enumerate(row["outcomes"])
+    ]
+
+
+def audit_sample(entries: list[Entry], per_source: int, rng: random.Random, root: Path = ROOT) -> list[AuditEpisode]:
+    """``per_source`` episodes drawn by ``rng`` from every re-runnable claim and from every verified record of a
+    ranked reading. Entries under an unranked reading (``observation``) are not audited: their episodes depend on the
+    episodes run before them in the same env, so a re-run alone need not repeat them; they are never ranked."""
+    chosen = []
+    for entry in entries:
+        if entry.trust.level != UNVERIFIED or not is_ranked(entry.doc["protocol"]["noise_mode"]):
+            continue
+        policy = _runnable_policy(entry.trust, entry.doc["policy"], root)
+        sources = [(entry.file, entry.doc)]
+        if entry.verification is not None:
+            sources.append((f"verified/{entry.file}", entry.verification["result"]))
+        for source, result in sources:
+            episodes = _claimed_episodes(source, policy, result)
+            chosen += rng.sample(episodes, min(per_source, len(episodes)))
+    return chosen
+
+
+def audit(
+    entries: list[Entry],
+    per_source: int,
+    audit_seed: int | None = None,
+    root: Path = ROOT,
+    run: Callable[[str, dict, str, int], int] = run_episode,
+) -> list[str]:
+    """Re-run ``per_source`` randomly chosen episodes of every claim and record; one line per outcome that differs.
+
+    The choice is random each time (``audit_seed`` None: drawn with :mod:`secrets`, and printed): a submitter cannot
+    know which of the claimed episodes will be re-run, so any fabricated outcome risks being the one."""
+    audit_seed = secrets.randbits(32) if audit_seed is None else audit_seed
+    chosen = audit_sample(entries, per_source, random.Random(audit_seed), root)
+    print(f"audit: re-running {len(chosen)} episode(s) (--audit-seed {audit_seed})")
+    mismatches = []
+    for episode in chosen:
+        outcome = run(episode.policy, episode.protocol, episode.task, episode.seed)
+        if outcome != episode.outcome:
+            mismatches.append(
+                f"{episode.source}: audit: task {episode.task}, seed {episode.seed}: claimed {episode.outcome}, "
+                f"re-run {outcome}"
+            )
+    return mismatches
+
+
 # ------------------------------------------------------------------------------------------------- the command
 def build(
-    submissions: Path, verified: Path, out: Path | None, site: Path | None, root: Path = ROOT, load_checkpoints=True
+    submissions: Path,
+    verified: Path,
+    out: Path | None,
+    site: Path | None,
+    root: Path = ROOT,
+    load_checkpoints: bool = True,
+    audit_episodes: int = 0,
+    audit_seed: int | None = None,
+    run: Callable[[str, dict, str, int], int] = run_episode,
 ) -> int:
-    """Check every submission and write the markdown and the site; 1 (and nothing written) if any is rejected."""
-    entries, errors = load_submissions(submissions, verified, root, load_checkpoints)
+    """Check every submission (and audit ``audit_episodes`` episodes of each claim and record), then write the
+    markdown and the site; 1, and nothing written, if any file is rejected or any audited outcome differs."""
+    entries, errors = load_submissions(submissions, verified, root, load_checkpoints or audit_episodes > 0)
+    if not errors and audit_episodes > 0:
+        errors = audit(entries, audit_episodes, audit_seed, root, run)
     for e in errors:
         print(e, file=sys.stderr)
     if errors:
@@ -755,7 +1084,7 @@ def build(
 
 def _check_one(path: Path, root: Path) -> int:
     doc, problem = _read_json(path)
-    problems, trust = ([problem], None) if problem else inspect(doc, root)
+    problems, trust = ([problem], None) if problem else check_submission(doc, root)
     for p in problems:
         print(f"{path}: {p}", file=sys.stderr)
     if problems:
@@ -771,14 +1100,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--verify", type=Path, nargs="*", default=None, metavar="FILE", help="re-run submissions")
     parser.add_argument("--episodes", type=int, default=None, help="--verify: episodes per task (default: protocol)")
     parser.add_argument("--workers", type=int, default=2, help="--verify: worker processes")
-    parser.add_argument("--salt", default=None, help="--verify: mixed into the verification seeds (recorded)")
     parser.add_argument("--force", action="store_true", help="--verify (no FILE): also re-run verified entries")
+    parser.add_argument("--audit", type=int, default=0, metavar="K", help="re-run K episodes of each claim and record")
+    parser.add_argument("--audit-seed", type=int, default=None, help="--audit: fix the choice of episodes")
     parser.add_argument("--submissions", type=Path, default=HERE / "submissions")
     parser.add_argument("--verified", type=Path, default=HERE / "verified")
     parser.add_argument("--out", type=Path, default=HERE / "LEADERBOARD.md")
     parser.add_argument("--site", type=Path, default=HERE / "site")
     parser.add_argument("--root", type=Path, default=ROOT, help="the checkpoint paths are relative to it")
     args = parser.parse_args(argv)
+    if args.audit < 0:
+        parser.error(f"--audit {args.audit}: the number of episodes per claim must be >= 0")
     if args.check:
         return _check_one(args.check, args.root)
     refused = 0
@@ -794,7 +1126,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"verifying {len(files)} submission(s)" + ("" if files else ": none left to verify"))
         for path in files:
             try:
-                record = verify(path, args.verified, args.root, args.episodes, args.workers, args.salt)
+                record = verify(path, args.verified, args.root, args.episodes, args.workers)
             except VerificationRefused as error:
                 print(f"refused: {error}", file=sys.stderr)
                 refused += 1
@@ -805,8 +1137,17 @@ def main(argv: list[str] | None = None) -> int:
                 f"[{c['measured_ci95'][0]:.3f}, {c['measured_ci95'][1]:.3f}] on {record['episodes']} episodes per "
                 f"task from seed {record['seed_start']}: {'consistent' if c['consistent'] else 'FLAGGED'}"
             )
-    # The plain build leaves the weights-only loads to --check, --verify and the tests: it stays free of torch.
-    status = build(args.submissions, args.verified, args.out, args.site, args.root, args.verify is not None)
+    # The plain build leaves the weights-only loads to --check, --verify, --audit and the tests: it stays free of torch.
+    status = build(
+        args.submissions,
+        args.verified,
+        args.out,
+        args.site,
+        args.root,
+        load_checkpoints=args.verify is not None,
+        audit_episodes=args.audit,
+        audit_seed=args.audit_seed,
+    )
     return 1 if refused else status
 
 

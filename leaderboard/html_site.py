@@ -1,4 +1,5 @@
-"""The leaderboard's static site: ``index.html`` (one table per protocol, then the legacy results), ``style.css``,
+"""The leaderboard's static site: ``index.html`` (the ranked tables, the unranked ``observation`` reading, the
+self-reported entries, then the legacy results), ``style.css``,
 one bar chart per table (``charts/<table>.png``, matplotlib, Wilson / bootstrap error bars) and the training curves.
 
 Plain HTML and CSS: no JavaScript, no external URL; every entry name is escaped. Written by ``build.py``.
@@ -21,7 +22,9 @@ body { margin: 0 auto; max-width: 1240px; padding: 24px 28px 40px; color: var(--
 h1 { font-size: 26px; margin: 0 0 4px; }
 h2 { font-size: 18px; margin: 34px 0 2px; padding-top: 8px; border-top: 2px solid var(--ink); }
 p.lead, p.protocol, figcaption, footer { color: var(--muted); }
-p.protocol { margin: 2px 0 10px; font-size: 13px; }
+p.protocol { margin: 2px 0 4px; font-size: 13px; }
+p.ranking { margin: 0 0 10px; font-size: 13px; }
+section.unranked p.ranking, section.self-reported p.ranking { color: #7a5a00; }
 nav ul { margin: 6px 0; padding-left: 20px; columns: 2; }
 table { border-collapse: collapse; width: 100%; font-size: 13px; font-variant-numeric: tabular-nums; }
 caption { text-align: left; font-weight: 600; padding: 4px 0; }
@@ -31,6 +34,8 @@ th.entry, td.entry, th.status, td.status { text-align: left; }
 td.entry { min-width: 170px; max-width: 280px; }
 div.scroll { overflow-x: auto; }
 td.rank { text-align: center; font-weight: 700; width: 28px; }
+td.rank.floor { font-weight: 400; font-style: italic; color: var(--muted); }
+tr.floor td { background: var(--band); }
 span.ci, span.note { display: block; color: var(--muted); font-size: 11px; font-weight: 400; white-space: nowrap; }
 span.note { white-space: normal; }
 td.mean { font-weight: 700; }
@@ -60,12 +65,12 @@ BADGE_TEXT = {
     "legacy": "legacy",
 }
 BADGE_MEANING = {
-    "verified": "re-run here on seeds derived from the checkpoint (or the policy and protocol); the claimed mean "
-    "lies inside the re-measured interval",
+    "verified": "re-run here on seeds from the canonical weights (or the policy and protocol) and a random salt "
+    "drawn at verification; the claimed mean lies inside the re-measured interval",
     "flagged": "re-run here, and the claimed mean lies outside the re-measured interval",
     "unverified": "can be re-run (shipped weights-only checkpoint or scripted policy), not re-run yet",
     "self-reported": "nothing this leaderboard can re-run (checkpoint not shipped, or a policy it cannot load): the "
-    "numbers are the submitter's",
+    "numbers are the submitter's, listed apart and never ranked",
     "legacy": "schema-1 results without protocol fields: listed, never ranked",
 }
 
@@ -82,8 +87,9 @@ def _row_html(table, row) -> str:
     entry, doc = row.entry, row.entry.doc
     status = entry.status
     title = escape(BADGE_MEANING[status], quote=True)
+    rank_class = "rank floor" if row.rank == "floor" else "rank"
     cells = [
-        f'<td class="rank">{escape(row.rank)}</td>',
+        f'<td class="{rank_class}">{escape(row.rank)}</td>',
         f'<td class="entry">{escape(entry.name)}'
         + (f'<span class="note">{escape(row.note)}</span>' if row.note else "")
         + f'<span class="note"><code>{escape(entry.file)}</code></span></td>',
@@ -97,7 +103,7 @@ def _row_html(table, row) -> str:
             cells.append(f"<td>{rate:.2f}{_ci(low, high)}</td>")
     mean_ci = "" if table.legacy else _ci(*doc["mean_ci95"])
     cells.append(f'<td class="mean">{doc["mean_success"]:.2f}{mean_ci}</td>')
-    if not table.legacy:
+    if table.remeasured:
         comparison = entry.comparison
         if comparison is None:
             cells.append("<td>–</td>")
@@ -109,24 +115,29 @@ def _row_html(table, row) -> str:
                 f"<td{flagged}>{comparison['measured_mean']:.2f}{_ci(low, high)}"
                 f'<span class="ci">{comparison["episodes"]} per task,</span><span class="ci">seeds {seeds}+</span></td>'
             )
-    return "<tr>" + "".join(cells) + "</tr>"
+    return ('<tr class="floor">' if row.rank == "floor" else "<tr>") + "".join(cells) + "</tr>"
 
 
 def _table_html(table, chart: str | None) -> str:
     head = ['<th scope="col">#</th>', '<th scope="col" class="entry">entry</th>', '<th class="status">status</th>']
     head += [f'<th scope="col">{escape(c).replace("_", "_<wbr>").replace("/", "/<wbr>")}</th>' for c in table.columns]
     head.append(f'<th scope="col">mean{"" if table.legacy else " [95% CI]"}</th>')
-    if not table.legacy:
+    if table.remeasured:
         head.append('<th scope="col">re-measured</th>')
+    caption = {
+        "ranked": ", ranked among the entries that can be re-run, verified first",
+        "unranked": ", unranked: this reading does not measure adaptation",
+        "self-reported": ", self-reported, not ranked",
+        "legacy": "",
+    }[table.kind]
     parts = [
-        f'<section class="protocol" id="{table.slug}">',
+        f'<section class="protocol {table.kind}" id="{table.slug}">',
         f"<h2>{escape(table.title)}</h2>",
         f'<p class="protocol">{escape(table.protocol_line)}</p>',
+        f'<p class="ranking">{escape(table.ranking_line)}.</p>',
         '<div class="scroll">',
         f'<table id="table-{table.slug}">',
-        f"<caption>{len(table.rows)} entr{'y' if len(table.rows) == 1 else 'ies'}"
-        + ("" if table.legacy else ", ranked by claimed mean success")
-        + "</caption>",
+        f"<caption>{len(table.rows)} entr{'y' if len(table.rows) == 1 else 'ies'}{caption}</caption>",
         "<thead><tr>" + "".join(head) + "</tr></thead>",
         "<tbody>",
         *(_row_html(table, row) for row in table.rows),
@@ -206,7 +217,8 @@ def write_chart(table, path: Path) -> None:
 
 
 def render_index(board, charts: dict[str, str], learning_curves: str | None) -> str:
-    ranked = [t for t in board if not t.legacy]
+    ranked = [t for t in board if t.ranked]
+    apart = [t for t in board if not t.ranked and not t.legacy]
     legacy = [t for t in board if t.legacy]
     entries = [row.entry for t in board for row in t.rows]
     counts = {s: sum(e.status == s for e in entries) for s in BADGE_TEXT}
@@ -225,10 +237,13 @@ def render_index(board, charts: dict[str, str], learning_curves: str | None) -> 
         "<h1>mani_assembly leaderboard</h1>",
         f'<p class="lead">{_count(len(entries), "entry", "entries")}'
         + (f" ({summary})" if summary else "")
-        + f" in {_count(len(ranked), 'protocol table')}"
+        + f" in {_count(len(ranked), 'ranked table')}"
+        + (f", {_count(len(apart), 'unranked table')}" if apart else "")
         + (f" and {_count(len(legacy), 'legacy table')}" if legacy else "")
-        + ". Entries are ranked only against entries of the same suite, robot, board preset and noise mode"
-        + ("; no schema-2 submission yet, so nothing is ranked" if not ranked and entries else "")
+        + ". Entries are ranked only against entries of the same suite, robot, board preset and noise mode, and "
+        "only when this leaderboard can re-run them, verified ones first; the observation reading and "
+        "self-reported entries are listed apart, never ranked"
+        + ("; nothing is ranked yet" if not ranked and entries else "")
         + ".</p>",
         "</header>",
     ]
@@ -257,6 +272,8 @@ def render_index(board, charts: dict[str, str], learning_curves: str | None) -> 
         out.append(f'<dt><span class="badge {status}">{text}</span></dt><dd>{escape(BADGE_MEANING[status])}</dd>')
     out += [
         "</dl>",
+        "<p>A row marked <em>floor</em> is a scripted controller no benchmark should let pass (a blind push that "
+        "reads no observation, uniform random actions): listed below the ranked entries, never ranked.</p>",
         "<p>A cell shaded amber (†) lies outside the Wilson interval of its re-measurement (informative: with eight "
         "columns one falls outside by chance about a third of the time; only the mean flags a row).</p>",
         "</section>",

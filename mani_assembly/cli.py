@@ -8,7 +8,7 @@ import sys
 import time
 from pathlib import Path
 
-from mani_assembly.pose_noise import NOISE_MODES
+from mani_assembly.evaluation.protocol import ASSEMBLY_PRESET, DEFAULT_NOISE_MODE, NOISE_MODES, POLICY_KINDS
 
 
 def _cmd_assets_build(args: argparse.Namespace) -> int:
@@ -167,18 +167,19 @@ def build_parser() -> argparse.ArgumentParser:
 
     demo = sub.add_parser("demo", help="a whole assembly in one two-arm Assembly-v1 rollout; write mp4 + JSON")
     demo.add_argument("--assembly", default="beams", help="a shipped assembly (default: beams)")
-    demo.add_argument("--controller", default="motion_tracking", help="motion_tracking, hybrid:<ckpt> or ppo:<ckpt>")
+    demo.add_argument("--controller", default="motion_tracking", help=f"one of: {', '.join(POLICY_KINDS)}")
     _add_demo_options(demo)
     demo.add_argument("--frame-every", type=int, default=2, help="control steps per rendered frame (default 2)")
     demo.add_argument(
         "--noise-mode",
         choices=NOISE_MODES,
-        default="in_hand",
-        help="where the --noise error goes: the grasp after the lift (in_hand, default) or the held part's seen pose",
+        default=DEFAULT_NOISE_MODE,
+        help="where the --noise error goes: the grasp after the lift (in_hand, default; hidden: the same, only the "
+        "believed pose observed) or only the held part's seen pose (observation, unranked)",
     )
     demo.add_argument(
         "--preset",
-        default="plan",
+        default=ASSEMBLY_PRESET,
         help="the joints: plan (the plan's sharp holes, default) or paper (a 2 mm lead-in at every joint)",
     )
     demo.set_defaults(func=_cmd_demo)

@@ -13,7 +13,7 @@ import numpy as np
 
 import mani_assembly.envs  # noqa: F401  (registers the tasks, as `import mani_skill.envs` does)
 from mani_assembly.control.motion_tracking import MotionTracker
-from mani_assembly.pose_noise import env_pose_noise
+from mani_assembly.evaluation.protocol import ASSEMBLY_PRESET, DEFAULT_NOISE_MODE, env_pose_noise
 
 
 def run_assembly_demo(
@@ -24,14 +24,14 @@ def run_assembly_demo(
     out_dir: Path = Path("runs/demo"),
     video: bool = True,
     frame_every: int = 2,
-    noise_mode: str = "in_hand",
-    preset: str = "plan",
+    noise_mode: str = DEFAULT_NOISE_MODE,
+    preset: str = ASSEMBLY_PRESET,
 ) -> dict:
     """One whole-assembly rollout; returns (and writes) a JSON summary: outcome, per step, the video and picture.
 
     ``noise_mode`` is where the ``noise`` fraction of the 4 mm / 4 deg error goes (``Assembly-v1``'s option):
-    ``in_hand`` shifts the grasp after the lift, ``observation`` shifts the held part's observed pose. ``preset``
-    is the joints' geometry: ``plan`` (sharp) or ``paper`` (the 2 mm lead-in at every joint).
+    ``in_hand`` (and ``hidden``) shift the grasp after the lift, ``observation`` only the held part's observed pose.
+    ``preset`` is the joints' geometry: ``plan`` (sharp) or ``paper`` (the 2 mm lead-in at every joint).
     """
     from mani_assembly.evaluation.rollout import run_rollouts
 

@@ -23,6 +23,7 @@ def make_env():
     def _make(**kwargs):
         kwargs.setdefault("peg", "hexagon")
         kwargs.setdefault("robot_uids", "floating_panda_gripper")
+        kwargs.setdefault("preset", "hard")  # the env tests were measured on the sharp board; the default is `paper`
         env = gym.make("FMBPegInsert-v1", **kwargs)
         made.append(env)
         return env

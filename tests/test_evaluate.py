@@ -56,7 +56,7 @@ def test_the_results_record_the_protocol_and_every_episode(monkeypatch):
     assert doc["protocol"] == {
         "robot": "floating_panda_gripper",
         "preset": "paper",
-        "noise_mode": "observation",
+        "noise_mode": "in_hand",
         "pose_noise": {"position_m": 0.004, "rotation_deg": 4.0},
         "horizon": 30,
         "env_horizon_limit": 100,
@@ -121,7 +121,7 @@ def test_verification_seeds_come_from_the_checkpoint_hash():
         ("--suite lego", "suite 'lego' is not one of: fmb"),
         ("--tasks hexagon,star", "unknown task(s) star"),
         ("--preset soft", "preset 'soft' is not one of: "),
-        ("--noise-mode both", "noise_mode 'both' is not one of: in_hand, observation"),
+        ("--noise-mode both", "noise_mode 'both' is not one of: in_hand, hidden, observation"),
         ("--suite beams --preset hard", "preset 'hard' is not one of: plan, paper (suite 'beams')"),
     ],
 )

@@ -315,7 +315,7 @@ def test_observation_noise_hides_the_true_pose_and_in_hand_noise_moves_the_grasp
     assert torch.allclose(b.believed_object_pose().raw_pose, seen, atol=1e-6)
     # the shaping reads the observed pose, not the hidden true one
     assert b.shaping_potential().item() == pytest.approx(b.insertion.shaping_potential(seen).item())
-    with pytest.raises(ValueError, match="noise_mode 'sensor' is not one of: in_hand, observation"):
+    with pytest.raises(ValueError, match="noise_mode 'sensor' is not one of: in_hand, hidden, observation"):
         make_env(noise_mode="sensor")
 
 

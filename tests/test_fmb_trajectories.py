@@ -24,7 +24,7 @@ STEPS = 30
 
 def rollout(peg: str, seed: int, policy: str) -> np.ndarray:
     """Held-part poses ``(STEPS + 1, 7)`` of one seeded episode (reset, then ``STEPS`` control steps)."""
-    env = gym.make("FMBPegInsert-v1", peg=peg, robot_uids="floating_panda_gripper")
+    env = gym.make("FMBPegInsert-v1", peg=peg, robot_uids="floating_panda_gripper", preset="hard")  # as recorded
     base = env.unwrapped
     env.reset(seed=seed)
     tracker, generator = MotionTracker(), torch.Generator().manual_seed(seed)

@@ -1,5 +1,6 @@
-"""The leaderboard builder: protocol checks (one rejection line per reason, naming the file), one ranked table per
-suite x robot x preset x noise mode, schema-1 files listed as legacy. The helpers here (``v2_results``, ``board``)
+"""The leaderboard builder: protocol checks (one rejection line per reason, naming the file), one table per
+suite x robot x preset x noise mode (ranked readings first, the observation reading unranked, self-reported entries
+apart), schema-1 files listed as legacy. The helpers here (``v2_results``, ``board``)
 are shared with ``test_leaderboard_trust.py`` and ``test_leaderboard_site.py``."""
 
 from __future__ import annotations
@@ -14,7 +15,8 @@ import pytest
 from _results import POSE_NOISE, protocol_block, task_result
 
 from mani_assembly.cad.fmb import PEG_NAMES
-from mani_assembly.evaluation.evaluate import assembly_summaries, suites
+from mani_assembly.evaluation.evaluate import assembly_summaries
+from mani_assembly.evaluation.protocol import DEFAULT_NOISE_MODE, suites
 from mani_assembly.evaluation.stats import paired_bootstrap_mean, wilson_interval
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -43,7 +45,7 @@ def v2_results(
     suite: str = "fmb",
     robot: str = "panda",
     preset: str | None = None,
-    noise_mode: str = "observation",
+    noise_mode: str = DEFAULT_NOISE_MODE,
     policy: str = "motion_tracking",
     episodes: int | None = None,
     checkpoint_sha256: str | None = None,
@@ -106,7 +108,7 @@ MIXED = [50, 60, 70, 80, 90, 100, 0, 10]
 
 
 def test_a_schema_2_document_as_evaluate_writes_it_is_valid_and_verifiable():
-    errors, trust = board.inspect(v2_results(MIXED))
+    errors, trust = board.check_submission(v2_results(MIXED))
     assert errors == []
     assert trust.level == board.UNVERIFIED and trust.reason == "scripted policy motion_tracking"
 
@@ -138,7 +140,7 @@ def _outcomes(task: str, change):
         (_set("protocol.env_horizon_limit", 500), "protocol.env_horizon_limit 500 is not FMBPegInsert-v1's limit 100"),
         (_set("protocol.preset", "easy"), "protocol.preset 'easy' is not one of: paper, hard (suite fmb)"),
         (_set("protocol.preset", "plan"), "protocol.preset 'plan' is not one of: paper, hard (suite fmb)"),
-        (_set("protocol.noise_mode", "none"), "protocol.noise_mode 'none' is not one of: in_hand, observation"),
+        (_set("protocol.noise_mode", "none"), "protocol.noise_mode 'none' is not one of: in_hand, hidden, observation"),
         (_set("protocol.pose_noise", {"position_m": 0.002, "rotation_deg": 2.0}), "protocol.pose_noise"),
         (_set("protocol.reset_mode", "random"), "protocol.reset_mode 'random' is not 'nominal'"),
         (_set("protocol.until_success", True), "protocol.until_success is True: the protocol runs every episode"),
@@ -158,6 +160,7 @@ def _outcomes(task: str, change):
         (lambda d: d["tasks"].pop("arch"), "tasks missing from suite 'fmb': arch"),
         (lambda d: d["tasks"].update(drone=d["tasks"]["oval"]), "tasks not in suite 'fmb': drone"),
         (_set("schema_version", 3), "schema_version is 3, expected 2"),
+        (_set("zero_shot", "yes"), "zero_shot 'yes' must be true or false"),
         (lambda d: d.pop("package_version"), "package_version missing"),
     ],
 )
@@ -207,51 +210,105 @@ def test_a_build_with_a_rejected_file_exits_1_naming_it_and_writes_nothing(tmp_p
     assert not out.exists() and not site.exists()
 
 
+def entry_of(file: str, doc: dict) -> board.Entry:
+    errors, trust = board.check_submission(doc)
+    assert errors == [], errors
+    return board.Entry(file, doc, trust, "0" * 64)
+
+
 def test_entries_are_ranked_only_within_their_protocol(tmp_path):
     subs = tmp_path / "submissions"
     write(subs, "strong", v2_results([90] * 8, name="strong"))
     write(subs, "weak", v2_results([40] * 8, name="weak"))
     write(subs, "tie", v2_results([40] * 8, name="tie", seed=1))
     write(subs, "hard", v2_results([95] * 8, name="hard board", preset="hard"))  # best mean, other protocol
-    write(subs, "in_hand", v2_results([99] * 8, name="in hand", noise_mode="in_hand"))
+    write(subs, "hidden", v2_results([99] * 8, name="hidden", noise_mode="hidden"))
+    write(subs, "observed", v2_results([97] * 8, name="observed", noise_mode="observation"))
     write(subs, "xarm", v2_results([10] * 8, name="on xarm", robot="xarm7"))
     write(subs, "steps", v2_results(lambda t: 20, name="steps", suite="assemblies", robot="floating_panda_gripper"))
     write(subs, "old", v1_results([100] * 8))
     entries, errors = board.load_submissions(subs, tmp_path / "verified")
     assert errors == []
     tables = board.tables(entries)
-    assert [t.key for t in tables] == [
-        ("fmb", "panda", "paper", "observation"),
-        ("fmb", "panda", "paper", "in_hand"),
-        ("fmb", "panda", "hard", "observation"),
-        ("fmb", "xarm7", "paper", "observation"),
-        ("assemblies", "floating_panda_gripper", "plan", "observation"),
-        ("fmb",),
+    assert [(t.kind, t.key) for t in tables] == [
+        ("ranked", ("fmb", "panda", "paper", "in_hand")),
+        ("ranked", ("fmb", "panda", "paper", "hidden")),
+        ("ranked", ("fmb", "panda", "hard", "in_hand")),
+        ("ranked", ("fmb", "xarm7", "paper", "in_hand")),
+        ("ranked", ("assemblies", "floating_panda_gripper", "plan", "in_hand")),
+        ("unranked", ("fmb", "panda", "paper", "observation")),
+        ("legacy", ("fmb",)),
     ]
     main = tables[0]
     assert [(r.rank, r.entry.name) for r in main.rows] == [("1", "strong"), ("2", "tie"), ("2", "weak")]
     assert [(r.rank, r.entry.name) for r in tables[2].rows] == [("1", "hard board")]
     assert tables[4].columns == ["beams", "stool", "plumber_block", "gamepad", "toy_car", "drone"]
+    assert [(r.rank, r.entry.name) for r in tables[5].rows] == [("–", "observed")]
     legacy = tables[-1]
     assert legacy.legacy and [(r.rank, r.entry.status) for r in legacy.rows] == [("–", "legacy")]
     text = board.render_markdown(tables)
-    assert "## fmb · panda · preset paper · noise observation" in text
+    assert "## fmb · panda · preset paper · noise in_hand" in text
+    assert "## fmb · panda · preset paper · noise observation (unranked)" in text
     assert "## fmb (legacy, unranked: no protocol fields)" in text
     assert "| 1 | strong | not re-run | 0.90 |" in text
+    assert "| – | observed | not re-run | 0.97 |" in text
     assert "| – | old (panda, 100 episodes per task, 4 mm noise) | legacy | 1.00 |" in text
+
+
+def test_the_observation_reading_is_unranked_and_headed_by_the_blind_push_score():
+    floating = {"robot": "floating_panda_gripper", "noise_mode": "observation"}
+    learned = entry_of("a.json", v2_results([98] * 8, name="learned", **floating))
+    (table,) = board.tables([learned])
+    assert table.kind == board.UNRANKED and not table.ranked and table.rows[0].rank == "–"
+    reason = board.OBSERVATION_REASON
+    assert reason.startswith("a blind push that reads no observation passes this reading: it does not measure")
+    assert table.ranking_line == f"Unranked. Blind push: 0.975 mean success (measured over 40 episodes); {reason}"
+    push = entry_of("push.json", v2_results([90] * 8, name="push", policy="blind_push", **floating))
+    table = board.tables([learned, push])[0]
+    assert "Blind push: 0.900 mean success (entry push)" in table.ranking_line
+    on_panda = entry_of("p.json", v2_results([50] * 8, noise_mode="observation"))
+    assert "Blind push: not measured for this protocol" in board.tables([on_panda])[0].ranking_line
+    text = board.render_markdown(board.tables([learned, push]))
+    assert f"Unranked. Blind push: 0.900 mean success (entry push); {reason}." in text
+
+
+def test_floors_are_shown_in_a_ranked_table_below_the_ranked_rows_and_never_ranked():
+    floors = [
+        entry_of("push.json", v2_results([95] * 8, name="push", policy="blind_push")),
+        entry_of("random.json", v2_results([0] * 8, name="random", policy="random")),
+    ]
+    learned = entry_of("mine.json", v2_results([30] * 8, name="mine", policy="motion_tracking"))
+    (table,) = board.tables([*floors, learned])
+    assert [(r.rank, r.entry.name) for r in table.rows] == [("1", "mine"), ("floor", "push"), ("floor", "random")]
+    assert all(board.check_submission(e.doc)[1].level == board.UNVERIFIED for e in floors)  # scripted: re-runnable
+    text = board.render_markdown([table])
+    assert "| floor | push (floor: a scripted controller no benchmark should let pass) | not re-run | 0.95 |" in text
+
+
+def test_self_reported_entries_are_listed_apart_and_never_ranked():
+    inflated = entry_of("big.json", v2_results([100] * 8, name="big claim", policy="my_policy_v9"))
+    honest = entry_of("mt.json", v2_results([10] * 8, name="motion tracking"))
+    ranked, apart = board.tables([inflated, honest])
+    assert ranked.kind == board.RANKED and [(r.rank, r.entry.name) for r in ranked.rows] == [("1", "motion tracking")]
+    assert apart.kind == board.SELF_REPORTED_TABLE and [(r.rank, r.entry.name) for r in apart.rows] == [
+        ("–", "big claim")
+    ]
+    assert apart.title == "fmb · panda · preset paper · noise in_hand · self-reported (not ranked)"
+    text = board.render_markdown([ranked, apart])
+    assert text.index("| 1 | motion tracking |") < text.index("| – | big claim (policy 'my_policy_v9' cannot be re-run")
 
 
 def test_a_shorter_horizon_is_on_protocol_and_shown_in_the_row():
     doc = v2_results(MIXED)
     doc["protocol"]["horizon"] = 60
     assert board.check_results(doc) == []
-    entry = board.Entry("short.json", doc, board.inspect(doc)[1], "0" * 64)
+    entry = board.Entry("short.json", doc, board.check_submission(doc)[1], "0" * 64)
     assert "horizon 60 of 100" in board.tables([entry])[0].rows[0].note
 
 
 def test_schema_1_files_are_checked_and_listed_as_legacy_unranked():
     doc = v1_results([10, 12, 14, 16, 18, 20, 0, 2], episodes=20, noise=0.0)
-    errors, trust = board.inspect(doc)
+    errors, trust = board.check_submission(doc)
     assert errors == [] and trust.level == board.LEGACY
     assert trust.reason == "legacy, unranked: no protocol fields"
     doc["tasks"]["oval"]["successes"] = 3
@@ -267,14 +324,14 @@ def test_every_committed_submission_is_valid_and_the_committed_board_is_current(
 
 def test_names_cannot_break_the_markdown_table():
     doc = v2_results(MIXED, name="a | b\nc")
-    entry = board.Entry("x.json", doc, board.inspect(doc)[1], "0" * 64)
+    entry = board.Entry("x.json", doc, board.check_submission(doc)[1], "0" * 64)
     line = next(x for x in board.render_markdown(board.tables([entry])).splitlines() if x.startswith("| 1 |"))
     assert "a \\| b c" in line and line.count(" | ") == 12  # 13 cells: nothing split
 
 
 def test_one_assembly_is_ranked_per_step_and_the_assemblies_suite_per_assembly():
     beams = v2_results(lambda t: 40, suite="beams", robot="floating_panda_gripper")
-    entry = board.Entry("b.json", beams, board.inspect(beams)[1], "0" * 64)
+    entry = board.Entry("b.json", beams, board.check_submission(beams)[1], "0" * 64)
     assert board.tables([entry])[0].columns == list(suites()["beams"])
     everything = v2_results(
         lambda t: 10 if t.startswith("drone") else 40, suite="assemblies", robot="floating_panda_gripper"

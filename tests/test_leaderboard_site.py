@@ -1,6 +1,7 @@
 """The static site (``leaderboard/site/``): built from fixture submissions into a temporary folder and read back with
-the standard library's HTML parser: balanced tags, one table per protocol with one row per entry, every image and
-stylesheet a file of the site, nothing external, under 1 MB."""
+the standard library's HTML parser: balanced tags, one table per protocol and kind (ranked, the unranked observation
+reading, self-reported, legacy) with one row per entry, floors marked, every image and stylesheet a file of the site,
+nothing external, under 1 MB."""
 
 from __future__ import annotations
 
@@ -99,8 +100,8 @@ def parse_site(site: Path) -> SiteParser:
 
 @pytest.fixture
 def fixture_board(tmp_path):
-    """A repo root with submissions in three protocols, a verified and a flagged entry, a self-reported one, a
-    legacy one, a hostile name, and the learning curves."""
+    """A repo root with submissions in three protocols, a verified and a flagged entry, a floor, a self-reported
+    one, one under the unranked observation reading, a legacy one, a hostile name, and the learning curves."""
     root = tmp_path / "repo"
     subs, verified = root / "leaderboard" / "submissions", root / "leaderboard" / "verified"
     good = save_checkpoint(root, "ckpt/good.pt")
@@ -109,11 +110,12 @@ def fixture_board(tmp_path):
     write(subs, "bad", v2_results([97] * 8, policy="hybrid:ckpt/bad.pt", checkpoint_sha256=bad, name="Too good"))
     write(subs, "mt", v2_results(MIXED, name="<script>alert(1)</script> & co"))
     write(subs, "private", v2_results([60] * 8, policy="ppo:private/x.pt", checkpoint_sha256="0" * 64))
-    write(subs, "in_hand", v2_results([30] * 8, noise_mode="in_hand", name="in hand"))
+    write(subs, "observed", v2_results([30] * 8, noise_mode="observation", name="observed"))
+    write(subs, "push", v2_results([20] * 8, policy="blind_push", name="blind push"))
     write(subs, "steps", v2_results(lambda t: 20, suite="assemblies", robot="floating_panda_gripper", name="steps"))
     write(subs, "old", v1_results([10] * 8))
     for name, rate in (("good", 0.8), ("bad", 0.4)):
-        board.verify(subs / f"{name}.json", verified, root, episodes=30, evaluate_fn=FakeEvaluate(rate))
+        board.verify(subs / f"{name}.json", verified, root, episodes=50, evaluate_fn=FakeEvaluate(rate))
     curves = root / "baselines" / "checkpoints" / "learning_curves.png"
     curves.parent.mkdir(parents=True)
     shutil.copyfile(board.ROOT / "baselines" / "checkpoints" / "learning_curves.png", curves)
@@ -127,9 +129,10 @@ def test_the_site_parses_with_one_table_per_protocol_and_a_row_per_entry(fixture
     parser = parse_site(site)
     width = 3 + 8 + 2  # rank, entry, status, the pegs, mean, re-measured
     assert parser.tables == {
-        "table-fmb-panda-paper-observation": {"head": width, "rows": [width] * 4},
-        "table-fmb-panda-paper-in-hand": {"head": width, "rows": [width]},
-        "table-assemblies-floating-panda-gripper-plan-observation": {"head": 3 + 6 + 2, "rows": [3 + 6 + 2]},
+        "table-fmb-panda-paper-in-hand": {"head": width, "rows": [width] * 4},
+        "table-assemblies-floating-panda-gripper-plan-in-hand": {"head": 3 + 6 + 2, "rows": [3 + 6 + 2]},
+        "table-unranked-fmb-panda-paper-observation": {"head": width, "rows": [width]},
+        "table-self-reported-fmb-panda-paper-in-hand": {"head": width - 1, "rows": [width - 1]},  # no re-measure
         "table-legacy-fmb": {"head": 3 + 8 + 1, "rows": [3 + 8 + 1]},
     }
     charts = sorted(p.name for p in (site / "charts").iterdir())
@@ -142,9 +145,12 @@ def test_the_site_parses_with_one_table_per_protocol_and_a_row_per_entry(fixture
     assert "&lt;script&gt;alert(1)&lt;/script&gt; &amp; co" in html
     for badge in ("verified", "flagged", "self-reported", "not re-run", "legacy"):
         assert f">{badge}</span>" in html
+    assert '<td class="rank floor">floor</td>' in html and "Blind push: not measured for this protocol" in html
+    assert "self-reported (not ranked)</h2>" in html and "noise observation (unranked)</h2>" in html
     md = (root / "LEADERBOARD.md").read_text()
-    assert "| 1 | Too good | **flagged**" in md and "| 2 | Good PPO | verified |" in md
-    assert "private (checkpoint private/x.pt is not shipped) | self-reported" in md
+    assert "| 1 | Good PPO | verified |" in md and "| 2 | <script>alert(1)</script> & co | not re-run |" in md
+    assert "| 3 | Too good | **flagged**" in md and "| floor | blind push (floor: " in md
+    assert "| – | private (checkpoint private/x.pt is not shipped) | self-reported" in md
 
 
 def test_a_rebuild_replaces_its_files_but_keeps_the_screenshot_and_gitignore(fixture_board):

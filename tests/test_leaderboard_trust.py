@@ -1,13 +1,13 @@
-"""Trust: which entries the leaderboard can re-run, the refusal of checkpoints that are not weights-only, and
-``build.py --verify`` (seeds derived from the checkpoint or from the policy and protocol, a verified record next to
-the submission, rows marked verified or flagged)."""
+"""Trust: which entries the leaderboard can re-run, the refusal of checkpoints that are not weights-only, a
+checkpoint's config against the claim (robot and protocol, zero-shot transfers declared), and ``build.py --verify``
+(seeds from the canonical weights, or the policy and protocol, and a fresh random salt; a verified record next to the
+submission; rows marked verified or flagged)."""
 
 from __future__ import annotations
 
 import hashlib
 import json
 import pathlib
-import time
 
 import pytest
 import torch
@@ -26,10 +26,15 @@ class ArbitraryObject:
         return (pathlib.Path.touch, (self.marker,))
 
 
-def save_checkpoint(root: pathlib.Path, rel: str, extra: dict | None = None) -> str:
+def save_checkpoint(
+    root: pathlib.Path, rel: str, extra: dict | None = None, config: dict | None = None, weights=None
+) -> str:
+    """A policy checkpoint as baselines/ppo.py saves it (``config`` is added to a config that states no protocol);
+    returns the file's sha256."""
     path = root / rel
     path.parent.mkdir(parents=True, exist_ok=True)
-    torch.save({"model": {"w": torch.zeros(2)}, "config": {"obs_dim": 2, "act_dim": 1}, **(extra or {})}, path)
+    model = {"w": torch.zeros(2)} if weights is None else weights
+    torch.save({"model": model, "config": {"obs_dim": 2, "act_dim": 1, **(config or {})}, **(extra or {})}, path)
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
@@ -90,27 +95,80 @@ def test_the_shipped_baseline_checkpoints_are_weights_only():
 )
 def test_what_cannot_be_re_run_is_self_reported(tmp_path, policy, sha, reason):
     save_checkpoint(tmp_path, "ckpt/good.pt")
-    errors, trust = board.inspect(v2_results(MIXED, policy=policy, checkpoint_sha256=sha), tmp_path)
+    errors, trust = board.check_submission(v2_results(MIXED, policy=policy, checkpoint_sha256=sha), tmp_path)
     assert errors == [] and trust.level == board.SELF_REPORTED and trust.reason.startswith(reason)
 
 
 def test_a_shipped_checkpoint_with_another_sha256_is_rejected(tmp_path):
     sha = save_checkpoint(tmp_path, "ckpt/good.pt")
-    assert board.inspect(v2_results(MIXED, policy="hybrid:ckpt/good.pt", checkpoint_sha256=sha), tmp_path)[1].level == (
-        board.UNVERIFIED
-    )
+    hybrid = v2_results(MIXED, policy="hybrid:ckpt/good.pt", checkpoint_sha256=sha)
+    assert board.check_submission(hybrid, tmp_path)[1].level == board.UNVERIFIED
     errors = board.check_results(v2_results(MIXED, policy="ppo:ckpt/good.pt", checkpoint_sha256="ab" * 32), tmp_path)
     assert errors == [f"checkpoint_sha256 {'ab' * 32} is not the sha256 of ckpt/good.pt ({sha})"]
 
 
-def test_verification_seeds_come_from_the_checkpoint_or_the_policy_and_protocol():
-    ppo = v2_results(MIXED, policy="ppo:ckpt/good.pt", checkpoint_sha256="cd" * 32)
-    assert board.seed_key(ppo) == "cd" * 32
+SALT = "5a" * 16
+
+
+def test_verification_seeds_come_from_the_canonical_weights_not_the_file(tmp_path):
+    """Changing only ``config["run_name"]`` changes the file's sha256 but not the weights, so not the seeds."""
+    first = save_checkpoint(tmp_path, "ckpt/a.pt", config={"run_name": "a"})
+    renamed = save_checkpoint(tmp_path, "ckpt/b.pt", config={"run_name": "b"})
+    other = save_checkpoint(tmp_path, "ckpt/c.pt", weights={"w": torch.ones(2)})
+    docs = {
+        name: v2_results(MIXED, policy=f"ppo:ckpt/{name}.pt", checkpoint_sha256=sha)
+        for name, sha in (("a", first), ("b", renamed), ("c", other))
+    }
+    weights = {name: board.check_submission(doc, tmp_path)[1].weights_sha256 for name, doc in docs.items()}
+    assert first != renamed and weights["a"] == weights["b"] != weights["c"]
+    assert board.seed_key(docs["a"], SALT, weights["a"]) == board.seed_key(docs["b"], SALT, weights["b"])
+    assert board.seed_key(docs["a"], SALT, weights["a"]) != board.seed_key(docs["c"], SALT, weights["c"])
+    with pytest.raises(ValueError, match="a checkpoint policy's seeds need its weights_sha256"):
+        board.seed_key(docs["a"], SALT)
+
+
+def test_the_weights_hash_covers_every_name_dtype_shape_and_byte_in_a_canonical_order():
+    base = board.weights_sha256({"a": torch.zeros(2), "b": torch.ones(3)})
+    assert base == board.weights_sha256({"b": torch.ones(3), "a": torch.zeros(2)})  # insertion order is not kept
+    for changed in (
+        {"a": torch.zeros(2), "c": torch.ones(3)},
+        {"a": torch.zeros(2, dtype=torch.float64), "b": torch.ones(3)},
+        {"a": torch.zeros(1, 2), "b": torch.ones(3)},
+        {"a": torch.tensor([0.0, 1e-8]), "b": torch.ones(3)},
+    ):
+        assert board.weights_sha256(changed) != base, changed
+
+
+def test_scripted_seeds_come_from_the_policy_and_protocol_and_the_salt():
     scripted = v2_results(MIXED)
-    key = board.seed_key(scripted)
-    assert len(key) == 64 and key != board.seed_key(v2_results(MIXED, noise_mode="in_hand"))
-    assert key == board.seed_key(v2_results([0] * 8))  # the claimed numbers do not move the seeds
-    assert board.seed_key(scripted, salt="2027-01") not in (key, board.seed_key(scripted, salt="2027-02"))
+    key = board.seed_key(scripted, SALT)
+    assert len(key) == 64 and key != board.seed_key(v2_results(MIXED, noise_mode="hidden"), SALT)
+    assert key != board.seed_key(v2_results(MIXED, policy="blind_push"), SALT)
+    assert key == board.seed_key(v2_results([0] * 8), SALT)  # the claimed numbers do not move the seeds
+    assert key != board.seed_key(scripted, "6b" * 16)
+
+
+def test_a_robot_or_protocol_other_than_the_checkpoints_must_be_declared_a_zero_shot_transfer(tmp_path):
+    trained = {"robot": "floating_panda_gripper", "noise_mode": "in_hand", "preset": "paper"}
+    sha = save_checkpoint(tmp_path, "ckpt/gripper.pt", config=trained)
+    on_panda = v2_results(MIXED, robot="panda", policy="ppo:ckpt/gripper.pt", checkpoint_sha256=sha)
+    assert board.check_results(on_panda, tmp_path) == [
+        "checkpoint ckpt/gripper.pt was trained under another protocol than claimed: robot 'panda' (trained: "
+        "'floating_panda_gripper'); a zero-shot transfer must say so with a top-level \"zero_shot\": true"
+    ]
+    errors, trust = board.check_submission({**on_panda, "zero_shot": True}, tmp_path)
+    assert errors == [] and trust.level == board.UNVERIFIED
+    entry = board.Entry("t.json", {**on_panda, "zero_shot": True}, trust, "0" * 64)
+    assert "zero-shot transfer: trained under another robot or protocol" in board.tables([entry])[0].rows[0].note
+    at_home = v2_results(MIXED, robot="floating_panda_gripper", policy="ppo:ckpt/gripper.pt", checkpoint_sha256=sha)
+    assert board.check_results(at_home, tmp_path) == []
+    assert board.check_results({**at_home, "zero_shot": True}, tmp_path) == [
+        "zero_shot is true but checkpoint ckpt/gripper.pt was trained with this robot, preset, noise_mode"
+    ]
+    observed = v2_results(
+        MIXED, robot="floating_panda_gripper", noise_mode="hidden", policy="ppo:ckpt/gripper.pt", checkpoint_sha256=sha
+    )
+    assert "noise_mode 'hidden' (trained: 'in_hand')" in board.check_results(observed, tmp_path)[0]
 
 
 class FakeEvaluate:
@@ -141,42 +199,57 @@ def _verified_board(tmp_path, claim: float, measured: float, **verify_kw):
 
 
 def test_verify_re_runs_the_protocol_on_derived_seeds_and_marks_the_row_verified(tmp_path):
-    record, fake, entry, path, sha = _verified_board(tmp_path, claim=80, measured=75, episodes=20)
+    record, fake, entry, path, sha = _verified_board(tmp_path, claim=80, measured=75, episodes=50)
     (call,) = fake.calls
-    assert call["seed_start"] == ev.verification_seed_start(sha) == record["seed_start"]
+    weights = board.weights_sha256({"w": torch.zeros(2)})
+    assert record["weights_sha256"] == weights and record["checkpoint_sha256"] == sha
+    assert len(record["salt"]) == 32 and int(record["salt"], 16) >= 0  # secrets.token_hex(16), drawn by verify
+    key = board.seed_key(entry.doc, record["salt"], weights)
+    assert record["seed_key"] == key and call["seed_start"] == ev.verification_seed_start(key) == record["seed_start"]
     assert call["policy"] == f"ppo:{tmp_path / 'ckpt/good.pt'}"
     assert record["result"]["policy"] == "ppo:ckpt/good.pt"  # recorded as submitted, not as this machine's path
     assert (call["suite"], call["robot"], call["preset"], call["noise_mode"]) == (
         "fmb",
         "panda",
         "paper",
-        "observation",
+        "in_hand",
     )
     assert (call["episodes"], call["max_steps"], call["tasks"], call["until_success"], call["noise"]) == (
-        20,
+        50,
         100,
         None,
         False,
         1.0,
     )
     assert json.loads((tmp_path / "verified" / "mine.json").read_text()) == record
-    assert record["episodes"] == 20 and record["protocol_episodes"] == 100 and record["salt"] is None
+    assert record["episodes"] == 50 and record["protocol_episodes"] == 100
     assert entry.status == board.VERIFIED
     row = board.tables([entry])[0].rows[0]
     assert row.cell_flags == [True] * 8
     text = board.render_markdown(board.tables([entry]))
-    assert "| 1 | mine | verified | 0.80 |" in text and "0.75 [" in text and "(20/task, seeds " in text
+    assert "| 1 | mine | verified | 0.80 |" in text and "0.76 [" in text and "(50/task, seeds " in text
 
 
-def test_a_submission_measured_on_the_verification_seeds_needs_a_salt(tmp_path):
-    sha = save_checkpoint(tmp_path, "ckpt/good.pt")  # the seeds follow from the hash: a submitter can find them
+def test_every_verification_draws_a_fresh_salt(tmp_path):
+    first, *_ = _verified_board(tmp_path, claim=80, measured=80)
+    second, *_ = _verified_board(tmp_path, claim=80, measured=80)
+    assert first["salt"] != second["salt"] and first["seed_start"] != second["seed_start"]
+
+
+def test_a_verification_runs_at_least_half_the_protocols_episodes(tmp_path):
+    path = write(tmp_path, "mt", v2_results(MIXED))
+    with pytest.raises(board.VerificationRefused, match=r"--episodes 49: a verification runs at least 50 per task"):
+        board.verify(path, tmp_path / "verified", tmp_path, episodes=49, evaluate_fn=pytest.fail)
+
+
+def test_verification_seeds_that_overlap_the_claims_are_refused(tmp_path):
+    sha = save_checkpoint(tmp_path, "ckpt/good.pt")
     doc = v2_results(MIXED, policy="ppo:ckpt/good.pt", checkpoint_sha256=sha)
-    doc["protocol"]["seed_start"] = ev.verification_seed_start(sha) - 50
+    weights = board.weights_sha256({"w": torch.zeros(2)})
+    doc["protocol"]["seed_start"] = ev.verification_seed_start(board.seed_key(doc, SALT, weights)) - 50
     path = write(tmp_path, "lucky", doc)
-    with pytest.raises(board.VerificationRefused, match=r"lucky.json: the submission was measured on seeds .* --salt"):
-        board.verify(path, tmp_path / "verified", tmp_path, evaluate_fn=pytest.fail)
-    record = board.verify(path, tmp_path / "verified", tmp_path, salt="x", evaluate_fn=FakeEvaluate(0.6))
-    assert record["salt"] == "x" and record["seed_start"] == ev.verification_seed_start(board.seed_key(doc, "x"))
+    with pytest.raises(board.VerificationRefused, match=r"lucky.json: the verification seeds .* overlap the claim's"):
+        board.verify(path, tmp_path / "verified", tmp_path, salt=SALT, evaluate_fn=pytest.fail)
 
 
 def test_a_claim_outside_the_re_measured_interval_is_flagged(tmp_path):
@@ -187,7 +260,7 @@ def test_a_claim_outside_the_re_measured_interval_is_flagged(tmp_path):
 
 
 def test_editing_a_verified_submission_makes_its_verification_stale(tmp_path):
-    _, _, _, path, _ = _verified_board(tmp_path, claim=80, measured=80, salt="s")
+    _, _, _, path, _ = _verified_board(tmp_path, claim=80, measured=80)
     doc = json.loads(path.read_text())
     path.write_text(json.dumps({**doc, "name": "mine, renamed"}))
     (entry,), errors = board.load_submissions(path.parent, tmp_path / "verified", tmp_path)
@@ -199,7 +272,7 @@ def test_a_verified_record_of_another_protocol_is_rejected(tmp_path):
     _, _, _, path, _ = _verified_board(tmp_path, claim=80, measured=80)
     record_path = tmp_path / "verified" / "mine.json"
     record = json.loads(record_path.read_text())
-    record["result"]["protocol"]["noise_mode"] = "in_hand"
+    record["result"]["protocol"]["noise_mode"] = "hidden"
     record_path.write_text(json.dumps(record))
     _, errors = board.load_submissions(path.parent, tmp_path / "verified", tmp_path)
     assert errors == ["verified/mine.json: result was measured under another protocol (noise_mode differ)"]
@@ -219,29 +292,3 @@ def test_legacy_and_self_reported_entries_are_not_re_run(tmp_path):
     mine = write(tmp_path, "mine", v2_results(MIXED, policy="ppo:elsewhere.pt", checkpoint_sha256="0" * 64))
     with pytest.raises(board.VerificationRefused, match="self-reported .checkpoint elsewhere.pt is not shipped"):
         board.verify(mine, tmp_path / "verified", tmp_path, evaluate_fn=pytest.fail)
-
-
-@pytest.mark.slow
-def test_verify_motion_tracking_on_the_fmb_suite_with_one_episode_per_task(tmp_path, capsys):
-    """The real thing, shortened: ``build.py --verify FILE --episodes 1`` re-runs the scripted policy on the 8 pegs
-    (floating gripper, 30-step horizon: about 30 s on a free CPU)."""
-    if ev.RESULTS_SCHEMA_VERSION < 2 or not hasattr(ev, "verification_seed_start"):
-        pytest.skip("mani_assembly.evaluation.evaluate does not write schema-2 results yet")
-    subs, verified = tmp_path / "submissions", tmp_path / "verified"
-    claim = v2_results([4, 11, 9, 9, 9, 9, 5, 9], robot="floating_panda_gripper", name="motion tracking")
-    claim["protocol"]["horizon"] = 30
-    write(subs, "mt", claim)
-    start = time.perf_counter()
-    args = ["--submissions", str(subs), "--verified", str(verified), "--out", str(tmp_path / "LB.md")]
-    code = board.main([*args, "--site", str(tmp_path / "site"), "--verify", "--episodes", "1", "--workers", "2"])
-    assert code == 0, capsys.readouterr().err
-    record = json.loads((verified / "mt.json").read_text())
-    assert record["seed_start"] == ev.verification_seed_start(board.seed_key(claim)) >= 1_000_000
-    assert record["episodes"] == 1 and record["protocol_episodes"] == 100
-    result = record["result"]
-    assert result["protocol"]["seed_start"] == record["seed_start"] and result["protocol"]["horizon"] == 30
-    assert [len(t["outcomes"]) for t in result["tasks"].values()] == [1] * 8
-    assert board.check_results(result) != []  # 1 episode per task: a quick check, not a submission
-    assert "mt.json: claimed 0.081, re-measured" in capsys.readouterr().out
-    assert "(1/task, seeds" in (tmp_path / "LB.md").read_text()
-    print(f"verify: {time.perf_counter() - start:.1f} s")

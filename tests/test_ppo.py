@@ -47,8 +47,8 @@ def test_tiny_training_run_writes_a_weights_only_checkpoint(tmp_path):
     assert checkpoint["global_step"] == 128 and checkpoint["update"] == 2
     model, config = load_policy(path)
     assert config["variant"] == "equiv_guided" and config["obs_dim"] == 15
-    # the paper's protocol by default, recorded where export and evaluation read it
-    assert (config["reward_mode"], config["preset"], config["noise_mode"]) == ("sparse", "paper", "observation")
+    # the benchmark's protocol by default, recorded where export and evaluation read it
+    assert (config["reward_mode"], config["preset"], config["noise_mode"]) == ("sparse", "paper", "in_hand")
     assert checkpoint["resumed_at"] == []
     # with the policy step on reward-free rollouts (the old rule), normalized value noise moves the policy anyway
     assert config["policy_step_needs_reward"] is False

@@ -1,5 +1,6 @@
 """baselines/table1.py: rows grouped by variant and protocol, the mean and spread over training seeds, the paired
-bootstrap interval of each row, and the paper's means on the paper's protocol only."""
+bootstrap interval of each row, the blind-push floor beside every row of its protocol, and the paper's means on the
+paper's protocol only."""
 
 from __future__ import annotations
 
@@ -19,7 +20,7 @@ from mani_assembly.evaluation.stats import paired_bootstrap_mean, wilson_interva
 PEGS = ("rectangle", "round", "hexagon")
 
 
-def _doc(policy: str, rates: tuple[float, ...], noise_mode="observation", preset="paper", robot="panda", **extra):
+def _doc(policy: str, rates: tuple[float, ...], noise_mode="in_hand", preset="paper", robot="panda", **extra):
     episodes = 20
     tasks = {}
     for peg, rate in zip(PEGS, rates):
@@ -57,7 +58,8 @@ def _write(tmp_path: Path, docs: dict[str, dict]) -> list[str]:
 def test_seeds_of_one_variant_are_one_row_with_their_spread(tmp_path, capsys):
     docs = {
         "mt": _doc("motion_tracking", (0.5, 0.6, 0.7)),
-        "mt_in_hand": _doc("motion_tracking", (0.3, 0.3, 0.3), noise_mode="in_hand"),
+        "mt_observation": _doc("motion_tracking", (0.3, 0.3, 0.3), noise_mode="observation"),
+        "push": _doc("blind_push", (0.1, 0.2, 0.0)),
         "s1": _doc("ppo:ckpt/equiv_guided_seed1.pt", (0.9, 0.8, 1.0)),
         "s2": _doc("ppo:ckpt/equiv_guided_seed2.pt", (0.7, 0.8, 0.9)),
         "s3": _doc("ppo:ckpt/other_name.pt", (0.6, 0.6, 0.6), training_seed=3),  # seed from the results
@@ -68,12 +70,13 @@ def test_seeds_of_one_variant_are_one_row_with_their_spread(tmp_path, capsys):
     table1.main([*_write(tmp_path, docs), "--out", str(out)])
     rows = json.loads(out.with_suffix(".json").read_text())["rows"]
     assert [(r["variant"], r["noise_mode"], r["n_files"]) for r in rows] == [
-        ("motion_tracking", "observation", 1),
         ("motion_tracking", "in_hand", 1),
-        ("equiv_guided", "observation", 3),
-        ("hybrid:equiv_guided", "observation", 1),
+        ("motion_tracking", "observation", 1),
+        ("blind_push", "in_hand", 1),
+        ("equiv_guided", "in_hand", 3),
+        ("hybrid:equiv_guided", "in_hand", 1),
     ]
-    seeds = rows[2]
+    seeds = rows[3]
     assert seeds["training_seeds"] == [1, 2, 3]
     means = [docs[k]["mean_success"] for k in ("s1", "s2", "s3")]
     assert seeds["mean_success"] == pytest.approx(np.mean(means))
@@ -83,23 +86,28 @@ def test_seeds_of_one_variant_are_one_row_with_their_spread(tmp_path, capsys):
     stacked = [docs[k]["tasks"][p]["outcomes"] for k in ("s1", "s2", "s3") for p in PEGS]
     assert seeds["ci95_paired_bootstrap"] == list(paired_bootstrap_mean(stacked)[1:])
     # these rows are on the Panda arm: the paper's Table 1 has no numbers for it (next test)
-    assert [r["paper_mean"] for r in rows] == [None, None, None, None]
+    assert [r["paper_mean"] for r in rows] == [None] * 5
     markdown = out.with_suffix(".md").read_text()
     lines = markdown.splitlines()
-    assert lines[2].startswith("| motion_tracking (panda, 20 ep.) | paper | observation | 0.50 [")  # Wilson cells
-    assert "| equiv_guided (panda, 20 ep., seeds 1, 2, 3) | paper | observation | 0.73 (0.60-0.90) |" in markdown
-    assert "| hybrid:equiv_guided (panda, 20 ep., seed 1) | paper | observation |" in markdown  # a lone seed is named
+    assert lines[2].startswith("| motion_tracking (panda, 20 ep.) | paper | in_hand | 0.50 [")  # Wilson cells
+    assert lines[2].endswith("| 0.10 |  |")  # the floor of its protocol beside it
+    assert lines[3].startswith("| motion_tracking (panda, 20 ep.) | paper | observation (unranked) | 0.30 [")
+    assert lines[3].endswith("| not run |  |")  # no blind push was run under that reading
+    assert lines[4].startswith("| blind_push (floor) (panda, 20 ep.) | paper | in_hand | 0.10 [")
+    assert "| equiv_guided (panda, 20 ep., seeds 1, 2, 3) | paper | in_hand | 0.73 (0.60-0.90) |" in markdown
+    assert "| hybrid:equiv_guided (panda, 20 ep., seed 1) | paper | in_hand |" in markdown  # a lone seed is named
     assert f"{np.mean(means):.2f} ± {np.std(means, ddof=1):.2f} (0.60-0.90, 3 seeds)" in markdown
     assert "clearance and chamfer are unknown" in markdown and "wrote" in capsys.readouterr().out
 
 
 def test_the_papers_mean_stands_only_beside_its_own_protocol(tmp_path):
-    """Observation noise on the floating gripper we train on, and a variant the paper has: not the in-hand reading,
-    not an arm (transfer is not Table 1), not the hybrid."""
+    """The physical (in_hand) error on the floating gripper we train on, and a variant the paper has: not the
+    observation reading, not an arm (transfer is not Table 1), not the hybrid, not a floor."""
     floating = "floating_panda_gripper"
     docs = {
         "mt": _doc("motion_tracking", (0.5, 0.6, 0.7), robot=floating),
-        "mt_in_hand": _doc("motion_tracking", (0.3, 0.3, 0.3), noise_mode="in_hand", robot=floating),
+        "mt_observation": _doc("motion_tracking", (0.3, 0.3, 0.3), noise_mode="observation", robot=floating),
+        "push": _doc("blind_push", (0.1, 0.2, 0.0), robot=floating),
         "eg": _doc("ppo:ckpt/equiv_guided_seed2.pt", (0.9, 0.8, 1.0), robot=floating),
         "eg_xarm7": _doc("ppo:ckpt/equiv_guided_seed2.pt", (0.9, 0.8, 1.0), robot="xarm7"),
         "hyb": _doc("hybrid:ckpt/equiv_guided_seed2.pt", (1.0, 1.0, 0.95), robot=floating),
@@ -110,6 +118,7 @@ def test_the_papers_mean_stands_only_beside_its_own_protocol(tmp_path):
     assert [(r["variant"], r["robot"], r["paper_mean"]) for r in rows] == [
         ("motion_tracking", floating, 0.64),
         ("motion_tracking", floating, None),
+        ("blind_push", floating, None),
         ("equiv_guided", floating, 0.89),
         ("equiv_guided", "xarm7", None),
         ("hybrid:equiv_guided", floating, None),

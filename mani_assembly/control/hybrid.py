@@ -1,8 +1,10 @@
 """Hybrid control: motion tracking by default, the learned policy when tracking is stuck (paper, section 3.4).
 
 Control starts with the :class:`MotionTracker`. When progress along the planned path stalls short of the goal
-(:class:`StuckDetector`), the policy takes over to do the alignment; once the part is aligned (the success depth
-inside the hole is reached) control goes back to motion tracking for the rest of the path. The policy is any
+(:class:`StuckDetector`), the policy takes over to do the alignment; once the part is aligned (its *believed*
+depth inside the joint reaches ``aligned_depth``) control goes back to motion tracking for the rest of the path.
+Every quantity the switch reads is observable (:class:`~mani_assembly.control.observed.ObservedInsertion`): the
+believed progress and depth, never the true pose of the part. The policy is any
 callable ``equivariant observation (B, 15) -> equivariant action (B, 6)``; the controller is independent of the peg
 task and works on any env that the :class:`EquivariantWrapper` and the tracker accept.
 """
@@ -14,6 +16,7 @@ from collections.abc import Callable
 import torch
 
 from mani_assembly.control.motion_tracking import MotionTracker, path_progress
+from mani_assembly.control.observed import observed
 from mani_assembly.control.stuck import StuckConfig, StuckDetector
 from mani_assembly.wrappers import EquivariantWrapper, clip_to_unit_balls
 
@@ -41,18 +44,18 @@ class HybridController:
         self.mode: torch.Tensor | None = None
         self.switches = 0
 
-    def reset(self) -> None:
+    def reset(self, seed: int | None = None) -> None:
         self.tracker.reset()
         self.detector, self.mode, self.switches = None, None, 0
 
     def __call__(self, env: EquivariantWrapper, obs: torch.Tensor) -> torch.Tensor:
-        base = env.unwrapped
-        n = base.num_envs
+        view = observed(env)
+        n = view.num_envs
         if self.detector is None:
-            self.detector = StuckDetector(n, self.stuck_config, device=base.device)
-            self.mode = torch.full((n,), TRACKING, dtype=torch.long, device=base.device)
-        progress, length = path_progress(base.path_poses, base.believed_object_pose().p)
-        depth = base.evaluate()["depth"]
+            self.detector = StuckDetector(n, self.stuck_config, device=view.device)
+            self.mode = torch.full((n,), TRACKING, dtype=torch.long, device=view.device)
+        progress, length = path_progress(view.path_poses, view.believed_object_pose().p)
+        depth = view.believed_depth()
         at_goal = progress >= length - 1e-3
         stuck = self.detector.update(progress, at_goal)
         to_policy = (self.mode == TRACKING) & stuck
@@ -63,6 +66,6 @@ class HybridController:
             self.detector.reset(to_policy | to_tracking)
             if bool(to_tracking.any()):
                 self.tracker.reset()
-        tracking_action = env.to_wrapper_action(self.tracker(base))
-        policy_action = clip_to_unit_balls(self.policy(obs).reshape(n, 6).to(base.device))
+        tracking_action = env.to_wrapper_action(self.tracker(view))
+        policy_action = clip_to_unit_balls(self.policy(obs).reshape(n, 6).to(view.device))
         return torch.where((self.mode == POLICY)[:, None], policy_action, tracking_action)

@@ -4,7 +4,8 @@ The tracker knows what a real controller knows: the planned path of the object a
 believes the object is at ``tool pose * nominal grasp``. It moves a target along the path at a constant speed, never
 more than ``max_lead`` ahead of the believed progress (so a blocked part is pushed with a bounded force, not wound
 up), and commands the object delta that brings the commanded pose to the target. Works on any insertion task
-(:class:`~mani_assembly.envs.insertion.interface.InsertionTask`).
+(:class:`~mani_assembly.envs.insertion.interface.InsertionTask`), through what a controller may read of it
+(:class:`~mani_assembly.control.observed.ObservedInsertion`): never the true pose of the part.
 """
 
 from __future__ import annotations
@@ -17,6 +18,8 @@ from mani_skill.utils.geometry.rotation_conversions import (
     quaternion_multiply,
     quaternion_to_axis_angle,
 )
+
+from mani_assembly.control.observed import observed
 
 
 @dataclass
@@ -56,11 +59,12 @@ class MotionTracker:
         self.config = config or MotionTrackerConfig()
         self._target_s: torch.Tensor | None = None
 
-    def reset(self, env=None) -> None:
+    def reset(self, seed: int | None = None) -> None:
         self._target_s = None
 
     def __call__(self, env) -> torch.Tensor:
         cfg = self.config
+        env = observed(env)
         path = env.path_poses
         believed = env.believed_object_pose()
         progress, length = path_progress(path, believed.p)

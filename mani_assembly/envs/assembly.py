@@ -39,10 +39,10 @@ from mani_assembly.envs.insertion.core import ActionConfig, InsertionCore
 from mani_assembly.envs.insertion.env import DEFAULT_ADMITTANCE
 from mani_assembly.envs.insertion.interface import CoreViews
 from mani_assembly.envs.insertion.sampling import NOISE, episode_rng, random_rotation, random_translation
+from mani_assembly.evaluation.protocol import ASSEMBLY_PRESET, DEFAULT_NOISE_MODE, POSE_NOISE, check_noise_mode
 from mani_assembly.frames import pose_matrices
 from mani_assembly.geometry import transform_points
 from mani_assembly.plan_format import load_workcell_spec
-from mani_assembly.pose_noise import POSE_NOISE, check_noise_mode
 from mani_assembly.sim.actors import PiecesActorBuilder
 from mani_assembly.sim.attach import detach, rigid_attach
 from mani_assembly.sim.config import CONTROL_FREQ, SIM_FREQ, contact_sim_config
@@ -118,11 +118,13 @@ class AssemblyEnv(CoreViews, BaseEnv):
       sides fail the episode with ``grasp_missed``. The holding arm takes the first
       part and holds the growing sub-assembly; a part that is inserted is welded to the sub-assembly where it stands;
     - **pose error**, drawn per step (up to ``pose_noise_pos`` 4 mm and ``pose_noise_rot_deg`` 4 deg, in the tool
-      frame, as in the step task), where ``noise_mode`` puts it: ``"in_hand"`` (default), once the part has been
-      lifted out of its fixture its grasp is shifted by the error, and the controller knows the grasp as it closed on
-      the part in its fixture, not the error; ``"observation"`` (the paper's reading), the grasp stays as it closed
-      and the controller's grasp, hence every observed pose of the held part (``observed_held_pose``, the
-      ``part_pose`` observation), carries the error;
+      frame, as in the step task), where ``noise_mode`` puts it: ``"in_hand"`` (default, the benchmark's), once the
+      part has been lifted out of its fixture its grasp is shifted by the error, and the controller knows the grasp as
+      it closed on the part in its fixture, not the error (the policy observes the true part pose); ``"hidden"``, the
+      same physical error, and the policy observes only the believed pose (tool pose through the known grasp);
+      ``"observation"`` (unranked: a blind push passes it), the grasp stays as it closed and the controller's grasp,
+      hence every observed pose of the held part (``observed_held_pose``, the ``part_pose`` observation), carries the
+      error;
     - **insertions** (the plan's ``insert`` segments) are the user's: ``env.step(action)`` takes an object delta pose
       ``[-1, 1]^6`` in the world frame, exactly as ``AssemblyStep-v1``; actions are ignored in every other operation
       (``env.inserting`` says when they count). The goal moves with the held part. An insertion succeeds when the part
@@ -150,8 +152,8 @@ class AssemblyEnv(CoreViews, BaseEnv):
         robot_uids=("panda", "panda"),
         pose_noise_pos: float = POSE_NOISE["position_m"],
         pose_noise_rot_deg: float = POSE_NOISE["rotation_deg"],
-        noise_mode: str = "in_hand",
-        preset: str = "plan",
+        noise_mode: str = DEFAULT_NOISE_MODE,
+        preset: str = ASSEMBLY_PRESET,
         insertion_horizon: int = 100,
         action_pos_scale: float = 0.01,
         action_rot_scale: float = 0.1,
@@ -165,7 +167,8 @@ class AssemblyEnv(CoreViews, BaseEnv):
         of ``AssemblyStep-v1``; ``insertion_horizon``: control steps per insertion; ``follow_held``: the insertion's
         joint moves with the held part at every control step (False: it stays where it was at the start);
         ``wide_regrasp``: the holding arm opens its fingers fully when it regrasps (False: the plan's opening);
-        ``noise_mode``: ``"in_hand"`` or ``"observation"``, where the pose error goes (see the class docstring);
+        ``noise_mode``: ``"in_hand"``, ``"hidden"`` or ``"observation"``, where the pose error goes (see the class
+        docstring);
         ``preset``: the joint geometry, ``"plan"`` (sharp holes) or ``"paper"`` (2 mm lead-ins), as in
         ``AssemblyStep-v1``."""
         self.noise_mode = check_noise_mode(noise_mode, "Assembly-v1")
@@ -458,7 +461,7 @@ class AssemblyEnv(CoreViews, BaseEnv):
                     if op.kind == "retreat":
                         self._check_assembled()
                     elif op.segment == "lift" and op.arm == "inserter" and self.carried[arm] is not None:
-                        if self.noise_mode == "in_hand":
+                        if self.noise_mode != "observation":  # a physical error: in_hand, hidden
                             self._apply_in_hand_error(op.step)
                     self._check_waiting_parts()
                     if self.failure is None:

@@ -35,6 +35,7 @@ from mani_assembly.envs.insertion.sampling import (
     random_rotation,
     tilted_placement,
 )
+from mani_assembly.evaluation.protocol import ASSEMBLY_PRESET, ENV_HORIZON_LIMITS
 from mani_assembly.frames import pose_matrices
 from mani_assembly.geometry import load_pieces, transform_points
 from mani_assembly.geometry.joints import convex_manager, engaged_length, leading_feature_frame, pieces_collide
@@ -170,7 +171,7 @@ def resolve_step_plan(assembly: str | None, plan: str | Path | None, task_id: st
     return load_plan(resolve_plan_path(plan))
 
 
-@register_env("AssemblyStep-v1", max_episode_steps=100)
+@register_env("AssemblyStep-v1", max_episode_steps=ENV_HORIZON_LIMITS["AssemblyStep-v1"])
 class AssemblyStepEnv(InsertionEnv):
     """
     **Task Description:**
@@ -227,7 +228,7 @@ class AssemblyStepEnv(InsertionEnv):
         assembly: str | None = None,
         plan: str | Path | None = None,
         step: int | str = 0,
-        preset: str = "plan",
+        preset: str = ASSEMBLY_PRESET,
         robot_uids: str = "floating_panda_gripper",
         pre_insertion_range: tuple[float, float] = (0.01, 0.02),
         position_low: tuple[float, float, float] = (0.45, -0.15, 0.15),

@@ -25,6 +25,7 @@ from mani_assembly.cad.fmb_assets import load_fmb_asset
 from mani_assembly.envs.insertion.arms import ObstacleBox
 from mani_assembly.envs.insertion.env import DEFAULT_ADMITTANCE, InsertionEnv
 from mani_assembly.envs.insertion.sampling import PLACEMENT, episode_rng, quat_from_axis_angle, tilted_placement
+from mani_assembly.evaluation.protocol import ENV_HORIZON_LIMITS, FMB_PRESET
 from mani_assembly.sim.actors import build_pieces_actor
 
 SUCCESS_DEPTH = 0.01  # m: the paper's "initial alignment", the peg tip 1 cm inside the hole
@@ -34,7 +35,7 @@ REACH_WAYPOINTS = 6  # path poses, start to goal, that IK must reach chained as 
 MAX_BOARD_DRAWS = 50  # redraws of the board pose (its own random stream) until an arm can follow the path
 
 
-@register_env("FMBPegInsert-v1", max_episode_steps=100)
+@register_env("FMBPegInsert-v1", max_episode_steps=ENV_HORIZON_LIMITS["FMBPegInsert-v1"])
 class FMBPegInsertEnv(InsertionEnv):
     """
     **Task Description:**
@@ -64,9 +65,12 @@ class FMBPegInsertEnv(InsertionEnv):
       (default 30 deg) about a uniformly random axis, from a top-down grasp 15 mm below the peg's top;
     - the pose error (every reset): a translation of norm uniform in [0, ``pose_noise_pos``] (default 4 mm) and a
       rotation of angle uniform in [0, ``pose_noise_rot_deg``] (default 4 deg), both in random directions, read as
-      ``noise_mode``: ``in_hand`` (default), the true grasp is off the planned one by it and the true peg pose is
-      observed; ``observation``, the grasp is exact and the observed peg pose (``peg_pose``, the wrappers, the motion
-      tracker's belief, the shaping) is off by it, the same error all episode;
+      ``noise_mode`` (``mani_assembly.evaluation.protocol``): ``in_hand`` (default, the benchmark's), the true grasp
+      is off the planned one by it and the true peg pose is observed; ``hidden``, the same physical error, and the
+      observed peg pose is the believed one (tool pose through the planned grasp), so the error shows only through
+      contact; ``observation`` (unranked: a blind push passes it), the grasp is exact and the observed peg pose
+      (``peg_pose``, the wrappers, the motion tracker's belief, the shaping) is off by it, the same error all
+      episode;
     - the pre-insertion distance (every reset): tip uniform in ``pre_insertion_range`` (default 5-10 cm) above the hole
       opening along its axis. The planned path is the straight line from there to the inserted pose;
     - the start on the path (every reset, ``reset_mode="guided"`` only): the path from ``pre`` above the opening to
@@ -78,8 +82,8 @@ class FMBPegInsertEnv(InsertionEnv):
     the board stands. A reset without a seed draws a new instance, reproducibly from the first seed
     (ManiSkill's ``enhanced_determinism``, on by default here).
 
-    **Board:** ``preset="hard"`` (default): 0.5 mm per side, sharp edges; ``preset="paper"``: 0.5 mm and a 2 mm x
-    45 deg lead-in chamfer (``fmb.PRESETS``; the table behind the choice is in docs/physics.md).
+    **Board:** ``preset="paper"`` (default, the benchmark's): 0.5 mm per side and a 2 mm x 45 deg lead-in chamfer;
+    ``preset="hard"``: 0.5 mm, sharp edges (``fmb.PRESETS``; the table behind the choice is in docs/physics.md).
 
     **Success Conditions:**
     - the peg tip is at least 10 mm inside the hole along its axis (``depth >= 0.01``) and within 5 mm of the hole
@@ -97,7 +101,7 @@ class FMBPegInsertEnv(InsertionEnv):
         *args,
         peg: str = "all",
         robot_uids: str = "panda",
-        preset: str = "hard",
+        preset: str = FMB_PRESET,
         clearance: float | None = None,
         chamfer: float | None = None,
         board_position_low: tuple[float, float, float] = (0.45, -0.15, 0.15),

@@ -9,8 +9,10 @@ limit (terminations ignored), reporting ``success_once`` (success at any step: t
 episode's outcome) and ``success_at_end``. The geometry is ``--preset`` (pegs: ``paper``, a lead-in chamfer and a
 clearance, the default, or ``hard``, 0.5 mm and no chamfer; assembly steps: ``plan``, their plan's geometry, the
 default, or ``paper``, the same 2 mm lead-in at every joint's opening) and the 4 mm / 4 deg pose error is
-``--noise-mode`` (``observation``: the grasp is exact, the observed held-part pose is off, the default;
-``in_hand``: the grasp is off, the observation true). The same seed gives every
+``--noise-mode`` (``in_hand``, the default: the grasp is off, the observation true; ``hidden``: the grasp is off and
+only the believed pose is observed; ``observation``: the grasp is exact and only the observed pose is off, unranked
+because a blind push passes it; see :mod:`mani_assembly.evaluation.protocol`, which owns every protocol fact).
+``--policy`` also takes the two floors, ``blind_push`` and ``random``. The same seed gives every
 task the same draws, so the suite mean gets a paired bootstrap interval (``mean_ci95``). The JSON written here is the
 results format the leaderboard consumes (``schema_version`` 2, the protocol recorded in full with the package
 version and the checkpoint's SHA-256). ManiSkill's protocol also reconfigures at every reset: in our tasks
@@ -32,12 +34,22 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from datetime import datetime, timezone
-from functools import lru_cache
 from pathlib import Path
 
-from mani_assembly.cad.fmb import PEG_NAMES
+from mani_assembly.evaluation import protocol
+from mani_assembly.evaluation.protocol import (
+    ASSEMBLY_PRESET,
+    DEFAULT_NOISE_MODE,
+    FMB_PRESET,
+    POSE_NOISE,
+    RESET_MODE,
+    SEED_START,
+    check_protocol,
+    default_robot,
+    env_pose_noise,
+    suites,
+)
 from mani_assembly.evaluation.stats import paired_bootstrap_mean, wilson_interval
-from mani_assembly.pose_noise import BENCHMARK_NOISE_MODE, POSE_NOISE, check_noise_mode, env_pose_noise
 
 __all__ = [
     "RESULTS_SCHEMA_VERSION",
@@ -51,10 +63,6 @@ __all__ = [
 ]
 
 RESULTS_SCHEMA_VERSION = 2
-DEFAULT_PRESET = "paper"
-ASSEMBLY_PRESET = "plan"  # an assembly step's default geometry: its plan's (``paper`` adds lead-ins to its joints)
-ASSEMBLY_NAMES = ("beams", "stool", "plumber_block", "gamepad", "toy_car", "drone")
-POLICY_KINDS = ("motion_tracking", "ppo:<checkpoint>", "hybrid:<checkpoint>")
 PAPER_MOTION_TRACKING = {  # Table 1 of the paper, for the printed comparison
     "rectangle": 0.72,
     "round": 0.62,
@@ -67,60 +75,56 @@ PAPER_MOTION_TRACKING = {  # Table 1 of the paper, for the printed comparison
 }
 
 
-class _Runner:
-    """One way of acting in a task: ``reset(env) -> obs``, ``act(obs) -> action``, ``step(action) -> info``."""
+class Controller:
+    """One way of acting in an insertion task, by its policy name (:data:`protocol.POLICY_KINDS`).
+
+    ``wrap(env)`` puts the observation wrapper a checkpoint was trained with around the env (scripted controllers
+    act in the world frame and need none); ``reset(seed)`` starts an episode (the ``random`` floor draws from the
+    episode's seed); ``controller(env, obs) -> action`` acts. The scripted controllers and the hybrid's switch read
+    only the observable view of the task (:class:`~mani_assembly.control.observed.ObservedInsertion`); a checkpoint
+    reads only its observation.
+    """
 
     def __init__(self, policy: str, tracker_config=None):
-        self.tracker_config = tracker_config  # MotionTrackerConfig of the tracker (alone or in the hybrid)
-        kind, _, path = policy.partition(":")
-        if kind not in ("motion_tracking", "ppo", "hybrid") or (kind != "motion_tracking" and not path):
-            raise ValueError(f"policy {policy!r} is not one of: {', '.join(POLICY_KINDS)}")
-        self.kind = kind
+        protocol.check_policy(policy)
+        self.policy = policy
+        self.kind, _, path = policy.partition(":")
         self.model, self.config = (None, {})
-        if kind != "motion_tracking":
+        if self.kind in protocol.CHECKPOINT_KINDS:
             from mani_assembly.policies import load_policy
 
             self.model, self.config = load_policy(path)
+        self._act = self._build(tracker_config)
+
+    def _build(self, tracker_config):
+        from mani_assembly.control.hybrid import HybridController
+        from mani_assembly.control.motion_tracking import MotionTracker
+        from mani_assembly.control.scripted import BlindPush, RandomActions
+
+        scripted = {"motion_tracking": lambda: MotionTracker(tracker_config), "blind_push": BlindPush}
+        scripted["random"] = RandomActions
+        if self.kind in scripted:
+            self.state = scripted[self.kind]()
+            return lambda env, obs: self.state(env)
+        if self.kind == "ppo":
+            self.state = None
+            return lambda env, obs: self.model.act(obs)
+        self.state = HybridController(self.model.act, tracker=MotionTracker(tracker_config))
+        return self.state
 
     def wrap(self, env):
-        if self.kind == "motion_tracking":
+        if self.kind not in protocol.CHECKPOINT_KINDS:
             return env
         from mani_assembly.wrappers import EquivariantWrapper, GlobalWrapper
 
         return (GlobalWrapper if self.config.get("variant") == "global" else EquivariantWrapper)(env)
 
-    def controller(self):
-        from mani_assembly.control.hybrid import HybridController
-        from mani_assembly.control.motion_tracking import MotionTracker
+    def reset(self, seed: int | None = None) -> None:
+        if self.state is not None:
+            self.state.reset(seed)
 
-        if self.kind == "motion_tracking":
-            tracker = MotionTracker(self.tracker_config)
-            return tracker, lambda env, obs: tracker(env.unwrapped)
-        if self.kind == "ppo":
-            return None, lambda env, obs: self.model.act(obs)
-        hybrid = HybridController(self.model.act, tracker=MotionTracker(self.tracker_config))
-        return hybrid, hybrid
-
-
-def _make_controller(policy: str) -> _Runner:
-    return _Runner(policy)
-
-
-@lru_cache(maxsize=1)
-def suites() -> dict[str, tuple[str, ...]]:
-    """Every suite and its task names: ``fmb`` (pegs), each shipped assembly (``<assembly>/<step>``), ``assemblies``."""
-    from mani_assembly.tasks import load_plan
-
-    out: dict[str, tuple[str, ...]] = {"fmb": tuple(PEG_NAMES)}
-    for name in ASSEMBLY_NAMES:
-        out[name] = tuple(f"{name}/{s.index}" for s in load_plan(name).steps)
-    out["assemblies"] = tuple(t for name in ASSEMBLY_NAMES for t in out[name])
-    return out
-
-
-def default_preset(suite: str) -> str:
-    """The geometry a suite is evaluated on when no ``--preset`` is given: ``paper`` pegs, the plans' joints."""
-    return DEFAULT_PRESET if suite == "fmb" else ASSEMBLY_PRESET
+    def __call__(self, env, obs):
+        return self._act(env, obs)
 
 
 def task_env(task: str, preset: str | None = None) -> tuple[str, dict]:
@@ -129,8 +133,7 @@ def task_env(task: str, preset: str | None = None) -> tuple[str, dict]:
     if "/" in task:
         assembly, _, step = task.partition("/")
         return "AssemblyStep-v1", {"assembly": assembly, "step": int(step), "preset": preset or ASSEMBLY_PRESET}
-    preset = preset or DEFAULT_PRESET
-    return "FMBPegInsert-v1", {"peg": task, "preset": preset}
+    return "FMBPegInsert-v1", {"peg": task, "preset": preset or FMB_PRESET}
 
 
 def verification_seed_start(checkpoint_sha256: str) -> int:
@@ -151,16 +154,6 @@ def file_sha256(path: str | Path) -> str:
     return digest.hexdigest()
 
 
-def suite_presets(suite: str) -> tuple[str, ...]:
-    """The geometries ``suite`` can be evaluated on, its :func:`default_preset` first."""
-    if suite != "fmb":
-        from mani_assembly.cad.assemblies import ASSEMBLY_PRESETS as presets
-    else:
-        from mani_assembly.cad.fmb import PRESETS as presets
-    default = default_preset(suite)
-    return (default, *(preset for preset in presets if preset != default))
-
-
 def exit_with_parent(parent_pid: int) -> None:
     """Pool initializer: end this worker when the evaluating process dies (Linux), even mid-task.
 
@@ -176,16 +169,6 @@ def exit_with_parent(parent_pid: int) -> None:
         os._exit(1)
 
 
-def check_protocol(suite: str, preset: str | None, noise_mode: str) -> str:
-    """Validate ``preset`` (``None``: :func:`default_preset`) and ``noise_mode`` for ``suite``; returns the preset."""
-    check_noise_mode(noise_mode)
-    preset = preset or default_preset(suite)
-    presets = suite_presets(suite)
-    if preset not in presets:
-        raise ValueError(f"preset {preset!r} is not one of: {', '.join(presets)} (suite {suite!r})")
-    return preset
-
-
 def evaluate_task(
     task: str,
     policy: str,
@@ -194,9 +177,9 @@ def evaluate_task(
     noise: float,
     max_steps: int | None,
     until_success: bool = False,
-    preset: str = DEFAULT_PRESET,
-    noise_mode: str = BENCHMARK_NOISE_MODE,
-    seed_start: int = 0,
+    preset: str = FMB_PRESET,
+    noise_mode: str = DEFAULT_NOISE_MODE,
+    seed_start: int = SEED_START,
 ) -> dict:
     """Run ``episodes`` episodes of one task, seeds ``seed_start..``; returns counts, the outcome of every episode
     and the horizon (picklable, for worker processes).
@@ -211,34 +194,32 @@ def evaluate_task(
     import mani_assembly.envs  # noqa: F401  (registers the tasks, as `import mani_skill.envs` does)
 
     torch.set_num_threads(1)  # one env per process: tiny tensors, extra threads would only spin against the others
-    runner = _Runner(policy)
+    controller = Controller(policy)
     env_id, task_kwargs = task_env(task, preset)
-    env = runner.wrap(
+    env = controller.wrap(
         gym.make(
             env_id,
             **task_kwargs,
             robot_uids=robot,
             **env_pose_noise(noise),
             noise_mode=noise_mode,
-            reset_mode="nominal",
+            reset_mode=RESET_MODE,
             reconfiguration_freq=0,  # one peg or step per task: reconfiguring would rebuild the same scene
             obs_mode="none",  # the controllers read the env (motion tracking) or the wrapper's observation
         )
     )
     limit = int(gym.spec(env_id).max_episode_steps)
     horizon = int(max_steps or limit)
-    state, act = runner.controller()
     once = at_end = 0
     outcomes: list[int] = []
     start = time.perf_counter()
     seeds = range(seed_start, seed_start + episodes)
     for seed in tqdm(seeds, desc=f"{policy.split(':')[0]} {task}", unit="episode", leave=False):
         obs, _ = env.reset(seed=seed)
-        if state is not None:
-            state.reset()
+        controller.reset(seed)
         hit = False
         for _ in range(horizon):
-            obs, _, _, _, info = env.step(act(env, obs))
+            obs, _, _, _, info = env.step(controller(env, obs))
             hit = hit or bool(info["success"][0])
             if hit and until_success:
                 break
@@ -269,8 +250,8 @@ def evaluate(
     tasks: list[str] | None = None,
     until_success: bool = False,
     preset: str | None = None,
-    noise_mode: str = BENCHMARK_NOISE_MODE,
-    seed_start: int = 0,
+    noise_mode: str = DEFAULT_NOISE_MODE,
+    seed_start: int = SEED_START,
 ) -> dict:
     """Evaluate ``policy`` on every task of ``suite`` (or the listed ``tasks`` of it); returns the results document.
 
@@ -279,15 +260,14 @@ def evaluate(
     where the pose error goes, and the episodes use seeds ``seed_start .. seed_start + episodes - 1``.
     """
     known = suites()
-    if suite not in known:
-        raise ValueError(f"suite {suite!r} is not one of: {', '.join(known)}")
+    protocol.check_suite(suite)
     recorded_preset = check_protocol(suite, preset, noise_mode)
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
     if isinstance(seed_start, bool) or not isinstance(seed_start, int) or seed_start < 0:
         raise ValueError(f"seed_start must be a non-negative integer, got {seed_start!r}")
-    robot = robot or ("panda" if suite == "fmb" else "floating_panda_gripper")
-    _make_controller(policy)  # fail early on an unknown policy
+    robot = robot or default_robot(suite)
+    protocol.check_policy(policy)
     unknown = [t for t in tasks or () if t not in known[suite]]
     if unknown:
         raise ValueError(f"unknown task(s) {', '.join(unknown)} in suite {suite!r}; valid: {', '.join(known[suite])}")
@@ -337,7 +317,7 @@ def evaluate(
             "pose_noise": pose_noise,
             "horizon": rows[0]["horizon"],
             "env_horizon_limit": rows[0]["env_horizon_limit"],
-            "reset_mode": "nominal",
+            "reset_mode": RESET_MODE,
             "episodes": episodes,
             "seed_start": seed_start,
             "until_success": bool(until_success),
@@ -410,7 +390,7 @@ def format_row(results: dict) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="mani-assembly evaluate", description=__doc__)
-    parser.add_argument("--policy", default="motion_tracking", help=f"one of: {', '.join(POLICY_KINDS)}")
+    parser.add_argument("--policy", default="motion_tracking", help=f"one of: {', '.join(protocol.POLICY_KINDS)}")
     parser.add_argument("--suite", default="fmb", help="fmb, assemblies, or one assembly (beams, drone, ...)")
     parser.add_argument(
         "--episodes", type=int, default=100, help="episodes per task (seeds seed_start..seed_start+N-1)"
@@ -424,9 +404,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument(
         "--noise-mode",
-        default=BENCHMARK_NOISE_MODE,
-        help="where the 4 mm / 4 deg pose error goes: observation (the observed held-part pose, default) or "
-        "in_hand (the grasp itself)",
+        default=DEFAULT_NOISE_MODE,
+        help="where the 4 mm / 4 deg pose error goes: in_hand (the grasp itself, default), hidden (the grasp, "
+        "and only the believed pose is observed) or observation (only the observed pose; unranked)",
     )
     parser.add_argument(
         "--robot", default=None, help="panda, floating_panda_gripper or xarm7 (default: panda for fmb, else floating)"

@@ -18,9 +18,16 @@ from pathlib import Path
 import numpy as np
 
 from mani_assembly.cad.assemblies import ASSEMBLY_PRESETS
-from mani_assembly.evaluation.evaluate import file_sha256
+from mani_assembly.evaluation.evaluate import Controller, file_sha256
+from mani_assembly.evaluation.protocol import (
+    ASSEMBLY_PRESET,
+    DEFAULT_NOISE_MODE,
+    NOISE_MODES,
+    POLICY_KINDS,
+    check_policy,
+    env_pose_noise,
+)
 from mani_assembly.evaluation.stats import wilson_interval
-from mani_assembly.pose_noise import NOISE_MODES, env_pose_noise
 
 ROLLOUT_SCHEMA_VERSION = 1
 
@@ -69,8 +76,8 @@ def run_rollouts(
     video_dir: str | Path | None = None,
     frame_every: int = FRAME_EVERY,
     progress: bool = True,
-    noise_mode: str = "in_hand",
-    preset: str = "plan",
+    noise_mode: str = DEFAULT_NOISE_MODE,
+    preset: str = ASSEMBLY_PRESET,
 ) -> dict:
     """Run ``episodes`` rollouts (seeds ``seed .. seed + episodes - 1``); returns the results document. ``preset``: the
     joint geometry, ``plan`` (sharp holes) or ``paper`` (2 mm lead-ins)."""
@@ -79,10 +86,9 @@ def run_rollouts(
     from tqdm import tqdm
 
     import mani_assembly.envs  # noqa: F401  (registers the tasks)
-    from mani_assembly.evaluation.evaluate import _Runner
 
     torch.set_num_threads(1)
-    runner = _Runner(controller, assembly_tracking())
+    runner = Controller(controller, assembly_tracking())
     kwargs = dict(assembly=assembly) if assembly is not None else dict(plan=plan)
     env = gym.make(
         "Assembly-v1",
@@ -97,7 +103,6 @@ def run_rollouts(
     if video_dir:
         env = _recorder(env, Path(video_dir), frame_every)
     env = runner.wrap(env)
-    state, act = runner.controller()
     records = []
     for s in tqdm(
         range(seed, seed + episodes),
@@ -109,12 +114,11 @@ def run_rollouts(
         obs, _ = env.reset(seed=s)
         while True:
             if base.insertion_started:  # a new insertion: the controller and the wrapper's frame start afresh
-                if state is not None:
-                    state.reset()
+                runner.reset(s * 1000 + int(base.current_step))  # the random floor: one stream per step
                 if hasattr(env, "_on_reset"):
                     env._on_reset()
                     obs = env.observation()
-            action = act(env, obs) if base.inserting else torch.zeros((1, 6))
+            action = runner(env, obs) if base.inserting else torch.zeros((1, 6))
             obs, _, terminated, truncated, info = env.step(action)
             if bool(terminated) or bool(truncated):
                 break
@@ -134,8 +138,8 @@ def results_document(
     horizon: int,
     records: list,
     moving: list,
-    noise_mode: str = "in_hand",
-    preset: str = "plan",
+    noise_mode: str = DEFAULT_NOISE_MODE,
+    preset: str = ASSEMBLY_PRESET,
 ) -> dict:
     """The rollout results: episodes, and summary rates with Wilson intervals."""
     n = len(records)
@@ -172,8 +176,7 @@ def results_document(
             "noise_fraction": noise,
             "noise_mode": noise_mode,
             "preset": preset,
-            "pose_error": f"{4 * noise:g} mm / {4 * noise:g} deg per step, "
-            + ("in the grasp after the lift" if noise_mode == "in_hand" else "in the observed pose of the held part"),
+            "pose_error": f"{4 * noise:g} mm / {4 * noise:g} deg per step, " + _error_place(noise_mode),
             "insertion_horizon": horizon,
             "seeds": [r["seed"] for r in records],
         },
@@ -189,6 +192,14 @@ def results_document(
             "median_sim_time_s": float(np.median([r["sim_time_s"] for r in records])) if n else None,
         },
     }
+
+
+def _error_place(noise_mode: str) -> str:
+    return {
+        "in_hand": "in the grasp after the lift",
+        "hidden": "in the grasp after the lift, only the believed pose observed",
+        "observation": "in the observed pose of the held part",
+    }[noise_mode]
 
 
 def format_summary(doc: dict) -> str:
@@ -212,20 +223,21 @@ def main(argv: list[str] | None = None) -> int:
     where = parser.add_mutually_exclusive_group(required=True)
     where.add_argument("--assembly", help="a shipped assembly: beams, stool, plumber_block, gamepad, toy_car, drone")
     where.add_argument("--plan", help="a plan folder or plan.json (bring your own CAD)")
-    parser.add_argument("--controller", default="motion_tracking", help="motion_tracking, hybrid:<ckpt> or ppo:<ckpt>")
+    parser.add_argument("--controller", default="motion_tracking", help=f"one of: {', '.join(POLICY_KINDS)}")
     parser.add_argument("--episodes", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0, help="first seed (episodes use seed .. seed + episodes - 1)")
     parser.add_argument("--noise", type=float, default=1.0, help="pose error as a fraction of 4 mm / 4 deg")
     parser.add_argument(
         "--noise-mode",
         choices=NOISE_MODES,
-        default="in_hand",
-        help="where the error goes: the grasp after the lift (in_hand) or the observed pose of the held part",
+        default=DEFAULT_NOISE_MODE,
+        help="where the error goes: the grasp after the lift (in_hand, default), the same with only the believed pose "
+        "observed (hidden), or only the observed pose of the held part (observation; unranked)",
     )
     parser.add_argument(
         "--preset",
         choices=ASSEMBLY_PRESETS,
-        default="plan",
+        default=ASSEMBLY_PRESET,
         help="joint geometry: the plan's sharp holes (plan, default) or a 2 mm lead-in at every joint (paper)",
     )
     parser.add_argument("--insertion-horizon", type=int, default=100, help="control steps per insertion")
@@ -233,6 +245,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frame-every", type=int, default=FRAME_EVERY, help="control steps per rendered frame")
     parser.add_argument("--out", help="write the results JSON here")
     args = parser.parse_args(argv)
+    try:
+        check_policy(args.controller)
+    except ValueError as error:
+        parser.error(str(error))
     doc = run_rollouts(
         args.assembly,
         args.plan,

@@ -28,8 +28,8 @@ from mani_assembly.control.admittance import (
     reset_admittance_state,
     zero_admittance_state,
 )
+from mani_assembly.evaluation.protocol import DEFAULT_NOISE_MODE, check_noise_mode
 from mani_assembly.frames import compose_poses, invert_pose
-from mani_assembly.pose_noise import check_noise_mode
 from mani_assembly.rotations import (
     axis_angle_to_quaternion,
     quaternion_apply,
@@ -70,7 +70,7 @@ class InsertionCore:
         actions: ActionConfig,
         control_freq: int,
         sim_freq: int,
-        noise_mode: str = "in_hand",
+        noise_mode: str = DEFAULT_NOISE_MODE,
     ):
         self.noise_mode = check_noise_mode(noise_mode)
         if actions.admittance is not None:
@@ -115,9 +115,9 @@ class InsertionCore:
         starts on the path ``start_height`` before the entry (negative: inside the joint, where the true part is put on
         the path whatever the noise mode). ``tcp_in_part (b, 7)`` is the planned grasp (tool frame in the part frame);
         the error ``(noise_translation (b, 3) m, noise_rotation (b, 3) axis-angle rad)`` is applied
-        in the tool frame: ``in_hand``, the true grasp is the planned one with the error and the controller knows the
-        planned one (``nominal_grasp``); ``observation``, the true grasp is the planned one and the controller's
-        ``nominal_grasp`` (hence every observed part pose) carries the error.
+        in the tool frame: ``in_hand`` and ``hidden``, the true grasp is the planned one with the error and the
+        controller knows the planned one (``nominal_grasp``); ``observation``, the true grasp is the planned one and
+        the controller's ``nominal_grasp`` (hence every observed part pose) carries the error.
         """
         b = len(env_idx)
         axis = insertion_axis / torch.linalg.norm(insertion_axis, dim=1, keepdim=True)
@@ -134,7 +134,7 @@ class InsertionCore:
         part_in_tcp = tcp_in_part_pose.inv()
         error = Pose.create_from_pq(noise_translation, axis_angle_to_quaternion(noise_rotation))
         noisy = (error * part_in_tcp).raw_pose
-        exact = self.noise_mode == "in_hand"
+        exact = self.noise_mode != "observation"  # the planned grasp is the controller's: the error is physical
         self.nominal_grasp[env_idx] = part_in_tcp.raw_pose if exact else noisy
         self.true_grasp[env_idx] = noisy if exact else part_in_tcp.raw_pose
         self.start_height[env_idx] = start_height
@@ -157,9 +157,10 @@ class InsertionCore:
         self.path_poses = moved.raw_pose.reshape(-1, k, 7)
 
     def observed_pose(self, part_pose, tool) -> torch.Tensor:
-        """The held part's pose ``(B, 7)`` as controllers observe it: the true pose (``in_hand``), or the tool pose
-        through the controller's grasp, which carries the episode's error (``observation``). ``part_pose`` and
-        ``tool`` are callables returning the part's raw pose and the tool's ``Pose``: only the one needed is read."""
+        """The held part's pose ``(B, 7)`` as a policy observes it: the true pose (``in_hand``), or the tool pose
+        through the controller's grasp (``hidden``: the believed pose, blind to the physical error; ``observation``:
+        the grasp carries the episode's error). ``part_pose`` and ``tool`` are callables returning the part's raw pose
+        and the tool's ``Pose``: only the one needed is read."""
         if self.noise_mode == "in_hand":
             return part_pose()
         return self.believed_object_pose(tool()).raw_pose

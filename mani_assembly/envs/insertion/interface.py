@@ -43,6 +43,11 @@ class InsertionTask(Protocol):
         ...
 
     @property
+    def entry(self) -> torch.Tensor:
+        """``(B, 3)``: where the reference point enters the joint on the planned path (depth 0)."""
+        ...
+
+    @property
     def nominal_grasp(self) -> torch.Tensor:
         """``(B, 7)``: the held part in the tool frame as planned (the controller's belief)."""
         ...
@@ -56,7 +61,7 @@ class InsertionTask(Protocol):
         ...
 
     def observed_held_pose(self) -> torch.Tensor:
-        """``(B, 7)``: the held part's pose as controllers may observe it (``noise_mode``)."""
+        """``(B, 7)``: the held part's pose as a policy may observe it (``noise_mode``)."""
         ...
 
     def held_part_velocity(self) -> torch.Tensor:
@@ -64,7 +69,9 @@ class InsertionTask(Protocol):
         ...
 
     def evaluate(self) -> dict[str, torch.Tensor]:
-        """At least ``success``, ``depth`` (m past the joint's entry along the axis) and ``lateral`` (m off it)."""
+        """At least ``success``, ``depth`` (m past the joint's entry along the axis) and ``lateral`` (m off it), from
+        the true pose: privileged, for ``info`` and evaluation; controllers read
+        :class:`~mani_assembly.control.observed.ObservedInsertion` instead."""
         ...
 
 
@@ -91,6 +98,10 @@ class CoreViews:
     @property
     def path_poses(self) -> torch.Tensor:
         return self.insertion.path_poses
+
+    @property
+    def entry(self) -> torch.Tensor:
+        return self.insertion.entry
 
     @property
     def nominal_grasp(self) -> torch.Tensor:
@@ -121,8 +132,8 @@ class CoreViews:
         return self.insertion.object_target(action, self._insertion_tool().pose)
 
     def observed_held_pose(self) -> torch.Tensor:
-        """``(B, 7)``: the held part's pose as controllers observe it (the true pose under ``noise_mode="in_hand"``,
-        the tool pose through the noisy grasp under ``"observation"``; see :meth:`InsertionCore.observed_pose`)."""
+        """``(B, 7)``: the held part's pose as a policy observes it (the true pose under ``noise_mode="in_hand"``,
+        the believed pose under ``"hidden"`` and ``"observation"``; see :meth:`InsertionCore.observed_pose`)."""
         return self.insertion.observed_pose(lambda: self.held_part.pose.raw_pose, lambda: self._insertion_tool().pose)
 
     def held_part_velocity(self) -> torch.Tensor:
