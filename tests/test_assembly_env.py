@@ -142,7 +142,7 @@ def test_the_two_noise_readings_put_the_same_error_in_the_hand_or_in_the_eyes():
     for reading in (in_hand, observation):
         linear, angular = (float(torch.linalg.norm(v)) for v in reading["velocity"][0].split(3))
         assert linear < 0.02 and angular < 0.2, (linear, angular)
-    with pytest.raises(ValueError, match="noise_mode 'both' is not one of: in_hand, observation"):
+    with pytest.raises(ValueError, match="noise_mode 'both' is not one of: in_hand, hidden, observation"):
         gym.make("Assembly-v1", assembly="beams", noise_mode="both")
 
 

@@ -14,7 +14,7 @@ import mani_assembly.envs  # noqa: F401
 from mani_assembly.control.motion_tracking import track_until_success
 from mani_assembly.envs.insertion.core import axis_of
 from mani_assembly.envs.insertion.interface import InsertionTask
-from mani_assembly.evaluation.evaluate import ASSEMBLY_NAMES
+from mani_assembly.evaluation.protocol import ASSEMBLY_NAMES
 from mani_assembly.paths import tasks_dir
 from mani_assembly.tasks import load_plan
 

@@ -44,8 +44,9 @@ def final_part_poses(policy: str, seeds: list[int], noise_mode: str) -> dict[int
 
 OBSERVATION_DRIFTS = pytest.mark.xfail(
     strict=True,
-    reason="under the observation reading an episode's end depends on the episodes run before it in the env (17 mm "
-    "on rectangle seed 3 after seeds 0..2): its audits are unreliable until the env is fixed; it is never ranked",
+    reason="PhysX's solver state survives a reset (the same contact points get other impulses after earlier "
+    "episodes): under the observation reading that flips this episode (17 mm on rectangle seed 3 after seeds 0..2); "
+    "the other readings drift by 0.005-0.1 mm; a fresh scene per episode (reconfiguration_freq=1) is exact",
 )
 
 

@@ -17,7 +17,9 @@ task the same draws, so the suite mean gets a paired bootstrap interval (``mean_
 results format the leaderboard consumes (``schema_version`` 2, the protocol recorded in full with the package
 version and the checkpoint's SHA-256). ManiSkill's protocol also reconfigures at every reset: in our tasks
 a reconfiguration only re-draws the peg or the step (everything else is drawn at each reset from the seed), and a
-task here is one peg or one step, so ``reconfiguration_freq=0`` gives the same episodes at a third of the cost.
+task here is one peg or one step, so ``reconfiguration_freq=0`` gives the same draws at a third of the cost. (Not
+the same physics to the bit: PhysX keeps solver state across resets, so an episode after others can end 0.005-0.1 mm
+from the same episode alone; see leaderboard/README.md, "Known limit".)
 For assembly suites the results also give, per assembly, the pooled success over its steps and the product of the
 per-step rates (the whole-assembly success that independent steps would give).
 """
@@ -101,8 +103,11 @@ class Controller:
         from mani_assembly.control.motion_tracking import MotionTracker
         from mani_assembly.control.scripted import BlindPush, RandomActions
 
-        scripted = {"motion_tracking": lambda: MotionTracker(tracker_config), "blind_push": BlindPush}
-        scripted["random"] = RandomActions
+        scripted = {
+            "motion_tracking": lambda: MotionTracker(tracker_config),
+            "blind_push": BlindPush,
+            "random": RandomActions,
+        }
         if self.kind in scripted:
             self.state = scripted[self.kind]()
             return lambda env, obs: self.state(env)

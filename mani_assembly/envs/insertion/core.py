@@ -169,6 +169,8 @@ class InsertionCore:
         """After the robot and the part are placed: velocity reference, admittance state, commanded pose."""
         believed = (tcp_pose * Pose.create(self.nominal_grasp[env_idx])).raw_pose
         self.prev_pose[env_idx] = part_pose.raw_pose if self.noise_mode == "in_hand" else believed
+        self.contact_wrench = self.contact_wrench.clone()  # the last episode's wrench is not this one's
+        self.contact_wrench[env_idx] = 0.0
         if self.admittance_state is not None:
             self.admittance_state = reset_admittance_state(self.admittance_state, env_idx)
             self.command[env_idx] = believed
