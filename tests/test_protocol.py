@@ -22,7 +22,7 @@ FLOOR_SEEDS = 7000  # seeds 7000.. : away from the 0..99 the tables are measured
 def test_blind_push_fails_the_default_protocol_on_the_pegs():
     """A controller that reads nothing and pushes 1 cm a step along the axis must not pass the benchmark."""
     doc = evaluate(
-        "blind_push", "fmb", 5, "floating_panda_gripper", workers=1, until_success=True, seed_start=FLOOR_SEEDS
+        "blind_push", "fmb", 5, "floating_panda_gripper", workers=2, until_success=True, seed_start=FLOOR_SEEDS
     )
     assert doc["protocol"]["noise_mode"] == DEFAULT_NOISE_MODE and doc["protocol"]["preset"] == "paper"
     assert doc["mean_success"] <= BLIND_PUSH_CEILING["fmb"], doc["mean_success"]
@@ -35,7 +35,7 @@ def test_blind_push_fails_the_default_protocol_on_the_first_assembly_steps():
         "assemblies",
         5,
         tasks=first_steps,
-        workers=1,
+        workers=2,
         until_success=True,
         preset="paper",  # the bevelled joints: the easier geometry for a push
         seed_start=FLOOR_SEEDS,
