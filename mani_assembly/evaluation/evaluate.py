@@ -400,7 +400,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--episodes", type=int, default=100, help="episodes per task (seeds seed_start..seed_start+N-1)"
     )
-    parser.add_argument("--seed-start", type=int, default=0, help="seed of the first episode (default 0)")
+    parser.add_argument("--seed-start", type=int, default=SEED_START, help=f"seed of the first episode ({SEED_START})")
     parser.add_argument(
         "--preset",
         default=None,

@@ -129,8 +129,6 @@ FMB_EPISODES = 100
 """Episodes per peg of a leaderboard result."""
 ASSEMBLY_STEP_EPISODES = 50
 """Episodes per step of a leaderboard result: 30 steps x 50 episodes is what two cores evaluate in hours."""
-TABLE_EPISODES = 50
-"""Episodes per task of Table 1 and Table 2."""
 
 
 def protocol_episodes(suite: str) -> int:

@@ -35,7 +35,7 @@ from mani_assembly.envs.insertion.sampling import (
     random_rotation,
     random_translation,
 )
-from mani_assembly.evaluation.protocol import DEFAULT_NOISE_MODE, POSE_NOISE, check_noise_mode
+from mani_assembly.evaluation.protocol import DEFAULT_NOISE_MODE, POSE_NOISE, RESET_MODE, check_noise_mode
 from mani_assembly.sim.attach import rigid_attach
 from mani_assembly.sim.config import CONTROL_FREQ, SIM_FREQ, contact_sim_config
 from mani_assembly.sim.contacts import contact_wrench
@@ -75,7 +75,7 @@ class InsertionEnv(CoreViews, BaseEnv):
         pre_insertion_range: tuple[float, float] = (0.05, 0.10),
         action_pos_scale: float = 0.01,
         action_rot_scale: float = 0.1,
-        reset_mode: str = "nominal",
+        reset_mode: str = RESET_MODE,
         noise_mode: str = DEFAULT_NOISE_MODE,
         guided_lower_bound: float = 0.0,
         admittance: AdmittanceConfig | None = DEFAULT_ADMITTANCE,
