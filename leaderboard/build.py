@@ -996,6 +996,27 @@ def run_episode(policy: str, protocol: dict, task: str, seed: int) -> int:
     return int(row["outcomes"][0])
 
 
+def replay_episode(policy: str, protocol: dict, task: str, seed: int) -> int:
+    """The outcome of ``seed`` re-run after the episodes before it in its results (seeds from ``seed_start``), in
+    one env, as the evaluation that claimed it ran them. PhysX keeps solver state across resets, so an episode run
+    alone can end a fraction of a millimetre from the same episode run after others, and on a knife edge that flips
+    its outcome; the replay repeats the claim's own history and with it the outcome."""
+    start = protocol["seed_start"]
+    row = ev.evaluate_task(
+        task,
+        policy,
+        seed - start + 1,
+        protocol["robot"],
+        1.0,
+        protocol["horizon"],
+        False,
+        protocol["preset"],
+        protocol["noise_mode"],
+        start,
+    )
+    return int(row["outcomes"][-1])
+
+
 def _claimed_episodes(source: str, policy: str, result: dict) -> list[AuditEpisode]:
     protocol = result["protocol"]
     return [
@@ -1029,17 +1050,23 @@ def audit(
     audit_seed: int | None = None,
     root: Path = ROOT,
     run: Callable[[str, dict, str, int], int] = run_episode,
+    replay: Callable[[str, dict, str, int], int] | None = None,
 ) -> list[str]:
     """Re-run ``per_source`` randomly chosen episodes of every claim and record; one line per outcome that differs.
 
     The choice is random each time (``audit_seed`` None: drawn with :mod:`secrets`, and printed): a submitter cannot
-    know which of the claimed episodes will be re-run, so any fabricated outcome risks being the one."""
+    know which of the claimed episodes will be re-run, so any fabricated outcome risks being the one. An episode is
+    re-run alone first; one whose outcome differs is re-run after its predecessors (``replay``, default
+    :func:`replay_episode` for the real ``run``), and only a difference that survives the replay is a mismatch."""
+    replay = replay or (replay_episode if run is run_episode else run)
     audit_seed = secrets.randbits(32) if audit_seed is None else audit_seed
     chosen = audit_sample(entries, per_source, random.Random(audit_seed), root)
     print(f"audit: re-running {len(chosen)} episode(s) (--audit-seed {audit_seed})")
     mismatches = []
     for episode in chosen:
         outcome = run(episode.policy, episode.protocol, episode.task, episode.seed)
+        if outcome != episode.outcome:
+            outcome = replay(episode.policy, episode.protocol, episode.task, episode.seed)
         if outcome != episode.outcome:
             mismatches.append(
                 f"{episode.source}: audit: task {episode.task}, seed {episode.seed}: claimed {episode.outcome}, "

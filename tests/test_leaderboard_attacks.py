@@ -199,7 +199,9 @@ def test_the_audit_re_runs_a_claim_under_its_own_robot_and_protocol(tmp_path):
         return 0 if protocol["robot"] == "panda" else 1
 
     mismatches = board.audit([entry], 3, AUDIT_SEED, tmp_path, run=on_the_claimed_robot)
-    assert len(calls) == 3 and {c[:4] for c in calls} == {("motion_tracking", "panda", "in_hand", 100)}
+    # each of the 3 episodes re-run alone, then once more as a replay after its predecessors (it still differs)
+    assert len(calls) == 6 and len(set(calls)) == 3
+    assert {c[:4] for c in calls} == {("motion_tracking", "panda", "in_hand", 100)}
     assert all(0 <= c[5] < 100 for c in calls)  # the claim's own seeds
     assert len(mismatches) == 3 and all(m.endswith("claimed 1, re-run 0") for m in mismatches)
     again = board.audit([entry], 3, AUDIT_SEED, tmp_path, run=on_the_claimed_robot)
