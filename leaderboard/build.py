@@ -978,22 +978,28 @@ class AuditEpisode:
     outcome: int
 
 
-def run_episode(policy: str, protocol: dict, task: str, seed: int) -> int:
-    """The outcome (1: success at any step) of one episode: evaluation is deterministic per (policy, task, seed,
-    protocol), so it is what any earlier run of that episode measured."""
+def _last_outcome(policy: str, protocol: dict, task: str, first_seed: int, last_seed: int) -> int:
+    """The outcome (1: success at any step) of ``last_seed`` after the episodes ``first_seed..`` before it, all in
+    one fresh env of ``task`` under ``protocol``, with the full error."""
     row = ev.evaluate_task(
         task,
         policy,
-        1,
+        last_seed - first_seed + 1,
         protocol["robot"],
         1.0,
         protocol["horizon"],
         False,
         protocol["preset"],
         protocol["noise_mode"],
-        seed,
+        first_seed,
     )
-    return int(row["outcomes"][0])
+    return int(row["outcomes"][-1])
+
+
+def run_episode(policy: str, protocol: dict, task: str, seed: int) -> int:
+    """The outcome of one episode run alone in a fresh env: what the claim measured, unless PhysX's solver state
+    from the episodes before it in the claim flipped it (:func:`replay_episode`)."""
+    return _last_outcome(policy, protocol, task, seed, seed)
 
 
 def replay_episode(policy: str, protocol: dict, task: str, seed: int) -> int:
@@ -1001,20 +1007,7 @@ def replay_episode(policy: str, protocol: dict, task: str, seed: int) -> int:
     one env, as the evaluation that claimed it ran them. PhysX keeps solver state across resets, so an episode run
     alone can end a fraction of a millimetre from the same episode run after others, and on a knife edge that flips
     its outcome; the replay repeats the claim's own history and with it the outcome."""
-    start = protocol["seed_start"]
-    row = ev.evaluate_task(
-        task,
-        policy,
-        seed - start + 1,
-        protocol["robot"],
-        1.0,
-        protocol["horizon"],
-        False,
-        protocol["preset"],
-        protocol["noise_mode"],
-        start,
-    )
-    return int(row["outcomes"][-1])
+    return _last_outcome(policy, protocol, task, protocol["seed_start"], seed)
 
 
 def _claimed_episodes(source: str, policy: str, result: dict) -> list[AuditEpisode]:
