@@ -16,9 +16,17 @@ import numpy as np
 import trimesh
 
 from mani_assembly.geometry import check_pieces, load_pieces
+from mani_assembly.geometry.collide import (
+    Body,
+    collides,
+    fcl_convex,
+    group_manager,
+    mesh_body,
+    pieces_body,
+    sweep_clear,
+)
 from mani_assembly.geometry.mesh_bvh import penetration_tolerance
 from mani_assembly.plan_format import Plan, PlanObstacles, PlanSegment, load_plan, pose_to_matrix, resolve_plan_path
-from planners.collide import Body, collides, fcl_convex, group_manager, mesh_body, pieces_body, sweep_clear
 from planners.fixtures import Fixture, verify_fixture
 from planners.motion import path_states
 from planners.robot import PandaArm

@@ -17,7 +17,7 @@ import trimesh
 from manifold3d import CrossSection, JoinType, Manifold, Mesh
 
 from mani_assembly.geometry import extrude_region
-from planners.collide import Body, fcl_convex, group_manager, hulls_body, pieces_body, sweep_clear
+from mani_assembly.geometry.collide import Body, fcl_convex, group_manager, hulls_body, pieces_body, sweep_clear
 from planners.grasps import Grasp
 from planners.stability import simulate_held
 
@@ -93,7 +93,8 @@ def build_fixture(
 ) -> Fixture:
     """Design and verify the fixture for one part and its planned (inserting or first holding) grasp.
 
-    ``hulls``: the part's shrunk collision hulls (:func:`planners.collide.shrunk_hulls`), if already computed."""
+    ``hulls``: the part's shrunk collision hulls (:func:`mani_assembly.geometry.collide.shrunk_hulls`), if already
+    computed."""
     depth = fixture_depth(mesh, grasp)
     if depth is None:
         raise FixtureError(f"{part}: the planned grasp is too close to the part's bottom for a fixture pocket")

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-from planners.collide import Body, collides
+from mani_assembly.geometry.collide import Body, collides
 from planners.robot import FINGER_MAX, gripper_body_in_tcp
 
 FRICTION_MU = 0.5

@@ -217,7 +217,7 @@ def shrink_pieces(
     every face moves. A piece too thin for that is shrunk by half as much, and so on, so that it keeps a volume."""
     from scipy.spatial import HalfspaceIntersection
 
-    from planners.collide import convex_hull, shrink_convex
+    from mani_assembly.geometry.collide import convex_hull, shrink_convex
 
     out = []
     for p in pieces:

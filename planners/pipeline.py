@@ -14,6 +14,7 @@ import numpy as np
 from tqdm import tqdm
 
 from mani_assembly.geometry import save_pieces
+from mani_assembly.geometry.collide import collides, group_manager, hulls_body, pieces_body, rigid_inverse, translation
 from mani_assembly.plan_format import (
     fixture_entry,
     part_entry,
@@ -23,7 +24,6 @@ from mani_assembly.plan_format import (
     step_entry,
     write_plan,
 )
-from planners.collide import collides, group_manager, hulls_body, pieces_body, rigid_inverse, translation
 from planners.fixtures import Fixture, FixtureError, layout
 from planners.motion import RESOLUTION, path_valid, rrt_connect, seed_ompl, segment_valid
 from planners.parts import DENSITY_KG_M3, PartGeom, load_parts, unit_scale

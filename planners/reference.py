@@ -20,7 +20,7 @@ def reference_workload(seed: int = 0) -> int:
     """Run the workload once; returns the number of collisions found (a checksum: it must not change)."""
     import trimesh
 
-    from planners.collide import collides, group_manager, mesh_body
+    from mani_assembly.geometry.collide import collides, group_manager, mesh_body
     from planners.robot import NEUTRAL_Q, PandaArm
 
     rng = np.random.default_rng(seed)

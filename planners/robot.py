@@ -15,7 +15,7 @@ import numpy as np
 import pinocchio as pin
 import trimesh
 
-from planners.collide import fcl_convex
+from mani_assembly.geometry.collide import fcl_convex
 
 ARM_DOF = 7
 TCP_FRAME = "panda_hand_tcp"

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import fcl
 import numpy as np
 
-from planners.collide import (
+from mani_assembly.geometry.collide import (
     Body,
     collides,
     group_manager,

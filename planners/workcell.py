@@ -8,8 +8,8 @@ from pathlib import Path
 import fcl
 import numpy as np
 
+from mani_assembly.geometry.collide import Body
 from mani_assembly.plan_format import ARM_ROLES, load_workcell_spec, matrix_to_pose, pose_to_matrix
-from planners.collide import Body
 from planners.robot import PandaArm
 
 ROLES = ARM_ROLES

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-from planners.collide import collides, pieces_body
+from mani_assembly.geometry.collide import collides, pieces_body
 from planners.grasps import MAX_WIDTH_M, antipodal_candidates, collision_free_grasps, gripper_body
 
 

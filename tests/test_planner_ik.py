@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from planners.collide import collides
+from mani_assembly.geometry.collide import collides
 from planners.robot import NEUTRAL_Q, PandaArm, seed_list
 from planners.workcell import load_workcell, matrix_to_pose, pose_to_matrix
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import fcl
 import numpy as np
 
-from planners.collide import Body, collides, translation
+from mani_assembly.geometry.collide import Body, collides, translation
 from planners.motion import densify, rrt_connect, seed_ompl
 from planners.workcell import load_workcell
 

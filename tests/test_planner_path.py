@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from planners.collide import group_manager, pieces_body, removal_length, shrink_convex, sweep_clear
+from mani_assembly.geometry.collide import group_manager, pieces_body, removal_length, shrink_convex, sweep_clear
 from planners.examples import peg_and_block, pieces_m
 
 
@@ -60,7 +60,7 @@ def _blind_hole_case(sink_mm: float = 0.0):
 
 
 def test_exact_mesh_keeps_a_blind_hole_open_where_a_hull_fills_it():
-    from planners.collide import mesh_body
+    from mani_assembly.geometry.collide import mesh_body
 
     (bv, bf), (pv, pf) = _blind_hole_case()
     block, peg = mesh_body(bv, bf), mesh_body(pv, pf)
@@ -75,7 +75,7 @@ def test_exact_mesh_keeps_a_blind_hole_open_where_a_hull_fills_it():
 
 
 def test_exact_mesh_rejects_penetration_beyond_the_tolerance():
-    from planners.collide import mesh_body
+    from mani_assembly.geometry.collide import mesh_body
 
     (bv, bf), (pv, pf) = _blind_hole_case(sink_mm=0.3)  # the peg 0.3 mm into the hole's floor
     fixed = group_manager([mesh_body(bv, bf)])

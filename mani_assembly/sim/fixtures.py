@@ -29,11 +29,11 @@ from mani_skill.utils.structs.types import SimConfig
 
 from mani_assembly.cad import DEFAULT_CLEARANCE_M
 from mani_assembly.geometry import load_pieces, transform_points
+from mani_assembly.geometry.collide import Body, distance, fcl_convex, group_manager, pieces_body, sweep_clear
 from mani_assembly.plan_format import Plan, pose_to_matrix
 from mani_assembly.sim.actors import build_pieces_actor
 from mani_assembly.sim.config import contact_sim_config
 from mani_assembly.sim.settings import CONTACT_OFFSET, SIM_FREQ
-from planners.collide import Body, distance, fcl_convex, group_manager, pieces_body, sweep_clear
 
 CONTACT_OFFSET_PER_CLEARANCE = 0.4  # contact offset (m) per metre of clearance: 0.2 mm at 0.5 mm
 """Contact offset (m) per metre of joint clearance: a rim passing a rim at the clearance gets a ghost contact when
@@ -135,8 +135,9 @@ def _world_pieces(plan: Plan, part: str) -> tuple[list[np.ndarray], list[np.ndar
 
 def fixture_pocket_clear(plan: Plan, part: str) -> PocketCheck:
     """FCL: the part at its rest pose does not penetrate its fixture, and lifts straight up (world +z) by the pocket
-    depth and 5 mm without touching it. The convention is the planner's (:mod:`planners.collide`): the fixture's
-    pieces exact, the part's shrunk by the touching tolerance, so resting on the pocket floor is not a collision."""
+    depth and 5 mm without touching it. The convention is the planner's (:mod:`mani_assembly.geometry.collide`): the
+    fixture's pieces exact, the part's shrunk by the touching tolerance, so resting on the pocket floor is not a
+    collision."""
     placed, block = _world_pieces(plan, part)
     moving = pieces_body(placed)
     fixed = group_manager([Body([fcl_convex(p) for p in block])])

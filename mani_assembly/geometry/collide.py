@@ -1,5 +1,5 @@
-"""FCL collision for the planner: exact part meshes and convex pieces, both shrunk by a touching tolerance, and
-straight-line path checks.
+"""FCL collision, for the planner and the simulator's fixture checks: exact part meshes and convex pieces, both
+shrunk by a touching tolerance, and straight-line path checks.
 
 Parts are checked against each other (paths, removals, carried parts) as their exact triangle meshes (FCL BVH, see
 :mod:`mani_assembly.geometry.mesh_bvh`), offset inward by a tolerance that scales with the part's size: holes stay
