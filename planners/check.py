@@ -26,7 +26,7 @@ from mani_assembly.geometry.collide import (
     sweep_clear,
 )
 from mani_assembly.geometry.mesh_bvh import penetration_tolerance
-from mani_assembly.plan_format import Plan, PlanObstacles, PlanSegment, load_plan, pose_to_matrix, resolve_plan_path
+from mani_assembly.plans import Plan, PlanObstacles, PlanSegment, load_plan, pose_to_matrix, resolve_plan_path
 from planners.fixtures import Fixture, verify_fixture
 from planners.motion import path_states
 from planners.robot import PandaArm
@@ -99,7 +99,7 @@ def plan_file(name_or_path: str | Path) -> Path:
 def check_plan(name_or_path: str | Path, stability: bool = True, fixtures: bool = True) -> CheckReport:
     """Verify a plan; raises :class:`PlanCheckError` naming what failed. Returns the counts of checks passed.
 
-    The plan is read through :func:`mani_assembly.plan_format.load_plan`: a malformed file fails there, with the
+    The plan is read through :func:`mani_assembly.plans.load_plan`: a malformed file fails there, with the
     file and the field named (a ``ValueError``)."""
     plan = load_plan(name_or_path)
     report = CheckReport(str(plan.path))

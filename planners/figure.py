@@ -11,8 +11,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from mani_assembly.plan_format import pose_to_matrix
-from mani_assembly.tasks import load_plan
+from mani_assembly.plans import load_plan, pose_to_matrix
 
 COLORS = ("#4c72b0", "#dd8452", "#55a868", "#c44e52", "#8172b3", "#937860", "#da8bc3", "#8c8c8c", "#ccb974")
 

@@ -126,7 +126,7 @@ def read_poses(path: Path, names: list[str], scale: float) -> dict[str, np.ndarr
     """A poses file: JSON ``{part: 4x4}`` or ``{part: {"xyz": [x, y, z], "quat": [qw, qx, qy, qz]}}`` (optionally
     under a top-level ``"parts"`` key), translations in the meshes' units; returns part -> 4x4 in metres (part-local
     mesh frame -> assembled pose). Every part must have a pose; errors name the file and the part."""
-    from mani_assembly.plan_format import pose_to_matrix
+    from mani_assembly.plans import pose_to_matrix
 
     try:
         doc = json.loads(Path(path).read_text())

@@ -15,7 +15,7 @@ from tqdm import tqdm
 
 from mani_assembly.geometry import save_pieces
 from mani_assembly.geometry.collide import collides, group_manager, hulls_body, pieces_body, rigid_inverse, translation
-from mani_assembly.plan_format import (
+from mani_assembly.plans import (
     fixture_entry,
     part_entry,
     plan_document,

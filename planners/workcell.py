@@ -9,7 +9,7 @@ import fcl
 import numpy as np
 
 from mani_assembly.geometry.collide import Body
-from mani_assembly.plan_format import ARM_ROLES, load_workcell_spec, matrix_to_pose, pose_to_matrix
+from mani_assembly.plans import ARM_ROLES, load_workcell_spec, matrix_to_pose, pose_to_matrix
 from planners.robot import PandaArm
 
 ROLES = ARM_ROLES
@@ -41,7 +41,7 @@ def _translation(p) -> np.ndarray:
 
 
 def load_workcell(path: str | Path | None = None) -> Workcell:
-    """The workcell file (default ``tasks/workcell.json``) read through :mod:`mani_assembly.plan_format`, with a
+    """The workcell file (default ``tasks/workcell.json``) read through :mod:`mani_assembly.plans`, with a
     :class:`PandaArm` per role."""
     spec = load_workcell_spec(path)
     return Workcell(

@@ -21,7 +21,7 @@ from mani_assembly.geometry import (
     pieces_to_manifold,
 )
 from mani_assembly.paths import assets_dir, tasks_dir
-from mani_assembly.tasks import load_plan
+from mani_assembly.plans import load_plan
 
 PART_COUNTS = {"beams": 5, "stool": 5, "plumber_block": 5, "gamepad": 6, "toy_car": 6, "drone": 9}
 

@@ -18,8 +18,8 @@ from mani_assembly.envs.assembly_script import compile_script, interpolate_joint
 from mani_assembly.envs.insertion.interface import InsertionTask
 from mani_assembly.evaluation.rollout import assembly_tracking, results_document
 from mani_assembly.paths import tasks_dir
+from mani_assembly.plans import load_plan
 from mani_assembly.sim.fixtures import load_part_pieces
-from mani_assembly.tasks import load_plan
 
 ZERO_NOISE = dict(pose_noise_pos=0.0, pose_noise_rot_deg=0.0)
 

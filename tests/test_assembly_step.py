@@ -16,7 +16,7 @@ from mani_assembly.envs.insertion.core import axis_of
 from mani_assembly.envs.insertion.interface import InsertionTask
 from mani_assembly.evaluation.protocol import ASSEMBLY_NAMES
 from mani_assembly.paths import tasks_dir
-from mani_assembly.tasks import load_plan
+from mani_assembly.plans import load_plan
 
 ZERO_NOISE = dict(pose_noise_pos=0.0, pose_noise_rot_deg=0.0)
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import pytest
 
 from mani_assembly.geometry import load_pieces
-from mani_assembly.tasks import load_plan
+from mani_assembly.plans import load_plan
 from planners.check import check_plan
 from planners.examples import export_bracket
 from planners.parts import PlanInputError, load_parts

@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from mani_assembly.tasks import load_plan
+from mani_assembly.plans import load_plan
 from planners.check import check_plan
 from planners.examples import export_zero_clearance
 from planners.parts import load_parts

@@ -1,5 +1,5 @@
 """The shipped plans (tasks/<assembly>/plan.json): each passes ``mani-assembly plan check`` from its files alone, loads
-through :func:`mani_assembly.tasks.load_plan`, and a corrupted copy fails with the step named."""
+through :func:`mani_assembly.plans.load_plan`, and a corrupted copy fails with the step named."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import trimesh
 
 from mani_assembly.cad.assemblies import ASSEMBLY_NAMES
 from mani_assembly.paths import assets_dir, tasks_dir
-from mani_assembly.tasks import load_plan
+from mani_assembly.plans import load_plan
 from planners.check import PlanCheckError, check_plan
 
 SHIPPED = [n for n in ASSEMBLY_NAMES if (tasks_dir() / n / "plan.json").is_file()]

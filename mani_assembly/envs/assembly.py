@@ -25,15 +25,7 @@ from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs.pose import Pose
 
 from mani_assembly.envs.assembly_script import OPEN_FINGER_M, Operation, compile_script, interpolate_joints
-from mani_assembly.envs.assembly_step import (
-    PART_COLORS,
-    SUCCESS_ANGLE_DEG,
-    SUCCESS_LATERAL,
-    _matrix,
-    _pose7,
-    resolve_step_plan,
-    step_scene,
-)
+from mani_assembly.envs.assembly_step import PART_COLORS, SUCCESS_ANGLE_DEG, SUCCESS_LATERAL, _matrix, _pose7
 from mani_assembly.envs.insertion.arms import GRIPPER_LOW, ArmDriver, gripper_action
 from mani_assembly.envs.insertion.core import ActionConfig, InsertionCore
 from mani_assembly.envs.insertion.env import DEFAULT_ADMITTANCE
@@ -42,7 +34,8 @@ from mani_assembly.envs.insertion.sampling import NOISE, episode_rng, random_rot
 from mani_assembly.evaluation.protocol import ASSEMBLY_PRESET, DEFAULT_NOISE_MODE, POSE_NOISE, check_noise_mode
 from mani_assembly.frames import pose_matrices
 from mani_assembly.geometry import transform_points
-from mani_assembly.plan_format import load_workcell_spec
+from mani_assembly.plans import load_workcell_spec
+from mani_assembly.plans.steps import resolve_step_plan, step_scene
 from mani_assembly.sim.actors import PiecesActorBuilder
 from mani_assembly.sim.attach import detach, rigid_attach
 from mani_assembly.sim.config import CONTROL_FREQ, SIM_FREQ, contact_sim_config

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mani_assembly.plan_format import Plan
+from mani_assembly.plans import Plan
 
 OPEN_FINGER_M = 0.04  # each finger's opening when an arm lets go at the end (the Panda's full stroke)
 

@@ -72,7 +72,7 @@ ROBOTS = ("panda", "floating_panda_gripper", "xarm7")
 def suites() -> dict[str, tuple[str, ...]]:
     """Every suite and its task names: ``fmb`` (pegs), each shipped assembly (``<assembly>/<step>``), ``assemblies``."""
     from mani_assembly.cad.fmb import PEG_NAMES
-    from mani_assembly.tasks import load_plan
+    from mani_assembly.plans import load_plan
 
     out: dict[str, tuple[str, ...]] = {"fmb": tuple(PEG_NAMES)}
     for name in ASSEMBLY_NAMES:

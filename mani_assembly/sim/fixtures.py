@@ -30,7 +30,8 @@ from mani_skill.utils.structs.types import SimConfig
 from mani_assembly.cad import DEFAULT_CLEARANCE_M
 from mani_assembly.geometry import load_pieces, transform_points
 from mani_assembly.geometry.collide import Body, distance, fcl_convex, group_manager, pieces_body, sweep_clear
-from mani_assembly.plan_format import Plan, pose_to_matrix
+from mani_assembly.plans import Plan, pose_to_matrix
+from mani_assembly.plans.steps import collision_path
 from mani_assembly.sim.actors import build_pieces_actor
 from mani_assembly.sim.config import contact_sim_config
 from mani_assembly.sim.settings import CONTACT_OFFSET, SIM_FREQ
@@ -78,9 +79,7 @@ def load_fixture_pieces(plan: Plan) -> dict[str, list[np.ndarray]]:
 
 def load_part_pieces(plan: Plan, preset: str = "plan") -> tuple[dict[str, list[np.ndarray]], dict[str, Any]]:
     """The parts' physics pieces (CAD frame, metres) and the file's ``meta``, from the plan's ``collision`` file (or
-    its lead-in twin for ``preset="paper"``, :func:`mani_assembly.envs.assembly_step.collision_path`)."""
-    from mani_assembly.envs.assembly_step import collision_path  # here: the envs will import this module
-
+    its lead-in twin for ``preset="paper"``, :func:`mani_assembly.plans.steps.collision_path`)."""
     path = collision_path(plan, preset)
     groups, meta = load_pieces(path)
     missing = [p.name for p in plan.parts if not groups.get(p.name)]

@@ -1,5 +1,5 @@
-"""The plan format's one owner: typed reading of the shipped plans, errors that name the file and the field, a
-writer that refuses malformed plans, the workcell reader, and the re-export kept for ``mani_assembly.tasks``."""
+"""The plan format's one door, ``mani_assembly.plans``: typed reading of the shipped plans, errors that name the file
+and the field, a writer that refuses malformed plans, the workcell reader, and the step scenes."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 
-from mani_assembly import plan_format as pf
+from mani_assembly import plans as pf
 from mani_assembly.paths import tasks_dir
 
 NAME = "plumber_block"
@@ -31,13 +31,6 @@ def test_shipped_plan_reads_typed():
     assert np.allclose(plan.assembly_frame[:3, 3], plan.part(step.moving).assembled_pose[:3])
     with pytest.raises(KeyError, match="no part 'nope'"):
         plan.part("nope")
-
-
-def test_tasks_module_is_the_same_api():
-    from mani_assembly import tasks
-
-    assert tasks.load_plan is pf.load_plan and tasks.Plan is pf.Plan and tasks.PlanStep is pf.PlanStep
-    assert tasks.PLAN_SCHEMA_VERSION == pf.PLAN_SCHEMA_VERSION
 
 
 def _broken(doc: dict, edit) -> dict:

@@ -1,0 +1,99 @@
+"""One step of a plan as the simulator needs it: which collision file a geometry preset means, and the step's
+scene (the moving part's pieces in its joint frame, the assembled parts' pieces, the goal, the engaged length).
+
+It reads the plan, the CAD presets and the collision pieces, and uses FCL, so ``import mani_assembly.plans`` does not
+load it: import ``mani_assembly.plans.steps``. Numpy in and out; no torch, SAPIEN or ManiSkill.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from mani_assembly.cad.assemblies import ASSEMBLY_PRESETS, lead_in_collision_name
+from mani_assembly.cad.fmb import PRESETS
+from mani_assembly.geometry import load_pieces, transform_points
+from mani_assembly.geometry.joints import engaged_length, leading_feature_frame
+from mani_assembly.plans.model import Plan
+from mani_assembly.plans.poses import pose_to_matrix
+from mani_assembly.plans.read import load_plan, resolve_plan_path, shipped_plans
+
+
+@dataclass(frozen=True)
+class StepScene:
+    """Everything one step needs, in the plan's world frame (metres), computed once per (plan, step)."""
+
+    index: int
+    moving: str
+    assembled: tuple[str, ...]
+    part_pieces: tuple[np.ndarray, ...]  # the moving part's pieces in its reference frame
+    fixed_pieces: dict[str, list[np.ndarray]]  # per assembled part, pieces in the plan world
+    goal: np.ndarray  # 4x4: the reference frame at the goal (plan world); z against the insertion direction
+    engaged_m: float  # how far the part travels inside its joint
+    tcp_in_part: np.ndarray  # 4x4: the planned grasp, tool frame in the reference frame
+    finger_opening_m: float
+
+
+def collision_path(plan: Plan, preset: str = "plan") -> Path:
+    """The plan's collision pieces file (``collision`` is relative to the plan folder), or for ``preset="paper"`` the
+    lead-in pieces beside it (``mani-assembly assets build`` writes them for the shipped assemblies)."""
+    if preset not in ASSEMBLY_PRESETS:
+        raise ValueError(f"preset {preset!r} is not one of: {', '.join(ASSEMBLY_PRESETS)}")
+    collision = (plan.path.parent / plan.raw["collision"]).resolve()
+    if not collision.is_file():
+        raise FileNotFoundError(f"{plan.path}: collision pieces {plan.raw['collision']!r} not found ({collision})")
+    if preset == "paper":
+        lead_in = collision.with_name(lead_in_collision_name(PRESETS["paper"].chamfer_mm))
+        if not lead_in.is_file():
+            raise FileNotFoundError(
+                f"{plan.path}: preset 'paper' needs the lead-in pieces {lead_in.name} beside {collision} (the shipped "
+                "assemblies have them; `mani-assembly assets build --set <assembly>` writes them)"
+            )
+        return lead_in
+    return collision
+
+
+@lru_cache(maxsize=64)
+def step_scene(plan_path: str, index: int, preset: str = "plan") -> StepScene:
+    """Load and derive one step of a plan: pieces, meshes, the joint frame at the leading feature, engaged length."""
+    plan = load_plan(plan_path)
+    step = plan.steps[index]
+    collision = collision_path(plan, preset)
+    groups, _ = load_pieces(collision)
+    missing = [n for n in (step.moving, *step.assembled) if n not in groups]
+    if missing:
+        raise ValueError(f"{collision}: no collision pieces for part(s) {missing} of plan {plan.name!r}")
+    mesh_pose = {p.name: pose_to_matrix(p.assembled_pose) for p in plan.parts}
+    moving_world = [transform_points(p, mesh_pose[step.moving]) for p in groups[step.moving]]
+    fixed = {n: [transform_points(p, mesh_pose[n]) for p in groups[n]] for n in step.assembled}
+    direction = np.asarray(step.insertion_direction, dtype=np.float64)
+    goal = leading_feature_frame(np.concatenate(moving_world), direction)
+    max_length = float(np.linalg.norm(step.insertion_path[-1, :3] - step.insertion_path[0, :3]))
+    engaged = engaged_length(moving_world, [q for n in step.assembled for q in fixed[n]], direction, max_length)
+    to_ref = np.linalg.inv(goal)
+    return StepScene(
+        index=index,
+        moving=step.moving,
+        assembled=tuple(step.assembled),
+        part_pieces=tuple(transform_points(p, to_ref) for p in moving_world),
+        fixed_pieces=fixed,
+        goal=goal,
+        engaged_m=engaged,
+        tcp_in_part=to_ref @ mesh_pose[step.moving] @ np.asarray(step.grasp_moving),
+        finger_opening_m=float(step.width_moving_m or 0.04),
+    )
+
+
+def resolve_step_plan(assembly: str | None, plan: str | Path | None, task_id: str = "AssemblyStep-v1") -> Plan:
+    """The plan of ``assembly`` (a shipped name) or ``plan`` (a folder or plan.json); clear errors otherwise."""
+    if (assembly is None) == (plan is None):
+        raise ValueError(f"{task_id}: give exactly one of assembly=<name> or plan=<plan folder>")
+    if assembly is not None:
+        shipped = shipped_plans()
+        if assembly not in shipped:
+            raise ValueError(f"assembly {assembly!r} is not one of: {', '.join(shipped)}")
+        return load_plan(assembly)
+    return load_plan(resolve_plan_path(plan))

@@ -1,0 +1,138 @@
+"""The layering rules of docs/architecture.md, checked on the real import graph (``ast`` over the source files, every
+import counted, deferred ones inside functions included): ``sim/`` imports neither ``envs`` nor ``planners``, nothing
+in ``mani_assembly`` imports ``planners`` (the offline planner sits above the runtime), and the subpackages of
+``mani_assembly`` import each other in no cycle."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+PACKAGES = ("mani_assembly", "planners")
+
+KNOWN_CYCLES = {frozenset({"envs", "evaluation"})}
+"""Subpackage cycles that stand today and are being removed: the envs read their defaults from
+``evaluation/protocol.py`` while the evaluator imports the envs to register them. Empty this set when the protocol
+module leaves ``evaluation/``; the test below fails once an entry is no longer needed."""
+
+
+def _module_name(path: Path) -> str:
+    parts = path.relative_to(REPO).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _modules() -> dict[str, Path]:
+    return {_module_name(p): p for pkg in PACKAGES for p in sorted((REPO / pkg).rglob("*.py"))}
+
+
+def _imports(name: str, path: Path, known: set[str]) -> set[str]:
+    """The project modules that ``name`` imports: ``from a.b import c`` names ``a.b.c`` where that is a module, else
+    ``a.b``; relative imports are resolved against the module's package."""
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    out: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            targets = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                anchor = package.split(".")[: len(package.split(".")) - node.level + 1]
+                base = ".".join([*anchor, *([base] if base else [])])
+            targets = [f"{base}.{a.name}" if f"{base}.{a.name}" in known else base for a in node.names]
+        else:
+            continue
+        out.update(t for t in targets if t.split(".")[0] in PACKAGES)
+    return out
+
+
+@pytest.fixture(scope="module")
+def graph() -> dict[str, set[str]]:
+    modules = _modules()
+    return {name: _imports(name, path, set(modules)) for name, path in modules.items()}
+
+
+def _within(module: str, package: str) -> bool:
+    return module == package or module.startswith(package + ".")
+
+
+def _offending(graph: dict[str, set[str]], importer: str, forbidden: tuple[str, ...]) -> list[str]:
+    return sorted(
+        f"{src} imports {dst}"
+        for src, targets in graph.items()
+        if _within(src, importer)
+        for dst in targets
+        if any(_within(dst, f) for f in forbidden)
+    )
+
+
+def test_the_graph_is_read(graph):
+    assert "mani_assembly.plans.steps" in graph["mani_assembly.sim.fixtures"]
+    assert "mani_assembly.geometry.collide" in graph["planners.pipeline"]
+
+
+def test_sim_imports_neither_envs_nor_planners(graph):
+    assert not _offending(graph, "mani_assembly.sim", ("mani_assembly.envs", "planners"))
+
+
+def test_mani_assembly_never_imports_planners(graph):
+    assert not _offending(graph, "mani_assembly", ("planners",))
+
+
+def _subpackage(module: str) -> str | None:
+    """``mani_assembly.envs.insertion.core`` -> ``envs``; a top-level module is its own unit (``frames``)."""
+    parts = module.split(".")
+    return parts[1] if parts[0] == "mani_assembly" and len(parts) > 1 else None
+
+
+def _cycles(edges: dict[str, set[str]]) -> list[frozenset[str]]:
+    """The strongly connected components with more than one member (Tarjan's algorithm)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    out: list[frozenset[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in sorted(edges.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                out.append(frozenset(component))
+
+    for v in sorted(edges):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_no_cycles_between_mani_assembly_subpackages(graph):
+    edges: dict[str, set[str]] = {}
+    for src, targets in graph.items():
+        a = _subpackage(src)
+        for dst in targets:
+            b = _subpackage(dst)
+            if a and b and a != b:
+                edges.setdefault(a, set()).add(b)
+    cycles = set(_cycles(edges))
+    new = sorted(map(sorted, cycles - KNOWN_CYCLES))
+    assert not new, f"new import cycles between subpackages: {new}"
+    gone = KNOWN_CYCLES - cycles
+    assert not gone, f"the cycles {sorted(map(sorted, gone))} are gone: remove them from KNOWN_CYCLES"
+
+
+def test_no_cycles_between_modules(graph):
+    assert not _cycles(graph)
