@@ -39,9 +39,10 @@ ROT_TOL_RAD = 1e-3
 PIECE_VOLUME_TOLERANCE = 0.05
 """Collision pieces must fill their mesh's volume within this fraction (exact pieces: 1e-12; gated CoACD: 0.05)."""
 CLEARANCE_VOLUME_TOLERANCE = 0.05
-"""With ``clearance_m``: against ``V - clearance / 2 x A`` (the mesh's volume and area), the first-order volume of
-pieces whose faces on the part's surface moved in by half the clearance (:func:`planners.parts.shrink_pieces`; CoACD
-decomposes the mesh offset inward by as much)."""
+"""With ``clearance_m``: against ``V - clearance / 2 x A`` to ``V`` (the mesh's volume and area): pieces whose faces on
+the part's surface all moved in by half the clearance (:func:`planners.parts.shrink_pieces`; CoACD decomposes the
+mesh offset inward by as much) fill the first, exact pieces pulled back only where the part meets another
+(:func:`mani_assembly.geometry.clearance.contact_clearance`) fill something in between."""
 
 
 class PlanCheckError(RuntimeError):
@@ -117,9 +118,15 @@ def check_plan(name_or_path: str | Path, stability: bool = True, fixtures: bool 
         if name not in groups:
             raise PlanCheckError(f"part {name!r}: no collision pieces in {plan.collision}")
         try:
-            if plan.clearance_m:  # pieces shrunk by half the clearance: they fill less than the mesh
-                reference = float(mesh.volume) - 0.5 * plan.clearance_m * float(mesh.area)
-                check_pieces(name, groups[name], reference, volume_tolerance=CLEARANCE_VOLUME_TOLERANCE)
+            if plan.clearance_m:  # pieces pulled back by half the clearance where (or wherever) the part meets others
+                lowest = float(mesh.volume) - 0.5 * plan.clearance_m * float(mesh.area)
+                check_pieces(
+                    name,
+                    groups[name],
+                    float(mesh.volume),
+                    volume_tolerance=CLEARANCE_VOLUME_TOLERANCE,
+                    lowest_volume=lowest,
+                )
             else:
                 check_pieces(name, groups[name], float(mesh.volume), volume_tolerance=PIECE_VOLUME_TOLERANCE)
         except ValueError as exc:

@@ -34,8 +34,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--clearance",
         type=float,
-        help="per-side gap (mm) the physics collision pieces keep at every mating pair; visual meshes stay as "
-        "designed (default 0.5 for CoACD pieces, 0 for exact pieces from a collision.json)",
+        help="per-side gap (mm) the physics collision pieces keep at every mating pair, made where the parts meet; "
+        "visual meshes stay as designed (default 0.5 when any part is decomposed here, 0 when a collision.json has "
+        "every part)",
     )
     p.add_argument("--repair", action="store_true", help="let trimesh close meshes that are not watertight")
     p.add_argument(
@@ -49,6 +50,12 @@ def _parser() -> argparse.ArgumentParser:
         "--coacd-seconds",
         type=float,
         help="CPU seconds CoACD's refinement may spend on one part before it stops with an error (default 60)",
+    )
+    p.add_argument(
+        "--max-pieces",
+        type=int,
+        help="most exact convex pieces (plane splits of the part's concave edges) a part may have; a part that "
+        "needs more (an organic mesh, many curved bores) goes to CoACD (default 256)",
     )
     p.add_argument("--out", help="output folder for plan.json and fixtures/ (default tasks/<name>)")
     p.add_argument("--name", help="assembly name (default: the folder's name, or its parent's for .../parts)")
@@ -101,10 +108,17 @@ def _print_summary(rows: list[dict]) -> None:
             f"{' > '.join(r['sequence'])}"
         )
         for g in r.get("collision_gate", []):
+            how = (
+                f"{g['pieces']} exact pieces ({g['cpu_seconds']:.1f} CPU s; {g.get('note', '')})"
+                if g.get("method") == "exact"
+                else f"{g['pieces']} CoACD pieces (threshold {g['threshold']}, {g['tries']} tries, "
+                f"{g['cpu_seconds']:.1f} CPU s{', cached' if g['cached'] else ''}"
+                + (f"; {g['note']}" if g.get("note") else "")
+                + ")"
+            )
             print(
-                f"{'':<14} collision {g['part']}: {g['pieces']} CoACD pieces (threshold {g['threshold']}, "
-                f"{g['tries']} tries, {g['cpu_seconds']:.1f} CPU s{', cached' if g['cached'] else ''}), "
-                f"min gap {g['min_gap_m'] * 1e3:.3f} mm, volume {100 * g['volume_error']:.2f} % off"
+                f"{'':<14} collision {g['part']}: {how}, min gap {g['min_gap_m'] * 1e3:.3f} mm, "
+                f"volume {100 * g['volume_error']:.2f} % off"
             )
 
 
@@ -170,6 +184,7 @@ def main(argv: list[str] | None = None) -> int:
         "cache_dir": Path(args.cache) if args.cache else None,
         "coacd_seconds": args.coacd_seconds,
         "gravity_pass": args.gravity_pass,
+        "max_pieces": args.max_pieces,
     }
     row = _plan_one(
         (folder, out, args.units, name, args.base, args.seed, args.budget, args.time_limit, not args.quiet, options)

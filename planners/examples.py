@@ -208,3 +208,36 @@ def export_bracket(folder: Path, seed: int = 0, segments: int = 48, exact=BRACKE
     solids = bracket_assembly(segments)
     pieces = bracket_pieces(segments, exact) if exact else None
     return write_part_local(folder, solids, seed, pieces)
+
+
+def slider_assembly(segments: int = 32) -> dict:
+    """A concave 4-part assembly drawn as a CAD user would (manifold3d booleans, mm, **touching faces**: every hole is
+    exactly its pin's ``segments``-gon, the slider fills its channel's width): a 100 x 60 x 30 base with a 40 mm wide,
+    10 mm deep channel along x and two blind holes (r 4, 12 deep) in the channel's floor, two pins (r 4, 32 long)
+    standing in them, and a 50 x 40 x 10 slider in the channel with two through holes over the pins (the pins stand
+    10 mm proud of it). No part has exact pieces supplied: the planner decomposes all four. Returns part ->
+    manifold3d solid (mm, assembled)."""
+    from manifold3d import CrossSection, Manifold
+
+    def box(x0, y0, z0, x1, y1, z1):
+        return Manifold.cube([x1 - x0, y1 - y0, z1 - z0]).translate([x0, y0, z0])
+
+    def cylinder(r, z0, z1, x=0.0, y=0.0):
+        return Manifold.extrude(CrossSection.circle(r, segments).translate([x, y]), z1 - z0).translate([0, 0, z0])
+
+    holes = (-15.0, 15.0)
+    base = box(-50, -30, 0, 50, 30, 30) - box(-60, -20, 20, 60, 20, 40)
+    slider = box(-25, -20, 20, 25, 20, 30)
+    for x in holes:
+        base = base - cylinder(4.0, 8.0, 20.0, x)
+        slider = slider - cylinder(4.0, 10.0, 40.0, x)
+    solids = {"base": base, "slider": slider}
+    for side, x in zip(("left", "right"), holes, strict=True):
+        solids[f"pin_{side}"] = cylinder(4.0, 8.0, 40.0, x)
+    return solids
+
+
+def export_slider(folder: Path, seed: int = 0, segments: int = 32) -> Path:
+    """:func:`slider_assembly` as a CAD export: part-local STLs in mm and ``poses.json``, no collision pieces
+    (``mani-assembly plan <folder> --units mm`` decomposes every part itself)."""
+    return write_part_local(folder, slider_assembly(segments), seed)

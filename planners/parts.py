@@ -269,19 +269,24 @@ def load_parts(
     cache_dir: Path | None = None,
     report: list | None = None,
     coacd_seconds: float | None = None,
+    max_pieces: int | None = None,
 ) -> list[PartGeom]:
     """Read and validate every mesh in ``folder`` (sorted by name); raises :class:`PlanInputError` on bad input.
 
     ``poses``: a poses file (:func:`read_poses`) placing part-local meshes (default: ``poses.json`` in the folder, if
     there). Collision pieces: the exact ones of a ``collision.json`` beside the meshes (or one folder up) for the parts
-    it has a matching group for, CoACD through the gate (:func:`gated_coacd_pieces`) for the others, each part
-    given ``coacd_seconds`` CPU seconds (default :data:`mani_assembly.geometry.coacd.PART_CPU_SECONDS`).
+    it has a matching group for; for the others an exact convex decomposition by plane splits, with the clearance
+    made where the part meets the others (:func:`exact_part_pieces`, at most ``max_pieces`` pieces, default
+    :data:`mani_assembly.geometry.exact.MAX_PIECES`), and where that does not apply (an organic mesh, more pieces
+    than that) CoACD through the gate (:func:`gated_coacd_pieces`), each part given ``coacd_seconds`` CPU seconds
+    (default :data:`mani_assembly.geometry.coacd.PART_CPU_SECONDS`).
     ``clearance`` (m, per side): the gap the physics pieces keep at every mating pair; default
-    :data:`DEFAULT_CLEARANCE_M` for CoACD pieces and 0 for exact ones (their clearance is designed in).
-    ``report`` collects the gate's numbers per part.
+    :data:`DEFAULT_CLEARANCE_M` when any part is decomposed here and 0 when the collision.json has every part (its
+    clearance is designed in). ``report`` collects the gate's numbers per part.
     """
     from mani_assembly.cad import DEFAULT_CLEARANCE_M
     from mani_assembly.geometry.coacd import gated_coacd_pieces
+    from mani_assembly.geometry.exact import MAX_PIECES, ExactDecompositionError
     from mani_assembly.geometry.mesh_bvh import bvh_model, inward_offset
 
     folder = Path(folder)
@@ -328,6 +333,7 @@ def load_parts(
         parts.append(PartGeom(f.stem, mesh, [], f, "coacd", f.stem in placed))
         pending.append(parts[-1])
     check_overlaps(parts)
+    max_pieces = MAX_PIECES if max_pieces is None else int(max_pieces)
     gap = float(DEFAULT_CLEARANCE_M if clearance is None and pending else (clearance or 0.0))
     for part in parts:
         if part.pieces_source != "coacd" and gap > 0:
@@ -336,6 +342,19 @@ def load_parts(
     for part in pending:
         v, f_ = part.welded()
         near = neighbours(part, parts, max(gap, 1e-3))
+        who = f"{part.mesh_file} (part {part.name!r})"
+        try:
+            exact_gate = exact_part_pieces(part, near, gap, max_pieces)
+        except ExactDecompositionError as exc:
+            exact_gate, why_not = None, str(exc)
+        except GeometryError as exc:
+            raise PlanInputError(str(exc)) from exc
+        if exact_gate is not None:
+            part.pieces, gate = exact_gate
+            part.pieces_source = "exact" + (f"+clearance {gap * 1e3:g} mm" if gap > 0 else "")
+            if report is not None:
+                report.append(gate)
+            continue
         if gap > 0:  # decompose the mesh offset inward by half the clearance; keep 0.8 x that to the others' meshes
             decompose = trimesh.Trimesh(inward_offset(v, f_, gap / 2), f_, process=False)
             others = {o.name: fcl.CollisionObject(bvh_model(*o.welded())) for o in near}
@@ -350,7 +369,7 @@ def load_parts(
         reference = float(part.mesh.volume) - 0.5 * gap * float(part.mesh.area)
         try:
             pieces, gate = gated_coacd_pieces(
-                f"{part.mesh_file} (part {part.name!r})",
+                who,
                 part.mesh,
                 decompose,
                 others,
@@ -361,12 +380,46 @@ def load_parts(
                 **({} if coacd_seconds is None else {"time_limit": coacd_seconds}),
             )
         except GeometryError as exc:
-            raise PlanInputError(str(exc)) from exc
+            raise PlanInputError(
+                f"{exc} (the exact method did not apply: {why_not.split(': ', 1)[-1]}; --max-pieces raises its bound)"
+            ) from exc
+        gate.note = f"exact method did not apply: {why_not.split(': ', 1)[-1]}"
         part.pieces = pieces
         part.pieces_source = "coacd" + (f"+clearance {gap * 1e3:g} mm" if gap > 0 else "")
         if report is not None:
             report.append(gate)
     return parts
+
+
+def exact_part_pieces(
+    part: PartGeom, near: list[PartGeom], gap: float, max_pieces: int | None = None
+) -> tuple[list[np.ndarray], object]:
+    """Exact convex pieces of ``part`` (metres, assembled) that keep half the clearance ``gap`` (m) to each of the
+    parts ``near`` it where they meet (:func:`mani_assembly.geometry.exact.gated_exact_pieces`), and the gate's
+    report. Raises :class:`~mani_assembly.geometry.exact.ExactDecompositionError` where the exact method does not
+    apply, :class:`GeometryError` where its pieces fail the gate."""
+    from mani_assembly.geometry.exact import MAX_PIECES, gated_exact_pieces
+    from mani_assembly.geometry.mesh_bvh import bvh_model, inward_offset
+
+    v, f = part.welded()
+    others = {o.name: trimesh.Trimesh(*o.welded(), process=False) for o in near}
+    touching = {
+        o.name: fcl.CollisionObject(bvh_model(inward_offset(*o.welded(), o.tolerance()), o.welded()[1])) for o in near
+    }
+    touch = part.tolerance() + max((o.tolerance() for o in near), default=0.0)
+    volume, area = float(part.mesh.volume), float(part.mesh.area)
+    return gated_exact_pieces(
+        f"{part.mesh_file} (part {part.name!r})",
+        v,
+        f,
+        others,
+        gap / 2,
+        volume,
+        volume - 0.5 * gap * area,
+        touch_tolerance=touch if gap > 0 else part.tolerance(),
+        touching_others=touching,
+        max_pieces=MAX_PIECES if max_pieces is None else max_pieces,
+    )
 
 
 def expected_pieces_volume(volume: float, area: float, clearance: float) -> float:

@@ -471,12 +471,13 @@ def plan_assembly(
     reference: bool = True,
     coacd_seconds: float | None = None,
     gravity_pass: bool = False,
+    max_pieces: int | None = None,
 ) -> dict[str, Any]:
     """Plan the assembly whose part meshes are in ``folder``; write ``out/plan.json`` and ``out/fixtures/``.
 
     ``gravity_pass``: search every orientation without upward insertions first, then (if none plans) the full
     search; off by default (the six shipped plans were made without it).
-    ``poses``, ``repair``, ``clearance``, ``coacd_seconds``: see :func:`planners.parts.load_parts`. With
+    ``poses``, ``repair``, ``clearance``, ``coacd_seconds``, ``max_pieces``: see :func:`planners.parts.load_parts`. With
     ``reference``, the fixed reference workload (:func:`planners.reference.reference_cpu_seconds`) is timed first in
     this process, and the summary gives the planning cost as a ratio to it as well as in CPU seconds.
     Writes into a temporary folder beside ``out`` and renames it into place, so nothing half-written is left.
@@ -503,6 +504,7 @@ def plan_assembly(
         cache_dir=cache_dir,
         report=gate,
         coacd_seconds=coacd_seconds,
+        max_pieces=max_pieces,
     )
     t_parts = time.process_time() - t_parts
     if poses is None and (folder / "poses.json").is_file():
@@ -613,6 +615,7 @@ def plan_assembly(
         summary["collision_gate"] = [
             {
                 "part": g.part,
+                "method": g.method,
                 "threshold": g.threshold,
                 "pieces": g.pieces,
                 "cpu_seconds": round(g.seconds, 2),
@@ -620,6 +623,7 @@ def plan_assembly(
                 "volume_error": round(g.volume_error, 4),
                 "tries": g.tries,
                 "cached": g.cached,
+                "note": g.note,
             }
             for g in gate
         ]

@@ -1,7 +1,8 @@
 """An assembly modelled with manifold3d booleans as a CAD user would (not by our generator), exported part-local in
-mm with zero clearance: planned end to end with exact pieces for the plate and the pins and CoACD, through the gate,
-for the channel and the bracket, and checked; without the plate's pieces CoACD stops with an error naming the plate
-and the pin it intrudes into. Then every step of the plan inserts in AssemblyStep-v1 with zero-noise motion tracking:
+mm with zero clearance: planned end to end with exact pieces for the plate and the pins from its collision.json and
+exact plane-split pieces, through the gate, for the channel and the bracket, and checked; where the exact method is
+not allowed (``max_pieces=1``) and the plate goes to CoACD, CoACD stops with an error naming the plate, the pin it
+intrudes into and the place. Then every step of the plan inserts in AssemblyStep-v1 with zero-noise motion tracking:
 the user's CAD -> plan -> task path."""
 
 from __future__ import annotations
@@ -32,11 +33,10 @@ def test_bracket_plans_end_to_end_and_checks(bracket_plan):
     plan_dir, parts, gate, summary = bracket_plan
     sources = {p.name: p.pieces_source for p in parts}
     assert all(sources[n] == "collision.json+clearance 0.5 mm" for n in ("plate", "pin_left", "pin_right"))
-    assert all(sources[n] == "coacd+clearance 0.5 mm" for n in ("bracket", "channel"))
+    assert all(sources[n] == "exact+clearance 0.5 mm" for n in ("bracket", "channel"))
     assert {g.part.split("'")[1] for g in gate} == {"bracket", "channel"}
-    assert all(g.min_gap >= 0.8 * 0.00025 and g.volume_error <= 0.05 for g in gate)
+    assert all(g.method == "exact" and g.min_gap >= 0.8 * 0.00025 and g.volume_error <= 0.02 for g in gate)
     assert sorted(summary["sequence"]) == sorted(sources) and summary["reference_ratio"] > 0
-    assert all(g["cached"] for g in summary["collision_gate"])  # the second load reads CoACD's output from the cache
     plan = load_plan(plan_dir)
     assert plan.clearance_m == 0.0005 and len(plan.steps) == 4
     assert load_pieces(plan.collision)[1]["pcm"] is False  # exact many-piece bodies: PCM off, as in the planner
@@ -67,5 +67,9 @@ def test_every_bracket_step_inserts_in_assembly_step(bracket_plan):
 
 def test_bracket_without_exact_plate_pieces_names_the_plate(tmp_path):
     folder = export_bracket(tmp_path / "cad", seed=1, segments=16, exact=())
-    with pytest.raises(PlanInputError, match=r"plate\.stl \(part 'plate'\): CoACD pieces fail the gate .*pin_"):
-        load_parts(folder, "mm", clearance=0.0005, cache_dir=tmp_path / "cache", coacd_seconds=1.0)
+    with pytest.raises(
+        PlanInputError,
+        match=r"plate\.stl \(part 'plate'\): CoACD pieces fail the gate .*a piece intrudes into 'pin_\w+' at "
+        r"\(-?\d+\.\d+, -?\d+\.\d+, -?\d+\.\d+\) mm .*the exact method did not apply: .*--max-pieces",
+    ):
+        load_parts(folder, "mm", clearance=0.0005, cache_dir=tmp_path / "cache", coacd_seconds=1.0, max_pieces=1)

@@ -72,16 +72,19 @@ def coacd_pieces(
 
 @dataclass
 class GateReport:
-    """What the gate measured for one part: the threshold that passed, pieces, seconds, the worst gap."""
+    """What the gate measured for one part: how its pieces were made (``method``: "exact" plane splits or "coacd"
+    at ``threshold``), pieces, seconds, the worst gap, and why the exact method did not apply (CoACD parts)."""
 
     part: str
-    threshold: float
+    threshold: float | None
     pieces: int
     seconds: float
     min_gap: float  # smallest distance from a piece to another part's mesh (negative: intrudes)
     volume_error: float
     tries: int
     cached: bool = False
+    method: str = "coacd"
+    note: str = ""
 
 
 def _convex_object(points: np.ndarray) -> fcl.CollisionObject:
@@ -161,7 +164,7 @@ def gated_coacd_pieces(
             tmp.write_text(json.dumps({"part": name, "settings": settings, "pieces": [p.tolist() for p in pieces]}))
             tmp.replace(path)
         volume = check_pieces(name, pieces, reference_volume, volume_tolerance=1.0)["volume_error"]
-        probe = _shrunk(pieces, touch_tolerance) if gap <= 0 else pieces
+        probe = shrink_by_tolerance(pieces, touch_tolerance) if gap <= 0 else pieces
         gaps = {o: piece_gap(probe, obj) for o, obj in others.items()}
         worst = min(gaps, key=gaps.get) if gaps else None
         min_gap = gaps[worst] if worst else np.inf
@@ -172,8 +175,12 @@ def gated_coacd_pieces(
             return pieces, report
         why = []
         if not ok_gap:
+            from mani_assembly.geometry.clearance import worst_gap
+
             depth = "overlaps it" if min_gap < 0 else f"keeps only {min_gap * 1e3:.3f} mm"
-            why.append(f"a piece intrudes into {worst!r} ({depth}; needs {max(need, 0) * 1e3:.3f} mm)")
+            place = worst_gap(probe, {worst: others[worst]})
+            at = f" at {format_point_mm(place.point)}" if place is not None else ""
+            why.append(f"a piece intrudes into {worst!r}{at} ({depth}; needs {max(need, 0) * 1e3:.3f} mm)")
         if volume > VOLUME_TOLERANCE:
             why.append(f"volume {100 * volume:.1f} % off (tolerance {100 * VOLUME_TOLERANCE:.0f} %)")
         failures.append(f"threshold {threshold} ({len(pieces)} pieces): " + " and ".join(why))
@@ -186,7 +193,14 @@ _ADVICE = (
 )
 
 
-def _shrunk(pieces: Sequence[np.ndarray], tolerance: float) -> list[np.ndarray]:
+def format_point_mm(point: Sequence[float]) -> str:
+    """A point of the assembled pose (m) as the place an error names: ``(x, y, z) mm``."""
+    return "(" + ", ".join(f"{1e3 * float(c):.2f}" for c in point) + ") mm"
+
+
+def shrink_by_tolerance(pieces: Sequence[np.ndarray], tolerance: float) -> list[np.ndarray]:
+    """Every convex piece with all its faces moved inward by ``tolerance`` (a piece thinner than that is left out: it
+    cannot intrude deeper); the pieces themselves if none is left."""
     if tolerance <= 0:
         return list(pieces)
     from scipy.spatial import ConvexHull, HalfspaceIntersection

@@ -53,7 +53,7 @@ def min_distance(
     return best
 
 
-def _min_width(points: np.ndarray) -> float:
+def piece_width(points: np.ndarray) -> float:
     """Smallest extent of a convex point set along any of its hull's face normals."""
     hull = trimesh.convex.convex_hull(points)
     extents = hull.vertices @ hull.face_normals.T
@@ -66,12 +66,15 @@ def check_pieces(
     reference_volume: float,
     volume_tolerance: float = 0.02,
     min_width: float = 1e-5,
+    lowest_volume: float | None = None,
 ) -> dict[str, float]:
     """Check that convex pieces are sound and together fill ``reference_volume`` (same units cubed).
 
     Raises :class:`GeometryError` if a piece is degenerate (fewer than 4 points, zero volume or thinner than
-    ``min_width``) or the volume of the union differs from the reference by more than ``volume_tolerance``.
-    Returns the measured numbers.
+    ``min_width``) or the volume of the union differs from the reference by more than ``volume_tolerance`` (of the
+    reference). With ``lowest_volume``, any volume from it up to ``reference_volume`` is right (pieces pulled back
+    from their neighbours where the parts meet lose between nothing and half the clearance times the whole area),
+    and the error is measured to the nearer end. Returns the measured numbers.
     """
     if not pieces:
         raise GeometryError(f"{name}: no collision pieces")
@@ -79,14 +82,16 @@ def check_pieces(
         piece = np.asarray(piece)
         if piece.ndim != 2 or piece.shape[1] != 3 or len(piece) < 4 or not np.all(np.isfinite(piece)):
             raise GeometryError(f"{name}: piece {k} is not a finite (N>=4, 3) point set (shape {piece.shape})")
-        width = _min_width(piece)
+        width = piece_width(piece)
         if width < min_width:
             raise GeometryError(f"{name}: piece {k} is degenerate: {width:.3g} thick (minimum {min_width:.3g})")
     union_volume = pieces_to_manifold(pieces).volume()
-    error = abs(union_volume - reference_volume) / reference_volume
+    lo = reference_volume if lowest_volume is None else min(lowest_volume, reference_volume)
+    error = max(lo - union_volume, union_volume - reference_volume, 0.0) / reference_volume
     if error > volume_tolerance:
+        expected = f"{reference_volume:.6g}" if lowest_volume is None else f"{lo:.6g} to {reference_volume:.6g}"
         raise GeometryError(
-            f"{name}: union of {len(pieces)} pieces has volume {union_volume:.6g}, reference {reference_volume:.6g} "
+            f"{name}: union of {len(pieces)} pieces has volume {union_volume:.6g}, reference {expected} "
             f"({100 * error:.2f} % off, tolerance {100 * volume_tolerance:.1f} %)"
         )
     return {"pieces": float(len(pieces)), "union_volume": union_volume, "volume_error": error}

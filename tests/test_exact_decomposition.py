@@ -1,0 +1,118 @@
+"""Exact convex pieces for a user's concave CAD with touching faces: plane splits, clearance where parts meet, gate.
+
+The CAD is :func:`planners.examples.slider_assembly` (manifold3d booleans, mm, touching faces: a base with a channel
+and two blind holes, two pins, a slider with two through holes over the pins), exported as a CAD tool does
+(part-local float32 STLs in a random frame, poses.json), so that faces are coplanar only to rounding.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+from manifold3d import Manifold
+
+from mani_assembly.geometry import check_pieces, pieces_to_manifold
+from mani_assembly.geometry.errors import GeometryError
+from mani_assembly.geometry.exact import ExactDecompositionError, exact_pieces
+from mani_assembly.geometry.verify import piece_width
+from planners.examples import export_slider, slider_assembly
+from planners.parts import PlanInputError, load_parts, neighbours
+
+CLEARANCE_M = 0.0005
+
+
+def _mesh_m(solid: Manifold) -> trimesh.Trimesh:
+    m = solid.scale([1e-3] * 3).to_mesh64()
+    return trimesh.Trimesh(np.asarray(m.vert_properties)[:, :3], np.asarray(m.tri_verts, dtype=np.int64))
+
+
+@pytest.mark.parametrize("name", ["base", "slider"])
+def test_plane_splits_are_convex_and_fill_the_solid(name):
+    mesh = _mesh_m(slider_assembly()[name])
+    pieces, report = exact_pieces(mesh.vertices, mesh.faces, name)
+    assert report.reflex_edges > 0 and 2 <= report.pieces <= 80
+    assert min(piece_width(p) for p in pieces) >= 1e-5
+    assert report.hull_depth < 1e-9  # m: the hull of each piece adds nothing to it
+    # the union of the hulls is the solid itself, not just as big: nothing of it lies outside the solid
+    union = pieces_to_manifold(pieces)
+    solid = slider_assembly()[name].scale([1e-3] * 3)
+    assert abs(union.volume() - mesh.volume) / mesh.volume < 1e-6
+    assert (union - solid).volume() < 1e-9 * mesh.volume
+
+
+def test_an_l_shape_is_two_pieces():
+    solid = Manifold.cube([40, 10, 10]) + Manifold.cube([10, 10, 40])
+    mesh = _mesh_m(solid)
+    pieces, report = exact_pieces(mesh.vertices, mesh.faces, "L")
+    assert (report.reflex_edges, report.pieces) == (1, 2)
+    check_pieces("L", pieces, float(mesh.volume), volume_tolerance=1e-9)
+
+
+def test_organic_meshes_are_refused_above_the_piece_bound():
+    torus = trimesh.creation.torus(major_radius=0.03, minor_radius=0.01, major_sections=32, minor_sections=16)
+    with pytest.raises(ExactDecompositionError, match="more than 64 exact convex pieces"):
+        exact_pieces(torus.vertices, torus.faces, "torus", max_pieces=64)
+
+
+@pytest.fixture(scope="module")
+def slider_parts(tmp_path_factory):
+    folder = export_slider(tmp_path_factory.mktemp("slider_cad"), seed=1)
+    report: list = []
+    parts = load_parts(folder, "mm", clearance=CLEARANCE_M, report=report)
+    return parts, report
+
+
+def test_every_part_gets_exact_pieces_that_keep_the_clearance(slider_parts):
+    import fcl
+
+    from mani_assembly.geometry.clearance import worst_gap
+    from mani_assembly.geometry.mesh_bvh import bvh_model
+
+    parts, report = slider_parts
+    assert [p.pieces_source for p in parts] == ["exact+clearance 0.5 mm"] * 4
+    assert {g.method for g in report} == {"exact"}
+    counts = {p.name: len(p.pieces) for p in parts}
+    assert counts["pin_left"] == counts["pin_right"] == 1 and counts["base"] <= 80 and counts["slider"] <= 80
+    for part in parts:
+        near = neighbours(part, parts, CLEARANCE_M)
+        assert near, part.name  # every part touches another
+        others = {o.name: fcl.CollisionObject(bvh_model(*o.welded())) for o in near}
+        gap = worst_gap(part.pieces, others)
+        # half the clearance to every other part's exact mesh (two parts treated alike keep all of it)
+        assert gap.distance >= 0.5 * CLEARANCE_M / 2 * 0.999, (part.name, gap)
+        volume, area = float(part.mesh.volume), float(part.mesh.area)
+        check_pieces(part.name, part.pieces, volume, 0.02, lowest_volume=volume - 0.5 * CLEARANCE_M * area)
+
+
+def test_clearance_is_made_where_the_parts_meet_only(slider_parts):
+    parts, _ = slider_parts
+    by = {p.name: p for p in parts}
+    slider = np.concatenate(by["slider"].pieces)
+    pin = np.concatenate(by["pin_left"].pieces)
+    top = by["slider"].mesh.bounds[1, 2]
+    # the slider's top is free: it stays; its bottom rests on the channel floor: it moves up by half the clearance
+    assert slider[:, 2].max() == pytest.approx(top, abs=1e-7)
+    assert slider[:, 2].min() == pytest.approx(by["slider"].mesh.bounds[0, 2] + CLEARANCE_M / 2, abs=1e-7)
+    # the pin's top stands free above the slider; its foot stands on the blind hole's floor
+    assert pin[:, 2].max() == pytest.approx(by["pin_left"].mesh.bounds[1, 2], abs=1e-7)
+    assert pin[:, 2].min() == pytest.approx(by["pin_left"].mesh.bounds[0, 2] + CLEARANCE_M / 2, abs=1e-7)
+
+
+def test_a_part_too_thin_for_the_clearance_names_the_neighbour_the_place_and_the_option(tmp_path):
+    from planners.examples import write_part_local
+
+    below = Manifold.cube([40, 40, 10])
+    shim = Manifold.cube([40, 40, 0.3]).translate([0, 0, 10])  # 0.3 mm thick between two blocks, touching both
+    above = Manifold.cube([40, 40, 10]).translate([0, 0, 10.3])
+    folder = write_part_local(tmp_path / "shim", {"below": below, "shim": shim, "above": above}, seed=2)
+    with pytest.raises(PlanInputError) as err:
+        load_parts(folder, "mm", clearance=CLEARANCE_M)
+    message = str(err.value)
+    assert "part 'shim'" in message and "--clearance" in message and " mm in the assembled pose" in message
+    assert "'above'" in message or "'below'" in message
+
+
+def test_an_open_mesh_is_refused_by_name():
+    with pytest.raises(GeometryError, match="flat: the mesh is not a closed solid"):
+        exact_pieces(np.eye(3), np.array([[0, 1, 2]]), "flat")
