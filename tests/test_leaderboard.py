@@ -5,25 +5,21 @@ are shared with ``test_leaderboard_trust.py`` and ``test_leaderboard_site.py``."
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 from _results import POSE_NOISE, protocol_block, task_result
 
+from leaderboard import build as board
+from leaderboard import checks, submissions, tables
 from mani_assembly.cad.fmb import PEG_NAMES
 from mani_assembly.evaluation.evaluate import assembly_summaries
-from mani_assembly.evaluation.protocol import DEFAULT_NOISE_MODE, suites
+from mani_assembly.evaluation.protocol import DEFAULT_NOISE_MODE, ENV_HORIZON_LIMITS, ROBOTS, protocol_episodes, suites
 from mani_assembly.evaluation.stats import paired_bootstrap_mean, wilson_interval
 
 ROOT = Path(__file__).resolve().parents[1]
-_spec = importlib.util.spec_from_file_location("leaderboard_build", ROOT / "leaderboard" / "build.py")
-board = importlib.util.module_from_spec(_spec)
-sys.modules[_spec.name] = board  # dataclasses look their module up there
-_spec.loader.exec_module(board)
 
 
 def finalize(doc: dict) -> dict:
@@ -55,7 +51,7 @@ def v2_results(
     """A schema-2 results document as ``mani-assembly evaluate`` writes it: ``successes`` per task (a list in suite
     order, or a function of the task name), outcomes spread over the episodes by ``seed``."""
     tasks = suites()[suite]
-    episodes = episodes or board.protocol_episodes(suite)
+    episodes = episodes or protocol_episodes(suite)
     counts = successes if isinstance(successes, list) else [successes(t) for t in tasks]
     rng = np.random.default_rng(seed)
     doc_tasks = {}
@@ -108,9 +104,9 @@ MIXED = [50, 60, 70, 80, 90, 100, 0, 10]
 
 
 def test_a_schema_2_document_as_evaluate_writes_it_is_valid_and_verifiable():
-    errors, trust = board.check_submission(v2_results(MIXED))
+    errors, trusted = checks.check_submission(v2_results(MIXED))
     assert errors == []
-    assert trust.level == board.UNVERIFIED and trust.reason == "scripted policy motion_tracking"
+    assert trusted.level == checks.UNVERIFIED and trusted.reason == "scripted policy motion_tracking"
 
 
 def _set(path: str, value):
@@ -167,16 +163,16 @@ def _outcomes(task: str, change):
 def test_an_off_protocol_or_inconsistent_document_is_rejected_naming_the_reason(tamper, message):
     doc = v2_results(MIXED)
     tamper(doc)
-    errors = board.check_results(doc)
+    errors = checks.check_results(doc)
     assert any(message in e for e in errors), errors
 
 
 def test_the_assembly_suites_have_their_own_episodes_and_preset():
-    assert board.check_results(v2_results(lambda t: 25, suite="assemblies", robot="floating_panda_gripper")) == []
+    assert checks.check_results(v2_results(lambda t: 25, suite="assemblies", robot="floating_panda_gripper")) == []
     bevelled = v2_results(lambda t: 25, suite="beams", robot="floating_panda_gripper", preset="paper")
-    assert board.check_results(bevelled) == []
+    assert checks.check_results(bevelled) == []
     wrong = v2_results(lambda t: 50, suite="beams", robot="floating_panda_gripper", preset="hard", episodes=100)
-    errors = board.check_results(wrong)
+    errors = checks.check_results(wrong)
     assert "protocol.episodes 100 is not the protocol's 50 per step (suite beams)" in errors
     assert "protocol.preset 'hard' is not one of: plan, paper (suite beams)" in errors
 
@@ -210,10 +206,10 @@ def test_a_build_with_a_rejected_file_exits_1_naming_it_and_writes_nothing(tmp_p
     assert not out.exists() and not site.exists()
 
 
-def entry_of(file: str, doc: dict) -> board.Entry:
-    errors, trust = board.check_submission(doc)
+def entry_of(file: str, doc: dict) -> submissions.Entry:
+    errors, trusted = checks.check_submission(doc)
     assert errors == [], errors
-    return board.Entry(file, doc, trust, "0" * 64)
+    return submissions.Entry(file, doc, trusted, "0" * 64)
 
 
 def test_entries_are_ranked_only_within_their_protocol(tmp_path):
@@ -227,10 +223,10 @@ def test_entries_are_ranked_only_within_their_protocol(tmp_path):
     write(subs, "xarm", v2_results([10] * 8, name="on xarm", robot="xarm7"))
     write(subs, "steps", v2_results(lambda t: 20, name="steps", suite="assemblies", robot="floating_panda_gripper"))
     write(subs, "old", v1_results([100] * 8))
-    entries, errors = board.load_submissions(subs, tmp_path / "verified")
+    entries, errors = submissions.load_submissions(subs, tmp_path / "verified")
     assert errors == []
-    tables = board.tables(entries)
-    assert [(t.kind, t.key) for t in tables] == [
+    shown = tables.tables(entries)
+    assert [(t.kind, t.key) for t in shown] == [
         ("ranked", ("fmb", "panda", "paper", "in_hand")),
         ("ranked", ("fmb", "panda", "paper", "hidden")),
         ("ranked", ("fmb", "panda", "hard", "in_hand")),
@@ -239,14 +235,14 @@ def test_entries_are_ranked_only_within_their_protocol(tmp_path):
         ("unranked", ("fmb", "panda", "paper", "observation")),
         ("legacy", ("fmb",)),
     ]
-    main = tables[0]
+    main = shown[0]
     assert [(r.rank, r.entry.name) for r in main.rows] == [("1", "strong"), ("2", "tie"), ("2", "weak")]
-    assert [(r.rank, r.entry.name) for r in tables[2].rows] == [("1", "hard board")]
-    assert tables[4].columns == ["beams", "stool", "plumber_block", "gamepad", "toy_car", "drone"]
-    assert [(r.rank, r.entry.name) for r in tables[5].rows] == [("–", "observed")]
-    legacy = tables[-1]
+    assert [(r.rank, r.entry.name) for r in shown[2].rows] == [("1", "hard board")]
+    assert shown[4].columns == ["beams", "stool", "plumber_block", "gamepad", "toy_car", "drone"]
+    assert [(r.rank, r.entry.name) for r in shown[5].rows] == [("–", "observed")]
+    legacy = shown[-1]
     assert legacy.legacy and [(r.rank, r.entry.status) for r in legacy.rows] == [("–", "legacy")]
-    text = board.render_markdown(tables)
+    text = tables.render_markdown(shown)
     assert "## fmb · panda · preset paper · noise in_hand" in text
     assert "## fmb · panda · preset paper · noise observation (unranked)" in text
     assert "## fmb (legacy, unranked: no protocol fields)" in text
@@ -258,17 +254,17 @@ def test_entries_are_ranked_only_within_their_protocol(tmp_path):
 def test_the_observation_reading_is_unranked_and_headed_by_the_blind_push_score():
     floating = {"robot": "floating_panda_gripper", "noise_mode": "observation"}
     learned = entry_of("a.json", v2_results([98] * 8, name="learned", **floating))
-    (table,) = board.tables([learned])
-    assert table.kind == board.UNRANKED and not table.ranked and table.rows[0].rank == "–"
-    reason = board.OBSERVATION_REASON
+    (table,) = tables.tables([learned])
+    assert table.kind == tables.UNRANKED and not table.ranked and table.rows[0].rank == "–"
+    reason = tables.OBSERVATION_REASON
     assert reason.startswith("a blind push that reads no observation passes this reading: it does not measure")
     assert table.ranking_line == f"Unranked. Blind push: 0.975 mean success (measured over 40 episodes); {reason}"
     push = entry_of("push.json", v2_results([90] * 8, name="push", policy="blind_push", **floating))
-    table = board.tables([learned, push])[0]
+    table = tables.tables([learned, push])[0]
     assert "Blind push: 0.900 mean success (entry push)" in table.ranking_line
     on_panda = entry_of("p.json", v2_results([50] * 8, noise_mode="observation"))
-    assert "Blind push: not measured for this protocol" in board.tables([on_panda])[0].ranking_line
-    text = board.render_markdown(board.tables([learned, push]))
+    assert "Blind push: not measured for this protocol" in tables.tables([on_panda])[0].ranking_line
+    text = tables.render_markdown(tables.tables([learned, push]))
     assert f"Unranked. Blind push: 0.900 mean success (entry push); {reason}." in text
 
 
@@ -278,65 +274,67 @@ def test_floors_are_shown_in_a_ranked_table_below_the_ranked_rows_and_never_rank
         entry_of("random.json", v2_results([0] * 8, name="random", policy="random")),
     ]
     learned = entry_of("mine.json", v2_results([30] * 8, name="mine", policy="motion_tracking"))
-    (table,) = board.tables([*floors, learned])
+    (table,) = tables.tables([*floors, learned])
     assert [(r.rank, r.entry.name) for r in table.rows] == [("1", "mine"), ("floor", "push"), ("floor", "random")]
-    assert all(board.check_submission(e.doc)[1].level == board.UNVERIFIED for e in floors)  # scripted: re-runnable
-    text = board.render_markdown([table])
+    assert all(checks.check_submission(e.doc)[1].level == checks.UNVERIFIED for e in floors)  # scripted: re-runnable
+    text = tables.render_markdown([table])
     assert "| floor | push (floor: a scripted controller no benchmark should let pass) | not re-run | 0.95 |" in text
 
 
 def test_self_reported_entries_are_listed_apart_and_never_ranked():
     inflated = entry_of("big.json", v2_results([100] * 8, name="big claim", policy="my_policy_v9"))
     honest = entry_of("mt.json", v2_results([10] * 8, name="motion tracking"))
-    ranked, apart = board.tables([inflated, honest])
-    assert ranked.kind == board.RANKED and [(r.rank, r.entry.name) for r in ranked.rows] == [("1", "motion tracking")]
-    assert apart.kind == board.SELF_REPORTED_TABLE and [(r.rank, r.entry.name) for r in apart.rows] == [
+    ranked, apart = tables.tables([inflated, honest])
+    assert ranked.kind == tables.RANKED and [(r.rank, r.entry.name) for r in ranked.rows] == [("1", "motion tracking")]
+    assert apart.kind == tables.SELF_REPORTED_TABLE and [(r.rank, r.entry.name) for r in apart.rows] == [
         ("–", "big claim")
     ]
     assert apart.title == "fmb · panda · preset paper · noise in_hand · self-reported (not ranked)"
-    text = board.render_markdown([ranked, apart])
+    text = tables.render_markdown([ranked, apart])
     assert text.index("| 1 | motion tracking |") < text.index("| – | big claim (policy 'my_policy_v9' cannot be re-run")
 
 
 def test_a_shorter_horizon_is_on_protocol_and_shown_in_the_row():
     doc = v2_results(MIXED)
     doc["protocol"]["horizon"] = 60
-    assert board.check_results(doc) == []
-    entry = board.Entry("short.json", doc, board.check_submission(doc)[1], "0" * 64)
-    assert "horizon 60 of 100" in board.tables([entry])[0].rows[0].note
+    assert checks.check_results(doc) == []
+    entry = submissions.Entry("short.json", doc, checks.check_submission(doc)[1], "0" * 64)
+    assert "horizon 60 of 100" in tables.tables([entry])[0].rows[0].note
 
 
 def test_schema_1_files_are_checked_and_listed_as_legacy_unranked():
     doc = v1_results([10, 12, 14, 16, 18, 20, 0, 2], episodes=20, noise=0.0)
-    errors, trust = board.check_submission(doc)
-    assert errors == [] and trust.level == board.LEGACY
-    assert trust.reason == "legacy, unranked: no protocol fields"
+    errors, trusted = checks.check_submission(doc)
+    assert errors == [] and trusted.level == checks.LEGACY
+    assert trusted.reason == "legacy, unranked: no protocol fields"
     doc["tasks"]["oval"]["successes"] = 3
-    assert any(e.startswith("task oval: success_rate") for e in board.check_results(doc))
+    assert any(e.startswith("task oval: success_rate") for e in checks.check_results(doc))
 
 
 def test_every_committed_submission_is_valid_and_the_committed_board_is_current():
-    entries, errors = board.load_submissions(ROOT / "leaderboard" / "submissions", ROOT / "leaderboard" / "verified")
+    entries, errors = submissions.load_submissions(
+        ROOT / "leaderboard" / "submissions", ROOT / "leaderboard" / "verified"
+    )
     assert errors == []
     assert entries, "the baselines' results should be on the board"
-    assert (ROOT / "leaderboard" / "LEADERBOARD.md").read_text() == board.render_markdown(board.tables(entries))
+    assert (ROOT / "leaderboard" / "LEADERBOARD.md").read_text() == tables.render_markdown(tables.tables(entries))
 
 
 def test_names_cannot_break_the_markdown_table():
     doc = v2_results(MIXED, name="a | b\nc")
-    entry = board.Entry("x.json", doc, board.check_submission(doc)[1], "0" * 64)
-    line = next(x for x in board.render_markdown(board.tables([entry])).splitlines() if x.startswith("| 1 |"))
+    entry = submissions.Entry("x.json", doc, checks.check_submission(doc)[1], "0" * 64)
+    line = next(x for x in tables.render_markdown(tables.tables([entry])).splitlines() if x.startswith("| 1 |"))
     assert "a \\| b c" in line and line.count(" | ") == 12  # 13 cells: nothing split
 
 
 def test_one_assembly_is_ranked_per_step_and_the_assemblies_suite_per_assembly():
     beams = v2_results(lambda t: 40, suite="beams", robot="floating_panda_gripper")
-    entry = board.Entry("b.json", beams, board.check_submission(beams)[1], "0" * 64)
-    assert board.tables([entry])[0].columns == list(suites()["beams"])
+    entry = submissions.Entry("b.json", beams, checks.check_submission(beams)[1], "0" * 64)
+    assert tables.tables([entry])[0].columns == list(suites()["beams"])
     everything = v2_results(
         lambda t: 10 if t.startswith("drone") else 40, suite="assemblies", robot="floating_panda_gripper"
     )
-    cols = board.columns(everything)
+    cols = checks.columns(everything)
     assert cols["drone"][0] == pytest.approx(0.2) and cols["beams"][0] == pytest.approx(0.8)
     assert cols["drone"][1:] == pytest.approx(everything["assemblies"]["drone"]["ci95"])
 
@@ -347,8 +345,8 @@ def test_the_protocol_constants_are_the_packages():
     import mani_assembly.envs  # noqa: F401
     from mani_assembly.envs.insertion.env import InsertionEnv
 
-    assert {e: gym.spec(e).max_episode_steps for e in board.ENV_HORIZON_LIMITS} == board.ENV_HORIZON_LIMITS
-    assert set(board.ROBOTS) == set(InsertionEnv.SUPPORTED_ROBOTS)
+    assert {e: gym.spec(e).max_episode_steps for e in ENV_HORIZON_LIMITS} == ENV_HORIZON_LIMITS
+    assert set(ROBOTS) == set(InsertionEnv.SUPPORTED_ROBOTS)
 
 
 def test_assembly_summaries_pool_the_steps_and_multiply_their_rates():

@@ -12,6 +12,7 @@ import torch
 from test_leaderboard import MIXED, board, v2_results, write
 from test_leaderboard_trust import SALT, FakeEvaluate, save_checkpoint
 
+from leaderboard import audit, checks, submissions, tables, trust
 from mani_assembly.evaluation import evaluate as ev
 
 AUDIT_SEED = 0  # fixed here so a failure can be reproduced; the command draws it at random
@@ -20,7 +21,7 @@ AUDIT_SEED = 0  # fixed here so a failure can be reproduced; the command draws i
 def forged_record(file: str, doc: dict, rate: float, per_task: int = 50, weights: str | None = None, **changes):
     """A ``verified/`` record written by hand: the seeds derived correctly from ``SALT`` (the derivation is public),
     the re-measurement made up (``rate`` of every task's episodes succeed)."""
-    key = board.seed_key(doc, SALT, weights)
+    key = trust.seed_key(doc, SALT, weights)
     seed_start = ev.verification_seed_start(key)
     protocol = doc["protocol"]
     result = v2_results(
@@ -34,7 +35,7 @@ def forged_record(file: str, doc: dict, rate: float, per_task: int = 50, weights
     )
     result["protocol"].update(seed_start=seed_start, horizon=protocol["horizon"])
     record = {
-        "verification_schema": board.VERIFICATION_SCHEMA_VERSION,
+        "verification_schema": trust.VERIFICATION_SCHEMA_VERSION,
         "submission": file,
         "submission_sha256": hashlib.sha256(json.dumps(doc).encode()).hexdigest(),
         "policy": doc["policy"],
@@ -45,7 +46,7 @@ def forged_record(file: str, doc: dict, rate: float, per_task: int = 50, weights
         "seed_start": seed_start,
         "episodes": per_task,
         "protocol_episodes": protocol["episodes"],
-        "comparison": board.compare(doc, result),
+        "comparison": trust.compare(doc, result),
         "result": result,
     }
     return {**record, **changes}
@@ -85,25 +86,25 @@ def board_with(tmp_path, doc: dict, record: dict | None = None, file: str = "mt.
 def test_a_hand_written_record_with_seeds_that_do_not_follow_from_its_salt_is_refused(tmp_path, change, message):
     doc = v2_results([99] * 8, name="motion tracking")
     subs, verified = board_with(tmp_path, doc, forged_record("mt.json", doc, 0.99, **change))
-    _, errors = board.load_submissions(subs, verified, tmp_path)
+    _, errors = submissions.load_submissions(subs, verified, tmp_path)
     assert len(errors) == 1 and errors[0].startswith(message), errors
 
 
 def test_a_hand_written_record_of_one_episode_per_task_is_refused(tmp_path):
     doc = v2_results([99] * 8, name="motion tracking")
     subs, verified = board_with(tmp_path, doc, forged_record("mt.json", doc, 1.0, per_task=1))
-    _, errors = board.load_submissions(subs, verified, tmp_path)
+    _, errors = submissions.load_submissions(subs, verified, tmp_path)
     least = "a verification runs at least 50 (half the protocol's)"
     assert errors == [f"verified/mt.json: result has 1 episodes per task: {least}"]
 
 
 def test_a_record_on_seeds_that_overlap_the_claim_is_refused(tmp_path):
     sha = save_checkpoint(tmp_path, "ckpt/good.pt")
-    weights = board.weights_sha256({"w": torch.zeros(2)})
+    weights = checks.weights_sha256({"w": torch.zeros(2)})
     doc = v2_results(MIXED, policy="ppo:ckpt/good.pt", checkpoint_sha256=sha)
-    doc["protocol"]["seed_start"] = ev.verification_seed_start(board.seed_key(doc, SALT, weights)) - 10
+    doc["protocol"]["seed_start"] = ev.verification_seed_start(trust.seed_key(doc, SALT, weights)) - 10
     subs, verified = board_with(tmp_path, doc, forged_record("mt.json", doc, 0.5, weights=weights))
-    _, errors = board.load_submissions(subs, verified, tmp_path)
+    _, errors = submissions.load_submissions(subs, verified, tmp_path)
     assert len(errors) == 1 and "overlap the claim's" in errors[0], errors
 
 
@@ -113,8 +114,8 @@ def test_a_forged_record_with_correctly_derived_seeds_is_refused_by_the_audit(tm
     is refused, one line per mismatch naming the file, the task, the seed and both outcomes."""
     doc = one_step_claim(1.0)
     subs, verified = board_with(tmp_path, doc, forged_record("mt.json", doc, 1.0))
-    entries, errors = board.load_submissions(subs, verified, tmp_path)
-    assert errors == [] and entries[0].status == board.VERIFIED
+    entries, errors = submissions.load_submissions(subs, verified, tmp_path)
+    assert errors == [] and entries[0].status == checks.VERIFIED
     out = tmp_path / "LEADERBOARD.md"
     assert board.build(subs, verified, out, None, tmp_path, audit_episodes=1, audit_seed=AUDIT_SEED) == 1
     lines = audit_lines(capsys.readouterr().err)
@@ -134,12 +135,12 @@ def test_renaming_a_run_neither_moves_the_seeds_nor_lets_a_submitter_choose_them
     for i in range(3):
         sha = save_checkpoint(tmp_path, f"ckpt/run{i}.pt", config={"run_name": f"variant_{i}"})
         doc = v2_results(MIXED, policy=f"ppo:ckpt/run{i}.pt", checkpoint_sha256=sha)
-        trust = board.check_submission(doc, tmp_path)[1]
-        weights.add(trust.weights_sha256)
-        keys.add(board.seed_key(doc, SALT, trust.weights_sha256))
+        trusted = checks.check_submission(doc, tmp_path)[1]
+        weights.add(trusted.weights_sha256)
+        keys.add(trust.seed_key(doc, SALT, trusted.weights_sha256))
         path = write(subs, f"run{i}", doc)
     assert len(weights) == 1 and len(keys) == 1
-    salts = {board.verify(path, tmp_path / "v", tmp_path, evaluate_fn=FakeEvaluate(0.5))["salt"] for _ in range(2)}
+    salts = {trust.verify(path, tmp_path / "v", tmp_path, evaluate_fn=FakeEvaluate(0.5))["salt"] for _ in range(2)}
     assert len(salts) == 2
 
 
@@ -147,20 +148,20 @@ def test_an_inflated_self_reported_file_never_ranks_above_a_verified_row(tmp_pat
     subs, verified = tmp_path / "submissions", tmp_path / "verified"
     sha = save_checkpoint(tmp_path, "ckpt/good.pt")
     honest = v2_results([50] * 8, policy="ppo:ckpt/good.pt", checkpoint_sha256=sha, name="honest")
-    board.verify(write(subs, "honest", honest), verified, tmp_path, evaluate_fn=FakeEvaluate(0.5))
+    trust.verify(write(subs, "honest", honest), verified, tmp_path, evaluate_fn=FakeEvaluate(0.5))
     write(subs, "inflated", v2_results([100] * 8, policy="ppo:private/best.pt", checkpoint_sha256="0" * 64))
     write(subs, "pending", v2_results([99] * 8, name="pending"))  # verifiable, not re-run yet
-    entries, errors = board.load_submissions(subs, verified, tmp_path)
+    entries, errors = submissions.load_submissions(subs, verified, tmp_path)
     assert errors == []
-    ranked, apart = board.tables(entries)
+    ranked, apart = tables.tables(entries)
     assert [(r.rank, r.entry.name, r.entry.status) for r in ranked.rows] == [
-        ("1", "honest", board.VERIFIED),
-        ("2", "pending", board.UNVERIFIED),
+        ("1", "honest", checks.VERIFIED),
+        ("2", "pending", checks.UNVERIFIED),
     ]
-    assert apart.kind == board.SELF_REPORTED_TABLE and [(r.rank, r.entry.name) for r in apart.rows] == [
+    assert apart.kind == tables.SELF_REPORTED_TABLE and [(r.rank, r.entry.name) for r in apart.rows] == [
         ("–", "inflated")
     ]
-    text = board.render_markdown([ranked, apart])
+    text = tables.render_markdown([ranked, apart])
     assert "| – | inflated (checkpoint private/best.pt is not shipped) | self-reported |" in text
     assert text.index("| 1 | honest | verified |") < text.index("| 2 | pending |") < text.index("| – | inflated")
 
@@ -191,18 +192,18 @@ def test_the_audit_re_runs_a_claim_under_its_own_robot_and_protocol(tmp_path):
     """A scripted result re-labelled with another robot has no config to contradict it: the audit re-runs its
     episodes on the robot it claims, and the outcomes there are what they are."""
     relabelled = v2_results([100] * 8, robot="panda", name="gripper result, relabelled")
-    entry = board.Entry("mt.json", relabelled, board.check_submission(relabelled)[1], "0" * 64)
+    entry = submissions.Entry("mt.json", relabelled, checks.check_submission(relabelled)[1], "0" * 64)
     calls = []
 
     def on_the_claimed_robot(policy, protocol, task, seed):
         calls.append((policy, protocol["robot"], protocol["noise_mode"], protocol["horizon"], task, seed))
         return 0 if protocol["robot"] == "panda" else 1
 
-    mismatches = board.audit([entry], 3, AUDIT_SEED, tmp_path, run=on_the_claimed_robot)
+    mismatches = audit.audit([entry], 3, AUDIT_SEED, tmp_path, run=on_the_claimed_robot)
     # each of the 3 episodes re-run alone, then once more as a replay after its predecessors (it still differs)
     assert len(calls) == 6 and len(set(calls)) == 3
     assert {c[:4] for c in calls} == {("motion_tracking", "panda", "in_hand", 100)}
     assert all(0 <= c[5] < 100 for c in calls)  # the claim's own seeds
     assert len(mismatches) == 3 and all(m.endswith("claimed 1, re-run 0") for m in mismatches)
-    again = board.audit([entry], 3, AUDIT_SEED, tmp_path, run=on_the_claimed_robot)
+    again = audit.audit([entry], 3, AUDIT_SEED, tmp_path, run=on_the_claimed_robot)
     assert again == mismatches  # --audit-seed fixes the choice

@@ -8,6 +8,7 @@ import pytest
 import torch
 from test_leaderboard import board
 
+from leaderboard import audit
 from mani_assembly.evaluation import evaluate as ev
 from mani_assembly.evaluation.protocol import env_pose_noise
 
@@ -71,7 +72,7 @@ def test_an_episodes_outcome_is_the_same_alone_or_after_other_episodes():
     alone = ev.evaluate_task("round", "motion_tracking", 1, *protocol, 5)
     assert in_sequence["outcomes"][2] == alone["outcomes"][0]
     recorded = {"robot": "floating_panda_gripper", "horizon": 100, "preset": "paper", "noise_mode": "in_hand"}
-    assert board.run_episode("motion_tracking", recorded, "round", 5) == alone["outcomes"][0]
+    assert audit.run_episode("motion_tracking", recorded, "round", 5) == alone["outcomes"][0]
 
 
 def test_the_audit_of_every_committed_submission_and_record_passes(capsys):

@@ -14,6 +14,8 @@ import pytest
 from test_leaderboard import MIXED, board, v1_results, v2_results, write
 from test_leaderboard_trust import FakeEvaluate, save_checkpoint
 
+from leaderboard import submissions, tables, trust
+
 VOID = {"area", "base", "br", "col", "embed", "hr", "img", "input", "link", "meta", "source", "track", "wbr"}
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -115,7 +117,7 @@ def fixture_board(tmp_path):
     write(subs, "steps", v2_results(lambda t: 20, suite="assemblies", robot="floating_panda_gripper", name="steps"))
     write(subs, "old", v1_results([10] * 8))
     for name, rate in (("good", 0.8), ("bad", 0.4)):
-        board.verify(subs / f"{name}.json", verified, root, episodes=50, evaluate_fn=FakeEvaluate(rate))
+        trust.verify(subs / f"{name}.json", verified, root, episodes=50, evaluate_fn=FakeEvaluate(rate))
     curves = root / "baselines" / "checkpoints" / "learning_curves.png"
     curves.parent.mkdir(parents=True)
     shutil.copyfile(board.ROOT / "baselines" / "checkpoints" / "learning_curves.png", curves)
@@ -173,8 +175,8 @@ def test_the_committed_submissions_build_a_valid_site(tmp_path):
     site = tmp_path / "site"
     assert board.build(board.HERE / "submissions", board.HERE / "verified", None, site) == 0
     parser = parse_site(site)
-    entries, _ = board.load_submissions(board.HERE / "submissions", board.HERE / "verified")
-    for table in board.tables(entries):
+    entries, _ = submissions.load_submissions(board.HERE / "submissions", board.HERE / "verified")
+    for table in tables.tables(entries):
         assert len(parser.tables[f"table-{table.slug}"]["rows"]) == len(table.rows)
     assert sum(len(r) for r in (t["rows"] for t in parser.tables.values())) == len(entries)
 
@@ -183,4 +185,4 @@ def test_the_site_folder_is_gitignored_but_for_its_gitignore():
     assert (board.HERE / "site" / ".gitignore").read_text().splitlines()[1:] == ["*", "!.gitignore"]
     verified = board.HERE / "verified"
     for record in verified.glob("*.json") if verified.is_dir() else ():
-        assert json.loads(record.read_text())["verification_schema"] == board.VERIFICATION_SCHEMA_VERSION
+        assert json.loads(record.read_text())["verification_schema"] == trust.VERIFICATION_SCHEMA_VERSION

@@ -13,6 +13,7 @@ import pytest
 import torch
 from test_leaderboard import MIXED, board, v1_results, v2_results, write
 
+from leaderboard import checks, submissions, tables, trust
 from mani_assembly.evaluation import evaluate as ev
 
 
@@ -46,11 +47,11 @@ def test_a_checkpoint_that_is_not_weights_only_is_refused_without_running_it(tmp
         "checkpoint ckpt/evil.pt is not weights-only: torch.load(weights_only=True) refused it (UnpicklingError: "
         "WeightsUnpickler error: Unsupported global: GLOBAL "
     )
-    errors = board.check_results(doc, root)
+    errors = checks.check_results(doc, root)
     assert len(errors) == 1 and errors[0].startswith(expected), errors
     path = write(tmp_path / "submissions", "evil", doc)
-    with pytest.raises(board.VerificationRefused, match=r"evil\.json: checkpoint ckpt/evil\.pt is not weights-only"):
-        board.verify(path, tmp_path / "verified", root, evaluate_fn=pytest.fail)
+    with pytest.raises(trust.VerificationRefused, match=r"evil\.json: checkpoint ckpt/evil\.pt is not weights-only"):
+        trust.verify(path, tmp_path / "verified", root, evaluate_fn=pytest.fail)
     assert not marker.exists() and not (tmp_path / "verified").exists()
     torch.load(root / "ckpt/evil.pt", weights_only=False)  # what the refusal prevents: the file does run code
     assert marker.exists()
@@ -73,13 +74,13 @@ def test_the_plain_build_leaves_the_weights_only_load_to_check_and_verify(tmp_pa
     err = capsys.readouterr().err
     assert "refused: evil.json: checkpoint ckpt/evil.pt is not weights-only" in err
     assert "evil.json: checkpoint ckpt/evil.pt is not weights-only" in err.splitlines()[-1]  # and the build fails
-    _, errors = board.load_submissions(subs, tmp_path / "verified", root)
+    _, errors = submissions.load_submissions(subs, tmp_path / "verified", root)
     assert len(errors) == 1 and not marker.exists()
 
 
 def test_the_shipped_baseline_checkpoints_are_weights_only():
     for path in sorted((board.ROOT / "baselines" / "checkpoints").glob("*.pt")):
-        assert board.weights_only_problem(path) is None, path
+        assert checks.weights_only_problem(path) is None, path
 
 
 @pytest.mark.parametrize(
@@ -95,15 +96,15 @@ def test_the_shipped_baseline_checkpoints_are_weights_only():
 )
 def test_what_cannot_be_re_run_is_self_reported(tmp_path, policy, sha, reason):
     save_checkpoint(tmp_path, "ckpt/good.pt")
-    errors, trust = board.check_submission(v2_results(MIXED, policy=policy, checkpoint_sha256=sha), tmp_path)
-    assert errors == [] and trust.level == board.SELF_REPORTED and trust.reason.startswith(reason)
+    errors, trusted = checks.check_submission(v2_results(MIXED, policy=policy, checkpoint_sha256=sha), tmp_path)
+    assert errors == [] and trusted.level == checks.SELF_REPORTED and trusted.reason.startswith(reason)
 
 
 def test_a_shipped_checkpoint_with_another_sha256_is_rejected(tmp_path):
     sha = save_checkpoint(tmp_path, "ckpt/good.pt")
     hybrid = v2_results(MIXED, policy="hybrid:ckpt/good.pt", checkpoint_sha256=sha)
-    assert board.check_submission(hybrid, tmp_path)[1].level == board.UNVERIFIED
-    errors = board.check_results(v2_results(MIXED, policy="ppo:ckpt/good.pt", checkpoint_sha256="ab" * 32), tmp_path)
+    assert checks.check_submission(hybrid, tmp_path)[1].level == checks.UNVERIFIED
+    errors = checks.check_results(v2_results(MIXED, policy="ppo:ckpt/good.pt", checkpoint_sha256="ab" * 32), tmp_path)
     assert errors == [f"checkpoint_sha256 {'ab' * 32} is not the sha256 of ckpt/good.pt ({sha})"]
 
 
@@ -119,56 +120,56 @@ def test_verification_seeds_come_from_the_canonical_weights_not_the_file(tmp_pat
         name: v2_results(MIXED, policy=f"ppo:ckpt/{name}.pt", checkpoint_sha256=sha)
         for name, sha in (("a", first), ("b", renamed), ("c", other))
     }
-    weights = {name: board.check_submission(doc, tmp_path)[1].weights_sha256 for name, doc in docs.items()}
+    weights = {name: checks.check_submission(doc, tmp_path)[1].weights_sha256 for name, doc in docs.items()}
     assert first != renamed and weights["a"] == weights["b"] != weights["c"]
-    assert board.seed_key(docs["a"], SALT, weights["a"]) == board.seed_key(docs["b"], SALT, weights["b"])
-    assert board.seed_key(docs["a"], SALT, weights["a"]) != board.seed_key(docs["c"], SALT, weights["c"])
+    assert trust.seed_key(docs["a"], SALT, weights["a"]) == trust.seed_key(docs["b"], SALT, weights["b"])
+    assert trust.seed_key(docs["a"], SALT, weights["a"]) != trust.seed_key(docs["c"], SALT, weights["c"])
     with pytest.raises(ValueError, match="a checkpoint policy's seeds need its weights_sha256"):
-        board.seed_key(docs["a"], SALT)
+        trust.seed_key(docs["a"], SALT)
 
 
 def test_the_weights_hash_covers_every_name_dtype_shape_and_byte_in_a_canonical_order():
-    base = board.weights_sha256({"a": torch.zeros(2), "b": torch.ones(3)})
-    assert base == board.weights_sha256({"b": torch.ones(3), "a": torch.zeros(2)})  # insertion order is not kept
+    base = checks.weights_sha256({"a": torch.zeros(2), "b": torch.ones(3)})
+    assert base == checks.weights_sha256({"b": torch.ones(3), "a": torch.zeros(2)})  # insertion order is not kept
     for changed in (
         {"a": torch.zeros(2), "c": torch.ones(3)},
         {"a": torch.zeros(2, dtype=torch.float64), "b": torch.ones(3)},
         {"a": torch.zeros(1, 2), "b": torch.ones(3)},
         {"a": torch.tensor([0.0, 1e-8]), "b": torch.ones(3)},
     ):
-        assert board.weights_sha256(changed) != base, changed
+        assert checks.weights_sha256(changed) != base, changed
 
 
 def test_scripted_seeds_come_from_the_policy_and_protocol_and_the_salt():
     scripted = v2_results(MIXED)
-    key = board.seed_key(scripted, SALT)
-    assert len(key) == 64 and key != board.seed_key(v2_results(MIXED, noise_mode="hidden"), SALT)
-    assert key != board.seed_key(v2_results(MIXED, policy="blind_push"), SALT)
-    assert key == board.seed_key(v2_results([0] * 8), SALT)  # the claimed numbers do not move the seeds
-    assert key != board.seed_key(scripted, "6b" * 16)
+    key = trust.seed_key(scripted, SALT)
+    assert len(key) == 64 and key != trust.seed_key(v2_results(MIXED, noise_mode="hidden"), SALT)
+    assert key != trust.seed_key(v2_results(MIXED, policy="blind_push"), SALT)
+    assert key == trust.seed_key(v2_results([0] * 8), SALT)  # the claimed numbers do not move the seeds
+    assert key != trust.seed_key(scripted, "6b" * 16)
 
 
 def test_a_robot_or_protocol_other_than_the_checkpoints_must_be_declared_a_zero_shot_transfer(tmp_path):
     trained = {"robot": "floating_panda_gripper", "noise_mode": "in_hand", "preset": "paper"}
     sha = save_checkpoint(tmp_path, "ckpt/gripper.pt", config=trained)
     on_panda = v2_results(MIXED, robot="panda", policy="ppo:ckpt/gripper.pt", checkpoint_sha256=sha)
-    assert board.check_results(on_panda, tmp_path) == [
+    assert checks.check_results(on_panda, tmp_path) == [
         "checkpoint ckpt/gripper.pt was trained under another protocol than claimed: robot 'panda' (trained: "
         "'floating_panda_gripper'); a zero-shot transfer must say so with a top-level \"zero_shot\": true"
     ]
-    errors, trust = board.check_submission({**on_panda, "zero_shot": True}, tmp_path)
-    assert errors == [] and trust.level == board.UNVERIFIED
-    entry = board.Entry("t.json", {**on_panda, "zero_shot": True}, trust, "0" * 64)
-    assert "zero-shot transfer: trained under another robot or protocol" in board.tables([entry])[0].rows[0].note
+    errors, trusted = checks.check_submission({**on_panda, "zero_shot": True}, tmp_path)
+    assert errors == [] and trusted.level == checks.UNVERIFIED
+    entry = submissions.Entry("t.json", {**on_panda, "zero_shot": True}, trusted, "0" * 64)
+    assert "zero-shot transfer: trained under another robot or protocol" in tables.tables([entry])[0].rows[0].note
     at_home = v2_results(MIXED, robot="floating_panda_gripper", policy="ppo:ckpt/gripper.pt", checkpoint_sha256=sha)
-    assert board.check_results(at_home, tmp_path) == []
-    assert board.check_results({**at_home, "zero_shot": True}, tmp_path) == [
+    assert checks.check_results(at_home, tmp_path) == []
+    assert checks.check_results({**at_home, "zero_shot": True}, tmp_path) == [
         "zero_shot is true but checkpoint ckpt/gripper.pt was trained with this robot, preset, noise_mode"
     ]
     observed = v2_results(
         MIXED, robot="floating_panda_gripper", noise_mode="hidden", policy="ppo:ckpt/gripper.pt", checkpoint_sha256=sha
     )
-    assert "noise_mode 'hidden' (trained: 'in_hand')" in board.check_results(observed, tmp_path)[0]
+    assert "noise_mode 'hidden' (trained: 'in_hand')" in checks.check_results(observed, tmp_path)[0]
 
 
 class FakeEvaluate:
@@ -192,8 +193,8 @@ def _verified_board(tmp_path, claim: float, measured: float, **verify_kw):
     sha = save_checkpoint(tmp_path, "ckpt/good.pt")
     path = write(subs, "mine", v2_results([claim] * 8, policy="ppo:ckpt/good.pt", checkpoint_sha256=sha, name="mine"))
     fake = FakeEvaluate(measured / 100)
-    record = board.verify(path, tmp_path / "verified", tmp_path, evaluate_fn=fake, **verify_kw)
-    entries, errors = board.load_submissions(subs, tmp_path / "verified", tmp_path)
+    record = trust.verify(path, tmp_path / "verified", tmp_path, evaluate_fn=fake, **verify_kw)
+    entries, errors = submissions.load_submissions(subs, tmp_path / "verified", tmp_path)
     assert errors == []
     return record, fake, entries[0], path, sha
 
@@ -201,10 +202,10 @@ def _verified_board(tmp_path, claim: float, measured: float, **verify_kw):
 def test_verify_re_runs_the_protocol_on_derived_seeds_and_marks_the_row_verified(tmp_path):
     record, fake, entry, path, sha = _verified_board(tmp_path, claim=80, measured=75, episodes=50)
     (call,) = fake.calls
-    weights = board.weights_sha256({"w": torch.zeros(2)})
+    weights = checks.weights_sha256({"w": torch.zeros(2)})
     assert record["weights_sha256"] == weights and record["checkpoint_sha256"] == sha
     assert len(record["salt"]) == 32 and int(record["salt"], 16) >= 0  # secrets.token_hex(16), drawn by verify
-    key = board.seed_key(entry.doc, record["salt"], weights)
+    key = trust.seed_key(entry.doc, record["salt"], weights)
     assert record["seed_key"] == key and call["seed_start"] == ev.verification_seed_start(key) == record["seed_start"]
     assert call["policy"] == f"ppo:{tmp_path / 'ckpt/good.pt'}"
     assert record["result"]["policy"] == "ppo:ckpt/good.pt"  # recorded as submitted, not as this machine's path
@@ -223,10 +224,10 @@ def test_verify_re_runs_the_protocol_on_derived_seeds_and_marks_the_row_verified
     )
     assert json.loads((tmp_path / "verified" / "mine.json").read_text()) == record
     assert record["episodes"] == 50 and record["protocol_episodes"] == 100
-    assert entry.status == board.VERIFIED
-    row = board.tables([entry])[0].rows[0]
+    assert entry.status == checks.VERIFIED
+    row = tables.tables([entry])[0].rows[0]
     assert row.cell_flags == [True] * 8
-    text = board.render_markdown(board.tables([entry]))
+    text = tables.render_markdown(tables.tables([entry]))
     assert "| 1 | mine | verified | 0.80 |" in text and "0.76 [" in text and "(50/task, seeds " in text
 
 
@@ -238,34 +239,34 @@ def test_every_verification_draws_a_fresh_salt(tmp_path):
 
 def test_a_verification_runs_at_least_half_the_protocols_episodes(tmp_path):
     path = write(tmp_path, "mt", v2_results(MIXED))
-    with pytest.raises(board.VerificationRefused, match=r"--episodes 49: a verification runs at least 50 per task"):
-        board.verify(path, tmp_path / "verified", tmp_path, episodes=49, evaluate_fn=pytest.fail)
+    with pytest.raises(trust.VerificationRefused, match=r"--episodes 49: a verification runs at least 50 per task"):
+        trust.verify(path, tmp_path / "verified", tmp_path, episodes=49, evaluate_fn=pytest.fail)
 
 
 def test_verification_seeds_that_overlap_the_claims_are_refused(tmp_path):
     sha = save_checkpoint(tmp_path, "ckpt/good.pt")
     doc = v2_results(MIXED, policy="ppo:ckpt/good.pt", checkpoint_sha256=sha)
-    weights = board.weights_sha256({"w": torch.zeros(2)})
-    doc["protocol"]["seed_start"] = ev.verification_seed_start(board.seed_key(doc, SALT, weights)) - 50
+    weights = checks.weights_sha256({"w": torch.zeros(2)})
+    doc["protocol"]["seed_start"] = ev.verification_seed_start(trust.seed_key(doc, SALT, weights)) - 50
     path = write(tmp_path, "lucky", doc)
-    with pytest.raises(board.VerificationRefused, match=r"lucky.json: the verification seeds .* overlap the claim's"):
-        board.verify(path, tmp_path / "verified", tmp_path, salt=SALT, evaluate_fn=pytest.fail)
+    with pytest.raises(trust.VerificationRefused, match=r"lucky.json: the verification seeds .* overlap the claim's"):
+        trust.verify(path, tmp_path / "verified", tmp_path, salt=SALT, evaluate_fn=pytest.fail)
 
 
 def test_a_claim_outside_the_re_measured_interval_is_flagged(tmp_path):
     record, _, entry, _, _ = _verified_board(tmp_path, claim=95, measured=40)
-    assert not record["comparison"]["consistent"] and entry.status == board.FLAGGED
-    assert board.tables([entry])[0].rows[0].cell_flags == [False] * 8
-    assert "**flagged**: claim outside the re-measured interval" in board.render_markdown(board.tables([entry]))
+    assert not record["comparison"]["consistent"] and entry.status == checks.FLAGGED
+    assert tables.tables([entry])[0].rows[0].cell_flags == [False] * 8
+    assert "**flagged**: claim outside the re-measured interval" in tables.render_markdown(tables.tables([entry]))
 
 
 def test_editing_a_verified_submission_makes_its_verification_stale(tmp_path):
     _, _, _, path, _ = _verified_board(tmp_path, claim=80, measured=80)
     doc = json.loads(path.read_text())
     path.write_text(json.dumps({**doc, "name": "mine, renamed"}))
-    (entry,), errors = board.load_submissions(path.parent, tmp_path / "verified", tmp_path)
-    assert errors == [] and entry.stale and entry.status == board.UNVERIFIED
-    assert "verification is of an earlier version of this file" in board.tables([entry])[0].rows[0].note
+    (entry,), errors = submissions.load_submissions(path.parent, tmp_path / "verified", tmp_path)
+    assert errors == [] and entry.stale and entry.status == checks.UNVERIFIED
+    assert "verification is of an earlier version of this file" in tables.tables([entry])[0].rows[0].note
 
 
 def test_a_verified_record_of_another_protocol_is_rejected(tmp_path):
@@ -274,21 +275,21 @@ def test_a_verified_record_of_another_protocol_is_rejected(tmp_path):
     record = json.loads(record_path.read_text())
     record["result"]["protocol"]["noise_mode"] = "hidden"
     record_path.write_text(json.dumps(record))
-    _, errors = board.load_submissions(path.parent, tmp_path / "verified", tmp_path)
+    _, errors = submissions.load_submissions(path.parent, tmp_path / "verified", tmp_path)
     assert errors == ["verified/mine.json: result was measured under another protocol (noise_mode differ)"]
 
 
 def test_a_verified_record_without_its_submission_is_an_error(tmp_path):
     _, _, _, path, _ = _verified_board(tmp_path, claim=80, measured=80)
     path.rename(path.with_name("renamed.json"))
-    _, errors = board.load_submissions(path.parent, tmp_path / "verified", tmp_path)
+    _, errors = submissions.load_submissions(path.parent, tmp_path / "verified", tmp_path)
     assert errors == ["verified/mine.json: no submission mine.json"]
 
 
 def test_legacy_and_self_reported_entries_are_not_re_run(tmp_path):
     legacy = write(tmp_path, "old", v1_results(MIXED))
-    with pytest.raises(board.VerificationRefused, match="old.json: legacy"):
-        board.verify(legacy, tmp_path / "verified", tmp_path, evaluate_fn=pytest.fail)
+    with pytest.raises(trust.VerificationRefused, match="old.json: legacy"):
+        trust.verify(legacy, tmp_path / "verified", tmp_path, evaluate_fn=pytest.fail)
     mine = write(tmp_path, "mine", v2_results(MIXED, policy="ppo:elsewhere.pt", checkpoint_sha256="0" * 64))
-    with pytest.raises(board.VerificationRefused, match="self-reported .checkpoint elsewhere.pt is not shipped"):
-        board.verify(mine, tmp_path / "verified", tmp_path, evaluate_fn=pytest.fail)
+    with pytest.raises(trust.VerificationRefused, match="self-reported .checkpoint elsewhere.pt is not shipped"):
+        trust.verify(mine, tmp_path / "verified", tmp_path, evaluate_fn=pytest.fail)
