@@ -1,7 +1,10 @@
 """The layering rules of docs/architecture.md, checked on the real import graph (``ast`` over the source files, every
 import counted, deferred ones inside functions included): ``sim/`` imports neither ``envs`` nor ``planners``, nothing
 in ``mani_assembly`` imports ``planners`` (the offline planner sits above the runtime), and the subpackages of
-``mani_assembly`` import each other in no cycle."""
+``mani_assembly`` import each other in no cycle.
+
+``python tests/test_import_graph.py`` prints the graph between packages as the Mermaid diagram of
+docs/architecture.md."""
 
 from __future__ import annotations
 
@@ -12,6 +15,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 PACKAGES = ("mani_assembly", "planners")
+DRAWN = (*PACKAGES, "leaderboard", "baselines")  # the diagram also shows the two packages on top
 
 KNOWN_CYCLES = {frozenset({"envs", "evaluation"})}
 """Subpackage cycles that stand today and are being removed: the envs read their defaults from
@@ -24,8 +28,8 @@ def _module_name(path: Path) -> str:
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
-def _modules() -> dict[str, Path]:
-    return {_module_name(p): p for pkg in PACKAGES for p in sorted((REPO / pkg).rglob("*.py"))}
+def _modules(packages: tuple[str, ...] = PACKAGES) -> dict[str, Path]:
+    return {_module_name(p): p for pkg in packages for p in sorted((REPO / pkg).rglob("*.py"))}
 
 
 def _imports(name: str, path: Path, known: set[str]) -> set[str]:
@@ -44,14 +48,19 @@ def _imports(name: str, path: Path, known: set[str]) -> set[str]:
             targets = [f"{base}.{a.name}" if f"{base}.{a.name}" in known else base for a in node.names]
         else:
             continue
-        out.update(t for t in targets if t.split(".")[0] in PACKAGES)
+        out.update(t for t in targets if t.split(".")[0] in DRAWN)
     return out
+
+
+def read_graph(packages: tuple[str, ...] = PACKAGES) -> dict[str, set[str]]:
+    """Module -> the project modules it imports, over the source files of ``packages``."""
+    modules = _modules(packages)
+    return {name: _imports(name, path, set(modules)) for name, path in modules.items()}
 
 
 @pytest.fixture(scope="module")
 def graph() -> dict[str, set[str]]:
-    modules = _modules()
-    return {name: _imports(name, path, set(modules)) for name, path in modules.items()}
+    return read_graph()
 
 
 def _within(module: str, package: str) -> bool:
@@ -119,15 +128,20 @@ def _cycles(edges: dict[str, set[str]]) -> list[frozenset[str]]:
     return out
 
 
-def test_no_cycles_between_mani_assembly_subpackages(graph):
+def _between(graph: dict[str, set[str]], unit) -> dict[str, set[str]]:
+    """The graph between the units ``unit`` maps modules to (None: left out), self-loops dropped."""
     edges: dict[str, set[str]] = {}
     for src, targets in graph.items():
-        a = _subpackage(src)
+        a = unit(src)
         for dst in targets:
-            b = _subpackage(dst)
+            b = unit(dst)
             if a and b and a != b:
                 edges.setdefault(a, set()).add(b)
-    cycles = set(_cycles(edges))
+    return edges
+
+
+def test_no_cycles_between_mani_assembly_subpackages(graph):
+    cycles = set(_cycles(_between(graph, _subpackage)))
     new = sorted(map(sorted, cycles - KNOWN_CYCLES))
     assert not new, f"new import cycles between subpackages: {new}"
     gone = KNOWN_CYCLES - cycles
@@ -136,3 +150,53 @@ def test_no_cycles_between_mani_assembly_subpackages(graph):
 
 def test_no_cycles_between_modules(graph):
     assert not _cycles(graph)
+
+
+def _drawn_unit(module: str) -> str | None:
+    """A subpackage or top-level module of ``mani_assembly``, or a whole other package; the bare package is left out."""
+    parts = module.split(".")
+    if parts[0] != "mani_assembly":
+        return parts[0]
+    return parts[1] if len(parts) > 1 else None
+
+
+def mermaid(graph: dict[str, set[str]]) -> str:
+    """The graph between packages as a Mermaid flowchart, drawn top-down: an arrow ``a --> b`` is "a imports b".
+    An arrow that a longer path already implies is left out (a cycle counts as one node for that); the arrows inside
+    a cycle are dashed."""
+    edges = _between(graph, _drawn_unit)
+    units = sorted({*edges, *(w for ws in edges.values() for w in ws)})
+    component = {u: frozenset([u]) for u in units}
+    for cycle in _cycles(edges):
+        component.update({u: cycle for u in cycle})
+    between = {(component[a], component[b]) for a in edges for b in edges[a] if component[a] != component[b]}
+    after: dict[frozenset, set[frozenset]] = {}
+    for c, d in between:
+        after.setdefault(c, set()).add(d)
+
+    def implied(c: frozenset, d: frozenset) -> bool:
+        seen, todo = set(), [w for w in after.get(c, ()) if w != d]
+        while todo:
+            v = todo.pop()
+            if v == d:
+                return True
+            if v not in seen:
+                seen.add(v)
+                todo += after.get(v, ())
+        return False
+
+    lines = ["flowchart TD", "  subgraph mani_assembly"]
+    lines += [f"    {u}" for u in units if u not in DRAWN]
+    lines.append("  end")
+    for a in sorted(edges):
+        for b in sorted(edges[a]):
+            c, d = component[a], component[b]
+            if c == d:
+                lines.append(f"  {a} -.-> {b}")
+            elif not implied(c, d):
+                lines.append(f"  {a} --> {b}")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    print(mermaid(read_graph(DRAWN)))
