@@ -59,14 +59,6 @@ def suite_env(suite: str) -> str:
     return ev.task_env(suites()[suite][0])[0]
 
 
-def sha256_file(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
 def is_int(value) -> bool:
     return isinstance(value, numbers.Integral) and not isinstance(value, bool)
 
@@ -174,7 +166,7 @@ def _checkpoint_trust(doc: dict, kind: str, rel: str, root: Path, load: bool) ->
     claimed = doc.get("checkpoint_sha256")
     if claimed is None:
         return [], Trust(SELF_REPORTED, f"no checkpoint_sha256: the claim is not tied to the shipped {rel}")
-    actual = sha256_file(file)
+    actual = ev.file_sha256(file)
     if claimed != actual:
         return [f"checkpoint_sha256 {claimed} is not the sha256 of {rel} ({actual})"], Trust(SELF_REPORTED, "")
     weights = None

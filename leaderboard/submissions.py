@@ -16,9 +16,9 @@ from leaderboard.checks import (
     Trust,
     check_submission,
     read_json,
-    sha256_file,
 )
 from leaderboard.trust import check_record, compare
+from mani_assembly.evaluation.evaluate import file_sha256
 from mani_assembly.evaluation.protocol import (
     FLOOR_POLICIES,
 )
@@ -87,7 +87,7 @@ def load_submissions(
         if problems:
             errors += [f"{path.name}: {p}" for p in problems]
             continue
-        entry = Entry(path.name, doc, trust, sha256_file(path))
+        entry = Entry(path.name, doc, trust, file_sha256(path))
         record_path = verified / path.name
         if record_path.is_file():
             record, problem = read_json(record_path)

@@ -20,7 +20,6 @@ from leaderboard.checks import (
     columns,
     is_hex,
     read_json,
-    sha256_file,
 )
 from mani_assembly.evaluation import evaluate as ev
 from mani_assembly.evaluation import stats
@@ -238,7 +237,7 @@ def verify(
     record = {
         "verification_schema": VERIFICATION_SCHEMA_VERSION,
         "submission": path.name,
-        "submission_sha256": sha256_file(path),
+        "submission_sha256": ev.file_sha256(path),
         "policy": doc["policy"],
         "checkpoint_sha256": doc["checkpoint_sha256"],
         "weights_sha256": trust.weights_sha256,
