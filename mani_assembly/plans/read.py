@@ -172,19 +172,8 @@ def _segment(r: FieldReader, s: Any, where: str, names: list[str]) -> PlanSegmen
     )
 
 
-def parse_plan(doc: Any, path: str | Path) -> Plan:
-    """Validate a plan document (as read from ``path``) and type it; raises :class:`PlanFormatError` naming the
-    field. Checks shapes and types of every field, names against the parts, and the sequence's consistency."""
-    path = Path(path)
-    r = FieldReader(path)
-    if not isinstance(doc, Mapping):
-        raise r.fail("(top level)", f"expected a JSON object, got {type(doc).__name__}")
-    version = r.get(doc, "schema_version", "")
-    if version != PLAN_SCHEMA_VERSION:
-        raise r.fail("schema_version", f"{version!r}, expected {PLAN_SCHEMA_VERSION} (re-plan with this version)")
-    if r.get(doc, "units", "") != UNITS:
-        raise r.fail("units", f"{doc.get('units')!r}, expected {UNITS!r} (plans are written in metres)")
-    root = path.parent
+def _parts(r: FieldReader, doc: Mapping, root: Path) -> tuple[PlanPart, ...]:
+    """``parts[]``: at least two, each typed, the names unique."""
     parts_doc = r.list_(doc, "parts", "")
     if len(parts_doc) < 2:
         raise r.fail("parts", f"expected at least 2 parts, got {len(parts_doc)}")
@@ -205,67 +194,63 @@ def parse_plan(doc: Any, path: str | Path) -> Plan:
     names = [p.name for p in parts]
     if len(set(names)) != len(names):
         raise r.fail("parts", f"part names repeat: {names}")
-    first = r.get(doc, "first_part", "")
-    first_part = r.name(first, "part", "first_part", names)
-    first_grasp = r.transform(r.get(first, "grasp", "first_part"), "tcp_in_part", "first_part.grasp")
-    steps = []
-    seen = [first_part]
-    for k, s in enumerate(r.list_(doc, "steps", "")):
-        w = f"steps[{k}]"
-        index = r.int_(s, "index", w)
-        if index != k:
-            raise r.fail(join_field(w, "index"), f"{index}, expected {k} (steps are listed in order)")
-        moving = r.name(s, "moving", w, names)
-        held = r.name(s, "held", w, names)
-        assembled = r.list_(s, "assembled", w)
-        if sorted(assembled) != sorted(seen):
-            raise r.fail(
-                join_field(w, "assembled"), f"{assembled}, expected the parts placed before it: {sorted(seen)}"
-            )
-        if moving in seen:
-            raise r.fail(join_field(w, "moving"), f"{moving!r} is already assembled")
-        if held not in seen:
-            raise r.fail(join_field(w, "held"), f"{held!r} is not in the subassembly {sorted(seen)}")
-        direction = r.field_array(s, "insertion_direction", w, (3,))
-        if abs(np.linalg.norm(direction) - 1.0) > 1e-6:
-            length = np.linalg.norm(direction)
-            raise r.fail(join_field(w, "insertion_direction"), f"expected a unit vector, got length {length}")
-        path_ = r.field_array(s, "insertion_path", w, (None, 7))
-        travel = float(np.linalg.norm(path_[0, :3] - path_[-1, :3]))
-        gm, gh = r.get(s, "grasp_moving", w), r.get(s, "grasp_held", w)
-        segments = tuple(_segment(r, g, f"{w}.segments[{j}]", names) for j, g in enumerate(r.list_(s, "segments", w)))
-        inserts = [g for g in segments if g.kind == "insert"]
-        if len(inserts) != 1:
-            raise r.fail(join_field(w, "segments"), f"expected exactly one 'insert' segment, got {len(inserts)}")
-        if len(inserts[0].q) != len(path_):
-            raise r.fail(
-                join_field(w, "segments"),
-                f"the insert segment has {len(inserts[0].q)} configurations, insertion_path {len(path_)} poses",
-            )
-        stability = r.get(s, "stability", w, {})
-        if not isinstance(stability, Mapping):
-            raise r.fail(join_field(w, "stability"), f"expected an object, got {type(stability).__name__}")
-        steps.append(
-            PlanStep(
-                index=index,
-                moving=moving,
-                held=held,
-                assembled=tuple(assembled),
-                insertion_direction=direction,
-                insertion_path=path_,
-                grasp_moving=r.transform(gm, "tcp_in_part", join_field(w, "grasp_moving")),
-                grasp_held=r.transform(gh, "tcp_in_part", join_field(w, "grasp_held")),
-                q_hold=r.field_array(gh, "q", join_field(w, "grasp_held"), (7,)),
-                segments=segments,
-                insertion_length_m=r.num(s, "insertion_length_m", w, travel),
-                width_moving_m=r.num(gm, "width_m", join_field(w, "grasp_moving"), 0.0),
-                width_held_m=r.num(gh, "width_m", join_field(w, "grasp_held"), 0.0),
-                stability=dict(stability),
-            )
+    return tuple(parts)
+
+
+def _step(r: FieldReader, s: Any, k: int, names: list[str], seen: list[str]) -> PlanStep:
+    """``steps[k]``, typed and checked against the parts placed before it (``seen``)."""
+    w = f"steps[{k}]"
+    index = r.int_(s, "index", w)
+    if index != k:
+        raise r.fail(join_field(w, "index"), f"{index}, expected {k} (steps are listed in order)")
+    moving = r.name(s, "moving", w, names)
+    held = r.name(s, "held", w, names)
+    assembled = r.list_(s, "assembled", w)
+    if sorted(assembled) != sorted(seen):
+        raise r.fail(join_field(w, "assembled"), f"{assembled}, expected the parts placed before it: {sorted(seen)}")
+    if moving in seen:
+        raise r.fail(join_field(w, "moving"), f"{moving!r} is already assembled")
+    if held not in seen:
+        raise r.fail(join_field(w, "held"), f"{held!r} is not in the subassembly {sorted(seen)}")
+    direction = r.field_array(s, "insertion_direction", w, (3,))
+    if abs(np.linalg.norm(direction) - 1.0) > 1e-6:
+        length = np.linalg.norm(direction)
+        raise r.fail(join_field(w, "insertion_direction"), f"expected a unit vector, got length {length}")
+    path_ = r.field_array(s, "insertion_path", w, (None, 7))
+    travel = float(np.linalg.norm(path_[0, :3] - path_[-1, :3]))
+    gm, gh = r.get(s, "grasp_moving", w), r.get(s, "grasp_held", w)
+    segments = tuple(_segment(r, g, f"{w}.segments[{j}]", names) for j, g in enumerate(r.list_(s, "segments", w)))
+    inserts = [g for g in segments if g.kind == "insert"]
+    if len(inserts) != 1:
+        raise r.fail(join_field(w, "segments"), f"expected exactly one 'insert' segment, got {len(inserts)}")
+    if len(inserts[0].q) != len(path_):
+        raise r.fail(
+            join_field(w, "segments"),
+            f"the insert segment has {len(inserts[0].q)} configurations, insertion_path {len(path_)} poses",
         )
-        seen.append(moving)
-    if sorted(seen) != sorted(names):
-        raise r.fail("steps", f"the sequence {seen} does not place every part exactly once ({sorted(names)})")
+    stability = r.get(s, "stability", w, {})
+    if not isinstance(stability, Mapping):
+        raise r.fail(join_field(w, "stability"), f"expected an object, got {type(stability).__name__}")
+    return PlanStep(
+        index=index,
+        moving=moving,
+        held=held,
+        assembled=tuple(assembled),
+        insertion_direction=direction,
+        insertion_path=path_,
+        grasp_moving=r.transform(gm, "tcp_in_part", join_field(w, "grasp_moving")),
+        grasp_held=r.transform(gh, "tcp_in_part", join_field(w, "grasp_held")),
+        q_hold=r.field_array(gh, "q", join_field(w, "grasp_held"), (7,)),
+        segments=segments,
+        insertion_length_m=r.num(s, "insertion_length_m", w, travel),
+        width_moving_m=r.num(gm, "width_m", join_field(w, "grasp_moving"), 0.0),
+        width_held_m=r.num(gh, "width_m", join_field(w, "grasp_held"), 0.0),
+        stability=dict(stability),
+    )
+
+
+def _fixtures(r: FieldReader, doc: Mapping, root: Path, names: list[str]) -> tuple[PlanFixture, ...]:
+    """``fixtures[]``: none, or one per part."""
     fixtures = []
     for i, f in enumerate(r.list_(doc, "fixtures", "")):
         w = f"fixtures[{i}]"
@@ -283,6 +268,34 @@ def parse_plan(doc: Any, path: str | Path) -> Plan:
         )
     if fixtures and sorted(f.part for f in fixtures) != sorted(names):
         raise r.fail("fixtures", f"cover {sorted(f.part for f in fixtures)}, expected one per part {sorted(names)}")
+    return tuple(fixtures)
+
+
+def parse_plan(doc: Any, path: str | Path) -> Plan:
+    """Validate a plan document (as read from ``path``) and type it; raises :class:`PlanFormatError` naming the
+    field. Checks shapes and types of every field, names against the parts, and the sequence's consistency."""
+    path = Path(path)
+    r = FieldReader(path)
+    if not isinstance(doc, Mapping):
+        raise r.fail("(top level)", f"expected a JSON object, got {type(doc).__name__}")
+    version = r.get(doc, "schema_version", "")
+    if version != PLAN_SCHEMA_VERSION:
+        raise r.fail("schema_version", f"{version!r}, expected {PLAN_SCHEMA_VERSION} (re-plan with this version)")
+    if r.get(doc, "units", "") != UNITS:
+        raise r.fail("units", f"{doc.get('units')!r}, expected {UNITS!r} (plans are written in metres)")
+    root = path.parent
+    parts = _parts(r, doc, root)
+    names = [p.name for p in parts]
+    first = r.get(doc, "first_part", "")
+    first_part = r.name(first, "part", "first_part", names)
+    first_grasp = r.transform(r.get(first, "grasp", "first_part"), "tcp_in_part", "first_part.grasp")
+    steps, seen = [], [first_part]
+    for k, s in enumerate(r.list_(doc, "steps", "")):
+        steps.append(_step(r, s, k, names, seen))
+        seen.append(steps[-1].moving)
+    if sorted(seen) != sorted(names):
+        raise r.fail("steps", f"the sequence {seen} does not place every part exactly once ({sorted(names)})")
+    fixtures = _fixtures(r, doc, root, names)
     setup = tuple(_segment(r, g, f"setup[{j}]", names) for j, g in enumerate(r.list_(doc, "setup", "")))
     collision = r.str_(doc, "collision", "", None)
     planning = r.str_(doc, "planning_collision", "", None)
@@ -293,11 +306,11 @@ def parse_plan(doc: Any, path: str | Path) -> Plan:
     return Plan(
         name=r.str_(doc, "assembly", ""),
         path=path,
-        parts=tuple(parts),
+        parts=parts,
         steps=tuple(steps),
         first_part=first_part,
         first_grasp=first_grasp,
-        fixtures=tuple(fixtures),
+        fixtures=fixtures,
         setup=setup,
         workcell=_path(root, r.str_(doc, "workcell", "")),
         raw=dict(doc),
