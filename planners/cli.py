@@ -107,6 +107,12 @@ def _print_summary(rows: list[dict]) -> None:
             f"{r['cpu_seconds']['total']:>7.1f} {r.get('reference_ratio', float('nan')):>6.0f}  "
             f"{' > '.join(r['sequence'])}"
         )
+        if r.get("steps"):
+            engaged = ", ".join(
+                f"{s['part']} {s['engaged_mm']:.2f}" + ("" if s["kind"] == "insertion" else " (a placement)")
+                for s in r["steps"]
+            )
+            print(f"{'':<14} engaged along the insertion path (mm): {engaged}")
         for g in r.get("collision_gate", []):
             how = (
                 f"{g['pieces']} exact pieces ({g['cpu_seconds']:.1f} CPU s; {g.get('note', '')})"

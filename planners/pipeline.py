@@ -7,6 +7,7 @@ from __future__ import annotations
 import shutil
 import tempfile
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -15,6 +16,7 @@ from tqdm import tqdm
 
 from mani_assembly.geometry import save_pieces
 from mani_assembly.geometry.collide import collides, group_manager, hulls_body, pieces_body, rigid_inverse, translation
+from mani_assembly.geometry.engagement import PLACEMENT_M, engaged_length_exact
 from mani_assembly.plans import (
     fixture_entry,
     part_entry,
@@ -589,12 +591,25 @@ def plan_assembly(
     t_motion, c_motion = time.time() - t_motion, time.process_time() - c_motion
     bar.update(1)
     bar.set_postfix_str("writing")
+    engaged = step_engagement(parts, steps, pb.T)
+    for k, (s, e) in enumerate(zip(steps, engaged, strict=True)):
+        if e < PLACEMENT_M:
+            warnings.warn(
+                f"{name}: step {k} ({s.part}) engages {e * 1e3:.2f} mm along its insertion path (under "
+                f"{PLACEMENT_M * 1e3:g} mm): a placement, not an insertion",
+                PlanWarning,
+                stacklevel=2,
+            )
     summary = {
         "assembly": name,
         "parts": len(parts),
         "orientation": attempts[-1]["orientation"],
         "upward_insertions_allowed": attempts[-1]["upward_allowed"],
         "sequence": [root] + [s.part for s in steps],
+        "steps": [
+            {"part": s.part, "engaged_mm": round(e * 1e3, 2), "kind": "insertion" if e >= PLACEMENT_M else "placement"}
+            for s, e in zip(steps, engaged, strict=True)
+        ],
         "evaluations": sum(a["evaluations"] for a in attempts),
         "path_checks": pb.stats.path_checks,
         "stability_sims": pb.stats.stability_sims,
@@ -659,6 +674,25 @@ def plan_assembly(
     bar.update(1)
     bar.close()
     return summary
+
+
+class PlanWarning(UserWarning):
+    """A plan that is valid but probably not what was meant (a step that only places its part)."""
+
+
+def step_engagement(parts: list[PartGeom], steps: list[Step], world: np.ndarray) -> list[float]:
+    """How far (m) each step's part travels inside the holes of the parts already assembled, along its insertion
+    path, on the exact meshes (:func:`mani_assembly.geometry.engagement.engaged_length_exact`); ``world``: the pose of
+    the assembled CAD frame."""
+    welded = {p.name: p.welded() for p in parts}
+
+    def posed(name: str) -> tuple[np.ndarray, np.ndarray]:
+        v, f = welded[name]
+        return v @ world[:3, :3].T + world[:3, 3], f
+
+    return [
+        engaged_length_exact(posed(s.part), [posed(n) for n in sorted(s.into)], s.direction, s.length) for s in steps
+    ]
 
 
 def clearance_m(parts: list[PartGeom], clearance: float | None) -> float | None:

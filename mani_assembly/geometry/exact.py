@@ -92,6 +92,14 @@ def reflex_planes(mesh: trimesh.Trimesh, angle: float = REFLEX_ANGLE_RAD) -> tup
     return pairs, np.concatenate([n, d[..., None]], axis=2)
 
 
+def _reflex_edges(mesh: trimesh.Trimesh, angle: float) -> np.ndarray:
+    """The reflex edges of a welded closed mesh as ``(E, 2)`` vertex pairs, in the order of :func:`reflex_planes`."""
+    if len(mesh.face_adjacency) == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    reflex = ~np.asarray(mesh.face_adjacency_convex) & (np.asarray(mesh.face_adjacency_angles) > angle)
+    return np.asarray(mesh.face_adjacency_edges)[reflex]
+
+
 def _plane_keys(planes: np.ndarray, scale: float) -> list[tuple]:
     """Keys that equal for the same plane (normal to 1e-6, offset to 1e-6 of the solid's size)."""
     q = np.round(planes[:, :3] * 1e6).astype(np.int64)
@@ -106,7 +114,8 @@ def _hull_depth(solid: Manifold) -> float:
 
 
 def _choose_cut(cell: Manifold, scale: float, angle: float, tried: set) -> tuple[np.ndarray, float] | None:
-    """The plane (normal, offset) removing most of ``cell``'s reflex edges, or None if it has none left."""
+    """The plane (normal, offset) removing most of ``cell``'s reflex edges (then: cutting through fewest of the others,
+    then: passing nearest its middle), or None if it has none left."""
     mesh = _mesh_of(cell)
     pairs, planes = reflex_planes(mesh, angle)
     if len(pairs) == 0:
@@ -120,9 +129,20 @@ def _choose_cut(cell: Manifold, scale: float, angle: float, tried: set) -> tuple
         removes.setdefault(key, set()).add(k)
         plane_of.setdefault(key, row)
     centre = np.asarray(mesh.vertices).mean(axis=0)
+    ends = np.asarray(mesh.vertices)[_reflex_edges(mesh, angle)]  # (E, 2, 3)
+    tol = 1e-6 * scale
+
+    def crossings(row: np.ndarray) -> int:  # reflex edges the plane would cut through (more pieces, slivers)
+        side = ends @ row[:3] - row[3]
+        return int(np.sum((side.min(axis=1) < -tol) & (side.max(axis=1) > tol)))
+
     ranked = sorted(
         (key for key in removes if key not in tried),
-        key=lambda key: (-len(removes[key]), abs(float(plane_of[key][:3] @ centre - plane_of[key][3]))),
+        key=lambda key: (
+            -len(removes[key]),
+            crossings(plane_of[key]),
+            abs(float(plane_of[key][:3] @ centre - plane_of[key][3])),
+        ),
     )
     if not ranked:
         return None
