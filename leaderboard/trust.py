@@ -97,47 +97,44 @@ def compare(claim: dict, result: dict) -> dict:
 
 
 # ------------------------------------------------------------------------------------------------- records
-def check_record(record: dict, file: str, doc: dict, trust: Trust) -> list[str]:
-    """What is wrong with ``verified/<file>`` (written by :func:`verify`) for the submission ``doc``.
-
-    Everything the record says is re-derived: the seed key from the weights (or the policy and protocol) and the
-    salt, the first seed from the key, the episode counts, the protocol. What it measured is checked by ``--audit``,
-    which re-runs some of its episodes."""
-    if not isinstance(record, dict):
-        return ["not a JSON object"]
+def _provenance_problem(record: dict, file: str, doc: dict, trust: Trust) -> str | None:
+    """What is wrong with what a record says it is of (the file, policy, checkpoint and weights) and with the seed key
+    it derived from them and its salt; None when nothing is."""
     schema = record.get("verification_schema")
     if schema != VERIFICATION_SCHEMA_VERSION:
-        return [
+        return (
             f"verification_schema is {schema!r}, expected {VERIFICATION_SCHEMA_VERSION} "
             "(salted seeds from the canonical weights): re-run build.py --verify"
-        ]
+        )
     if record.get("submission") != file:
-        return [f"submission {record.get('submission')!r} is not {file!r}"]
+        return f"submission {record.get('submission')!r} is not {file!r}"
     if record.get("policy") != doc["policy"]:
-        return [f"policy {record.get('policy')!r} is not the submission's {doc['policy']!r}"]
+        return f"policy {record.get('policy')!r} is not the submission's {doc['policy']!r}"
     if record.get("checkpoint_sha256") != doc["checkpoint_sha256"]:
-        return [f"checkpoint_sha256 {record.get('checkpoint_sha256')!r} is not the submission's"]
+        return f"checkpoint_sha256 {record.get('checkpoint_sha256')!r} is not the submission's"
     salt = record.get("salt")
     if not is_hex(salt, SALT_HEX_DIGITS):
-        return [
+        return (
             f"salt {salt!r} is not a random salt of {SALT_HEX_DIGITS} hex digits: without one the submitter knows "
             "the verification seeds in advance; re-run build.py --verify"
-        ]
+        )
     weights = record.get("weights_sha256")
     checkpoint_policy = doc["policy"].partition(":")[0] in CHECKPOINT_KINDS
     if checkpoint_policy and not is_hex(weights, 64):
-        return [f"weights_sha256 {weights!r} is not a SHA-256 hex digest of the checkpoint's weights"]
+        return f"weights_sha256 {weights!r} is not a SHA-256 hex digest of the checkpoint's weights"
     if not checkpoint_policy and weights is not None:
-        return [f"weights_sha256 {weights!r} for the scripted policy {doc['policy']!r}: expected null"]
+        return f"weights_sha256 {weights!r} for the scripted policy {doc['policy']!r}: expected null"
     if trust.weights_sha256 is not None and weights != trust.weights_sha256:
-        return [f"weights_sha256 {weights} is not that of {trust.checkpoint}'s weights ({trust.weights_sha256})"]
+        return f"weights_sha256 {weights} is not that of {trust.checkpoint}'s weights ({trust.weights_sha256})"
     key = seed_key(doc, salt, weights)
     if record.get("seed_key") != key:
         what = "weights" if checkpoint_policy else "policy and protocol"
-        return [f"seed_key {record.get('seed_key')!r} is not sha256(<{what}>:<salt>) = {key}"]
-    seed_start = ev.verification_seed_start(key)
-    if record.get("seed_start") != seed_start:
-        return [f"seed_start {record.get('seed_start')!r} is not the one the seed key gives ({seed_start})"]
+        return f"seed_key {record.get('seed_key')!r} is not sha256(<{what}>:<salt>) = {key}"
+    return None
+
+
+def _record_result(record: dict, doc: dict, seed_start: int) -> list[str]:
+    """What is wrong with the result a record holds: its tasks, its episodes, its protocol and its seeds."""
     result = record.get("result")
     if not isinstance(result, dict) or result.get("suite") != doc["suite"]:
         return ["result missing or of another suite"]
@@ -168,6 +165,23 @@ def check_record(record: dict, file: str, doc: dict, trust: Trust) -> list[str]:
     return []
 
 
+def check_record(record: dict, file: str, doc: dict, trust: Trust) -> list[str]:
+    """What is wrong with ``verified/<file>`` (written by :func:`verify`) for the submission ``doc``.
+
+    Everything the record says is re-derived: the seed key from the weights (or the policy and protocol) and the
+    salt, the first seed from the key, the episode counts, the protocol. What it measured is checked by ``--audit``,
+    which re-runs some of its episodes."""
+    if not isinstance(record, dict):
+        return ["not a JSON object"]
+    problem = _provenance_problem(record, file, doc, trust)
+    if problem:
+        return [problem]
+    seed_start = ev.verification_seed_start(record["seed_key"])
+    if record.get("seed_start") != seed_start:
+        return [f"seed_start {record.get('seed_start')!r} is not the one the seed key gives ({seed_start})"]
+    return _record_result(record, doc, seed_start)
+
+
 # ------------------------------------------------------------------------------------------------- verification
 class VerificationRefused(Exception):
     """A submission this leaderboard will not (or cannot) re-run; the message says why."""
@@ -178,6 +192,38 @@ def runnable_policy(trust: Trust, policy: str, root: Path) -> str:
     if trust.checkpoint is None:
         return policy
     return f"{policy.partition(':')[0]}:{root / trust.checkpoint}"
+
+
+def _verifiable(path: Path, root: Path, episodes: int | None) -> tuple[dict, Trust, int]:
+    """The submission at ``path``, its trust and the episodes per task to run; refuses what cannot be verified."""
+    doc, problem = read_json(path)
+    if problem:
+        raise VerificationRefused(problem)
+    problems, trust = check_submission(doc, root)
+    if problems:
+        raise VerificationRefused(f"{path.name}: " + "; ".join(problems))
+    if trust.level != UNVERIFIED:
+        raise VerificationRefused(f"{path.name}: {trust.level} ({trust.reason}): nothing this leaderboard can re-run")
+    n = doc["protocol"]["episodes"] if episodes is None else int(episodes)
+    least = min_verification_episodes(doc["suite"])
+    if n < least:
+        raise VerificationRefused(f"--episodes {n}: a verification runs at least {least} per task (half the protocol)")
+    return doc, trust, n
+
+
+def _fresh_seeds(name: str, doc: dict, trust: Trust, n: int, salt: str | None) -> tuple[str, str, int]:
+    """``(salt, seed key, first seed)`` of a verification of ``n`` episodes per task: a fresh salt unless given."""
+    salt = secrets.token_hex(SALT_HEX_DIGITS // 2) if salt is None else salt
+    if not is_hex(salt, SALT_HEX_DIGITS):
+        raise VerificationRefused(f"salt {salt!r} is not {SALT_HEX_DIGITS} hex digits")
+    key = seed_key(doc, salt, trust.weights_sha256)
+    seed_start = ev.verification_seed_start(key)
+    window, claimed = range(seed_start, seed_start + n), claimed_seeds(doc)
+    if _overlap(window, claimed):  # about one salt in 10^7 for a claim on seeds 0..99: draw another
+        raise VerificationRefused(
+            f"{name}: the verification seeds {window.start}.. overlap the claim's {claimed.start}..: run again"
+        )
+    return salt, key, seed_start
 
 
 def verify(
@@ -196,39 +242,19 @@ def verify(
     ``secrets.token_hex(16)``: recorded after the run, so anyone can re-derive them, nobody could tune on them.
     Refuses (:class:`VerificationRefused`) an invalid submission, a legacy or self-reported one, a checkpoint that
     is not weights-only, fewer episodes than :func:`min_verification_episodes`. Returns the written record."""
-    doc, problem = read_json(path)
-    if problem:
-        raise VerificationRefused(problem)
-    problems, trust = check_submission(doc, root)
-    if problems:
-        raise VerificationRefused(f"{path.name}: " + "; ".join(problems))
-    if trust.level != UNVERIFIED:
-        raise VerificationRefused(f"{path.name}: {trust.level} ({trust.reason}): nothing this leaderboard can re-run")
+    doc, trust, n = _verifiable(path, root, episodes)
+    salt, key, seed_start = _fresh_seeds(path.name, doc, trust, n, salt)
     protocol = doc["protocol"]
-    n = protocol["episodes"] if episodes is None else int(episodes)
-    least = min_verification_episodes(doc["suite"])
-    if n < least:
-        raise VerificationRefused(f"--episodes {n}: a verification runs at least {least} per task (half the protocol)")
-    salt = secrets.token_hex(SALT_HEX_DIGITS // 2) if salt is None else salt
-    if not is_hex(salt, SALT_HEX_DIGITS):
-        raise VerificationRefused(f"salt {salt!r} is not {SALT_HEX_DIGITS} hex digits")
-    key = seed_key(doc, salt, trust.weights_sha256)
-    seed_start = ev.verification_seed_start(key)
-    window, claimed = range(seed_start, seed_start + n), claimed_seeds(doc)
-    if _overlap(window, claimed):  # about one salt in 10^7 for a claim on seeds 0..99: draw another
-        raise VerificationRefused(
-            f"{path.name}: the verification seeds {window.start}.. overlap the claim's {claimed.start}..: run again"
-        )
     result = (evaluate_fn or ev.evaluate)(
-        runnable_policy(trust, doc["policy"], root),
-        doc["suite"],
-        n,
-        protocol["robot"],
-        1.0,  # the fraction of the 4 mm / 4 deg error: the protocol's full error
-        workers,
-        protocol["horizon"],
-        None,  # every task of the suite
-        False,  # full horizon: until_success is off-protocol
+        policy=runnable_policy(trust, doc["policy"], root),
+        suite=doc["suite"],
+        episodes=n,
+        robot=protocol["robot"],
+        noise=1.0,  # the fraction of the 4 mm / 4 deg error: the protocol's full error
+        workers=workers,
+        max_steps=protocol["horizon"],
+        tasks=None,  # every task of the suite
+        until_success=False,  # full horizon: until_success is off-protocol
         preset=protocol["preset"],
         noise_mode=protocol["noise_mode"],
         seed_start=seed_start,
