@@ -145,3 +145,36 @@ def test_schema_doc_lists_every_written_field(doc):
     keys |= set(doc["steps"][0]["segments"][0]) | set(doc["steps"][0]["segments"][0]["obstacles"])
     missing = sorted(k for k in keys if f"`{k}`" not in text)
     assert not missing, f"docs/plan_schema.md does not document: {missing}"
+
+
+def test_the_door_is_numpy_only():
+    """``import mani_assembly.plans`` loads no simulator, mesh or collision library (the planner, ``plan check`` and
+    the leaderboard read plans through it); only ``mani_assembly.plans.steps`` needs FCL."""
+    import subprocess
+    import sys
+
+    heavy = ("torch", "sapien", "mani_skill", "trimesh", "fcl", "manifold3d")
+    code = f"import sys, mani_assembly.plans; print([m for m in {heavy!r} if m in sys.modules])"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
+    assert out.stdout.strip() == "[]"
+
+
+def test_step_scene_and_the_preset_files():
+    from mani_assembly.plans.steps import collision_path, resolve_step_plan, step_scene
+
+    plan = pf.load_plan(NAME)
+    assert collision_path(plan) == plan.collision
+    assert collision_path(plan, "paper").parent == plan.collision.parent != collision_path(plan, "paper")
+    with pytest.raises(ValueError, match="preset 'nope' is not one of: plan, paper"):
+        collision_path(plan, "nope")
+    scene = step_scene(str(plan.path), 1)
+    step = plan.steps[1]
+    assert scene.moving == step.moving and scene.assembled == step.assembled
+    assert set(scene.fixed_pieces) == set(step.assembled) and scene.part_pieces
+    assert scene.goal.shape == (4, 4) and np.allclose(scene.goal[:3, 2], -step.insertion_direction)
+    assert 0 < scene.engaged_m <= step.insertion_length_m + 1e-9
+    assert resolve_step_plan(NAME, None).path == plan.path
+    with pytest.raises(ValueError, match="give exactly one of assembly=<name> or plan=<plan folder>"):
+        resolve_step_plan(NAME, plan.path)
+    with pytest.raises(ValueError, match="assembly 'nope' is not one of: "):
+        resolve_step_plan("nope", None)
