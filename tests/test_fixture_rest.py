@@ -10,12 +10,8 @@ import pytest
 
 from mani_assembly.geometry import load_pieces, save_pieces
 from mani_assembly.plans import load_plan
-from mani_assembly.sim.fixtures import (
-    fixture_collision_path,
-    fixture_pocket_clear,
-    fixture_rest_drift,
-    load_fixture_pieces,
-)
+from mani_assembly.plans.steps import fixture_collision_path
+from mani_assembly.sim.fixtures import fixture_pocket_clear, fixture_rest_drift, load_fixture_pieces
 
 ASSEMBLIES = ("beams", "stool", "plumber_block", "gamepad", "toy_car", "drone")
 MAX_DRIFT_M = 0.001

@@ -1,5 +1,6 @@
-"""One step of a plan as the simulator needs it: which collision file a geometry preset means, and the step's
-scene (the moving part's pieces in its joint frame, the assembled parts' pieces, the goal, the engaged length).
+"""A plan as the simulator needs it: which collision file a geometry preset means, where the fixtures' pieces are,
+and one step's scene (the moving part's pieces in its joint frame, the assembled parts' pieces, the goal, the engaged
+length).
 
 It reads the plan, the CAD presets and the collision pieces, and uses FCL, so ``import mani_assembly.plans`` does not
 load it: import ``mani_assembly.plans.steps``. Numpy in and out; no torch, SAPIEN or ManiSkill.
@@ -54,6 +55,17 @@ def collision_path(plan: Plan, preset: str = "plan") -> Path:
             )
         return lead_in
     return collision
+
+
+def fixture_collision_path(plan: Plan) -> Path:
+    """The plan's fixture pieces file, ``fixtures/collision.json`` beside the plan (as the fixtures' ``stl``)."""
+    path = (plan.path.parent / "fixtures" / "collision.json").resolve()
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"{plan.path}: fixture collision pieces fixtures/collision.json not found ({path}); "
+            "re-run mani-assembly plan"
+        )
+    return path
 
 
 @lru_cache(maxsize=64)

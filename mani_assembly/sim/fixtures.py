@@ -31,7 +31,7 @@ from mani_assembly.cad import DEFAULT_CLEARANCE_M
 from mani_assembly.geometry import load_pieces, transform_points
 from mani_assembly.geometry.collide import Body, distance, fcl_convex, group_manager, pieces_body, sweep_clear
 from mani_assembly.plans import Plan, pose_to_matrix
-from mani_assembly.plans.steps import collision_path
+from mani_assembly.plans.steps import collision_path, fixture_collision_path
 from mani_assembly.sim.actors import build_pieces_actor
 from mani_assembly.sim.config import contact_sim_config
 from mani_assembly.sim.settings import CONTACT_OFFSET, SIM_FREQ
@@ -53,17 +53,6 @@ class PocketCheck(NamedTuple):
     rest_distance_m: float
     lift_m: float
     lift_length_m: float
-
-
-def fixture_collision_path(plan: Plan) -> Path:
-    """The plan's fixture pieces file, ``fixtures/collision.json`` beside the plan (as the fixtures' ``stl``)."""
-    path = (plan.path.parent / "fixtures" / "collision.json").resolve()
-    if not path.is_file():
-        raise FileNotFoundError(
-            f"{plan.path}: fixture collision pieces fixtures/collision.json not found ({path}); "
-            "re-run mani-assembly plan"
-        )
-    return path
 
 
 def load_fixture_pieces(plan: Plan) -> dict[str, list[np.ndarray]]:
