@@ -1,7 +1,7 @@
 """The layering rules of docs/architecture.md, checked on the real import graph (``ast`` over the source files, every
 import counted, deferred ones inside functions included): ``sim/`` imports neither ``envs`` nor ``planners``, nothing
-in ``mani_assembly`` imports ``planners`` (the offline planner sits above the runtime), and the subpackages of
-``mani_assembly`` import each other in no cycle.
+in ``mani_assembly`` imports ``planners``, ``leaderboard`` or ``baselines`` (the offline planner and the tools sit
+above the runtime), and the subpackages of ``mani_assembly`` import each other in no cycle.
 
 ``python tests/test_import_graph.py`` prints the graph between packages as the Mermaid diagram of
 docs/architecture.md."""
@@ -86,8 +86,8 @@ def test_sim_imports_neither_envs_nor_planners(graph):
     assert not _offending(graph, "mani_assembly.sim", ("mani_assembly.envs", "planners"))
 
 
-def test_mani_assembly_never_imports_planners(graph):
-    assert not _offending(graph, "mani_assembly", ("planners",))
+def test_mani_assembly_imports_neither_planners_nor_the_tools_above_it(graph):
+    assert not _offending(graph, "mani_assembly", ("planners", "leaderboard", "baselines"))
 
 
 def _subpackage(module: str) -> str | None:
