@@ -11,6 +11,7 @@ import torch
 from mani_skill.utils.geometry.rotation_conversions import quaternion_apply, quaternion_to_matrix
 
 from mani_assembly.control import (
+    REMOTE_CENTRE,
     AdmittanceConfig,
     AdmittanceState,
     admittance_step,
@@ -18,6 +19,7 @@ from mani_assembly.control import (
     check_admittance_stability,
     max_stable_dt,
     reset_admittance_state,
+    wrench_about,
     zero_admittance_state,
 )
 
@@ -126,8 +128,22 @@ def _run(cfg: AdmittanceConfig, wrench: torch.Tensor, steps: int, dt: float = 1 
     return state
 
 
+# The law's properties on gains with one time constant (10 rad/s) in both rows, so a few seconds settle them.
+TEN_RAD_S = AdmittanceConfig()
+
+
+@pytest.mark.parametrize("cfg", [AdmittanceConfig(), REMOTE_CENTRE], ids=["default", "remote_centre"])
+def test_shipped_gains_are_critically_damped_and_stable_at_20_hz(cfg: AdmittanceConfig) -> None:
+    for mass, damping, stiffness in (
+        (cfg.mass_translation, cfg.damping_translation, cfg.stiffness_translation),
+        (cfg.mass_rotation, cfg.damping_rotation, cfg.stiffness_rotation),
+    ):
+        assert damping == pytest.approx(2.0 * math.sqrt(stiffness * mass), rel=1e-3)
+    assert max_stable_dt(cfg) > 1 / 20
+
+
 def test_zero_wrench_gives_zero_offset_and_offsets_decay_to_zero() -> None:
-    cfg = AdmittanceConfig()
+    cfg = TEN_RAD_S
     state = _run(cfg, torch.zeros(3, 6, dtype=F64), 100)
     assert torch.equal(state.offset, torch.zeros(3, 6, dtype=F64)) and torch.equal(state.velocity, state.offset)
     start = AdmittanceState(
@@ -138,7 +154,7 @@ def test_zero_wrench_gives_zero_offset_and_offsets_decay_to_zero() -> None:
 
 
 def test_steady_state_offset_is_wrench_over_stiffness() -> None:
-    cfg = AdmittanceConfig()
+    cfg = TEN_RAD_S
     wrench = torch.tensor([[2.0, -1.0, 0.5, 0.3, 0.1, -0.2]], dtype=F64)  # N, N m (inside the clamps)
     state = _run(cfg, wrench, 400)
     expected = torch.cat([wrench[:, :3] / cfg.stiffness_translation, wrench[:, 3:] / cfg.stiffness_rotation], -1)
@@ -273,3 +289,37 @@ def test_apply_offset_to_target_pose() -> None:
     rz = torch.tensor([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]], dtype=F64)
     torch.testing.assert_close(quaternion_to_matrix(moved[:, 3:]), rz @ quaternion_to_matrix(target[:, 3:]))
     torch.testing.assert_close(apply_admittance_offset(target, torch.zeros(1, 6, dtype=F64)), target)
+
+
+def test_offset_about_a_remote_centre_turns_the_target_about_that_point() -> None:
+    """A rotation offset about the part's tip (a remote centre) leaves the tip where it was and swings the TCP;
+    a translation offset moves the tip by exactly itself."""
+    target = torch.tensor([[0.4, 0.0, 0.3, 0.0, 1.0, 0.0, 0.0]], dtype=F64)  # the TCP
+    tip = torch.tensor([[0.4, 0.0, 0.24]], dtype=F64)  # 6 cm below it
+    turn = torch.tensor([[0.0, 0.0, 0.0, 0.0, 0.1, 0.0]], dtype=F64)  # 0.1 rad about the world y axis
+    moved = apply_admittance_offset(target, turn, tip)
+    tip_in_tcp = quaternion_apply(
+        torch.tensor([[0.0, -1.0, 0.0, 0.0]], dtype=F64), tip - target[:, :3]
+    )  # the tip in the TCP frame
+    tip_after = moved[:, :3] + quaternion_apply(moved[:, 3:], tip_in_tcp)
+    torch.testing.assert_close(tip_after, tip)
+    lever = 0.06
+    torch.testing.assert_close(
+        moved[:, :3], tip + lever * torch.tensor([[math.sin(0.1), 0.0, math.cos(0.1)]], dtype=F64)
+    )
+    # the orientation is turned exactly as about the TCP; a pure translation moves every point by itself
+    torch.testing.assert_close(moved[:, 3:], apply_admittance_offset(target, turn)[:, 3:])
+    shift = torch.tensor([[0.01, -0.02, 0.005, 0.0, 0.0, 0.0]], dtype=F64)
+    torch.testing.assert_close(apply_admittance_offset(target, shift, tip), apply_admittance_offset(target, shift))
+
+
+def test_wrench_about_another_point_keeps_the_force_and_moves_the_torque() -> None:
+    """A 2 N lateral push on the tip, 6 cm below the TCP: 0.12 N m about the TCP, none about the tip itself."""
+    tcp = torch.tensor([[0.0, 0.0, 0.3]], dtype=F64)
+    tip = torch.tensor([[0.0, 0.0, 0.24]], dtype=F64)
+    force = torch.tensor([[2.0, 0.0, 0.0]], dtype=F64)
+    about_tcp = torch.cat([force, torch.linalg.cross(tip - tcp, force, dim=1)], dim=1)
+    torch.testing.assert_close(about_tcp[:, 3:], torch.tensor([[0.0, -0.12, 0.0]], dtype=F64))
+    about_tip = wrench_about(about_tcp, tcp, tip)
+    torch.testing.assert_close(about_tip, torch.cat([force, torch.zeros(1, 3, dtype=F64)], dim=1))
+    torch.testing.assert_close(wrench_about(about_tip, tip, tcp), about_tcp)  # and back

@@ -1,6 +1,7 @@
 """Control laws and switching logic, as small pure modules the envs and controllers wire in."""
 
 from mani_assembly.control.admittance import (
+    REMOTE_CENTRE,
     AdmittanceConfig,
     AdmittanceState,
     admittance_step,
@@ -8,11 +9,13 @@ from mani_assembly.control.admittance import (
     check_admittance_stability,
     max_stable_dt,
     reset_admittance_state,
+    wrench_about,
     zero_admittance_state,
 )
 from mani_assembly.control.stuck import StuckConfig, StuckDetector
 
 __all__ = [
+    "REMOTE_CENTRE",
     "AdmittanceConfig",
     "AdmittanceState",
     "StuckConfig",
@@ -22,5 +25,6 @@ __all__ = [
     "check_admittance_stability",
     "max_stable_dt",
     "reset_admittance_state",
+    "wrench_about",
     "zero_admittance_state",
 ]

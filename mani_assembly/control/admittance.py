@@ -9,7 +9,7 @@ The law, per environment, for the 6-D offset ``x = [dp (m), dtheta (rad, rotatio
     M x'' + D x' + K x = F_ext
 
 with ``F_ext = [force (N), torque (N m)]`` the external wrench acting on the held object / tool, expressed in the
-world frame, the torque taken about the point whose target is offset (the TCP), so that the target gives way in the
+world frame, the torque taken about the compliance centre (below), so that the target gives way in the
 direction the environment pushes. The gains are scalars (isotropic), so the law commutes with rotations of the world:
 the whole observation -> action -> compliance chain stays SE(3)-equivariant. The rotational part treats the rotation
 vector as linear coordinates (exact for a fixed axis, first order otherwise; the offset is clamped to small angles).
@@ -27,6 +27,12 @@ series with the contact), the offset's effective stiffness is ``K + k_c``: see :
 (natural frequency 10 rad/s, critically damped) are stable on their own for any ``h <= 1/20 s``
 (``0.25 + 2 = 2.25 < 4`` at 20 Hz) and, in closed loop, against contacts up to about 3.5 kN/m (70 N m/rad) at 20 Hz
 and 4.9 MN/m at 500 Hz: run the layer at the simulation rate when contacts are stiff.
+
+The compliance centre: with ``remote_centre`` the torque is taken about the held part's leading
+feature and the offset turns the target about it (:func:`apply_admittance_offset` with a ``centre``), as a
+remote-centre-of-compliance wrist does (and as ``compliance_ref_link`` sets it in common ROS Cartesian compliance
+controllers): a lateral contact force at the tip then slides the part without turning it, and a contact moment turns
+it without swinging the tip sideways.
 """
 
 from __future__ import annotations
@@ -39,25 +45,30 @@ from typing import NamedTuple
 import torch
 
 from mani_assembly.frames import apply_delta_pose
+from mani_assembly.rotations import axis_angle_to_quaternion, quaternion_apply
 
 __all__ = [
     "AdmittanceConfig",
     "AdmittanceState",
+    "REMOTE_CENTRE",
     "admittance_step",
     "apply_admittance_offset",
     "check_admittance_stability",
     "max_stable_dt",
     "reset_admittance_state",
+    "wrench_about",
     "zero_admittance_state",
 ]
 
 
 @dataclass(frozen=True)
 class AdmittanceConfig:
-    """Gains of the admittance law (SI units). Defaults: natural frequency 10 rad/s, damping ratio 1, per part.
+    """Gains of the admittance law (SI units). Defaults: natural frequency 10 rad/s, damping ratio 1, per part,
+    about the TCP.
 
     ``damping = 2 * zeta * sqrt(stiffness * mass)``; steady-state offset = wrench / stiffness
-    (10 N -> 2 cm with the defaults, but the offset is clamped at 2 cm and 0.2 rad).
+    (10 N -> 2 cm with the defaults, but the offset is clamped at 2 cm and 0.2 rad). :data:`REMOTE_CENTRE` is the
+    softer alternative about the part's tip that docs/physics.md measures ("A compliance that complies").
     """
 
     enabled: bool = True
@@ -78,6 +89,10 @@ class AdmittanceConfig:
     """Clamp on the norm of the position offset (m)."""
     max_offset_rotation: float = 0.2
     """Clamp on the norm of the rotation-vector offset (rad)."""
+    remote_centre: bool = False
+    """True: the compliance centre is the held part's reference point, its leading feature (where it meets the joint
+    first), as on a remote-centre-of-compliance device: the torque is taken and the offset turns about it. False:
+    about the TCP."""
 
     def __post_init__(self) -> None:
         for name in ("mass_translation", "mass_rotation", "max_offset_translation", "max_offset_rotation"):
@@ -86,6 +101,13 @@ class AdmittanceConfig:
         for name in ("damping_translation", "damping_rotation", "stiffness_translation", "stiffness_rotation"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"AdmittanceConfig.{name} must be >= 0, got {getattr(self, name)}")
+
+
+REMOTE_CENTRE = AdmittanceConfig(stiffness_rotation=1.0, damping_rotation=0.632, remote_centre=True)
+"""The remote-centre alternative: 1 N m/rad about the part's tip, critically damped (3.2 rad/s). The rotational
+stiffness is ``K_t * L**2`` with ``L = 45 mm`` the tip-to-TCP lever of the FMB grasps: a lateral push at the TCP meets
+the same stiffness through the part's turn about its tip as through its slide. Not the default: with it a blind push
+passes 0.43 of the pegs (docs/physics.md)."""
 
 
 class AdmittanceState(NamedTuple):
@@ -201,6 +223,26 @@ def _gains(cfg: AdmittanceConfig, dtype: torch.dtype, device: torch.device) -> t
     return tuple(torch.tensor(r, dtype=dtype, device=device).reshape(2, 1) for r in rows)
 
 
-def apply_admittance_offset(target_pose: torch.Tensor, offset: torch.Tensor) -> torch.Tensor:
-    """The end-effector target ``(B, 7)`` moved by the offset ``(B, 6)``: ``p + dp``, ``exp(dtheta) * q`` (world)."""
-    return apply_delta_pose(target_pose, offset)
+def apply_admittance_offset(
+    target_pose: torch.Tensor, offset: torch.Tensor, centre: torch.Tensor | None = None
+) -> torch.Tensor:
+    """The end-effector target ``(B, 7)`` moved by the offset ``(B, 6)`` of the compliance centre (world).
+
+    ``centre (B, 3)`` is the point the offset moves and turns about (None: the target's own origin):
+    ``p' = c + dp + R(dtheta) (p - c)``, ``q' = exp(dtheta) * q``. With the centre at the held part's leading point
+    (a remote centre of compliance) a turn of the offset does not swing that point sideways.
+    """
+    moved = apply_delta_pose(target_pose, offset)
+    if centre is None:
+        return moved
+    lever = target_pose[:, :3] - centre
+    turned = quaternion_apply(axis_angle_to_quaternion(offset[:, 3:]), lever)
+    return torch.cat([centre + offset[:, :3] + turned, moved[:, 3:]], dim=1)
+
+
+def wrench_about(wrench: torch.Tensor, reference: torch.Tensor, point: torch.Tensor) -> torch.Tensor:
+    """The wrench ``(B, 6)`` measured about ``reference (B, 3)``, taken about ``point (B, 3)`` instead:
+    the force is unchanged, the torque loses the moment of the force about the new point
+    (``tau_p = tau_r - (p - r) x f``)."""
+    force, torque = wrench[:, :3], wrench[:, 3:]
+    return torch.cat([force, torque - torch.linalg.cross(point - reference, force, dim=1)], dim=1)

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import torch
 from mani_skill.utils.geometry.rotation_conversions import (
+    axis_angle_to_quaternion,
     quaternion_invert,
     quaternion_multiply,
     quaternion_to_axis_angle,
@@ -42,6 +43,22 @@ class MotionTrackerConfig:
     align_angle: float = 0.005
     align_patience: int = 20
     """Control steps the target waits for the alignment before it enters anyway (a steady offset never closes)."""
+    comply_after_stall: bool = True
+    """Once the believed progress stalls (contact), stop tracking the path's line and orientation: the target takes
+    the believed part's lateral position and orientation, and leads it only along the axis (as before, at most
+    ``max_lead`` ahead of the believed progress). This is
+    a compliant position tracker's contact mode: it holds a push along the axis and lets the lateral and rotational
+    axes give to the contact, so a lead-in and the hole's walls can slide and turn the part in (False: always track
+    the path rigidly, through the admittance only)."""
+    comply_lateral: float = 0.005
+    comply_angle: float = 0.1
+    """In the contact mode the target gives way at most this far (m, rad) from the path's line and orientation: the
+    in-hand error is bounded (4 mm / 4 deg in the benchmark), so a part turned or pushed further is not being led in
+    but dragged off, by friction, and is held there."""
+    stall_progress: float = 0.0005
+    """A control step whose believed progress is below this (m) while the target leads counts towards a stall."""
+    stall_steps: int = 2
+    """Consecutive such steps that make a stall."""
 
 
 def path_progress(path: torch.Tensor, position: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -73,6 +90,15 @@ class MotionTracker:
         if self._target_s is None or self._target_s.shape[0] != path.shape[0]:
             self._target_s = progress.clamp(min=0.0)
             self._waited = torch.zeros_like(progress, dtype=torch.long)
+            self._last_progress = progress.clone()
+            self._slow_steps = torch.zeros_like(progress, dtype=torch.long)
+            self._complying = torch.zeros_like(progress, dtype=torch.bool)
+        if cfg.comply_after_stall:
+            leading = self._target_s > progress + cfg.stall_progress
+            slow = leading & (progress - self._last_progress < cfg.stall_progress)
+            self._slow_steps = torch.where(slow, self._slow_steps + 1, torch.zeros_like(self._slow_steps))
+            self._complying = self._complying | (self._slow_steps >= cfg.stall_steps)
+            self._last_progress = progress.clone()
         near_end = self._target_s >= length - cfg.final_zone if cfg.final_zone > 0 else torch.zeros_like(length).bool()
         advance = torch.where(near_end, torch.full_like(length, cfg.final_speed), torch.full_like(length, cfg.speed))
         if cfg.align_zone > 0:
@@ -89,6 +115,19 @@ class MotionTracker:
         self._target_s = torch.minimum(self._target_s, length + cfg.overshoot)
         target_p = start + direction * self._target_s[:, None]
         target_q = path[:, -1, 3:]
+        if cfg.comply_after_stall:  # in contact: push along the axis from where the part is, let the rest give
+            off_line = believed.p - start - direction * progress[:, None]
+            off_line = off_line * (
+                cfg.comply_lateral / torch.linalg.norm(off_line, dim=1, keepdim=True).clamp(min=1e-9)
+            ).clamp(max=1.0)
+            along = target_p + off_line
+            turn = quaternion_to_axis_angle(quaternion_multiply(believed.q, quaternion_invert(target_q)))
+            turn = turn * (cfg.comply_angle / torch.linalg.norm(turn, dim=1, keepdim=True).clamp(min=1e-9)).clamp(
+                max=1.0
+            )
+            comply = self._complying[:, None]
+            target_p = torch.where(comply, along, target_p)
+            target_q = torch.where(comply, quaternion_multiply(axis_angle_to_quaternion(turn), target_q), target_q)
         reference = env.command_reference()
         dp = (target_p - reference.p) / env.action_pos_scale
         drot = quaternion_to_axis_angle(quaternion_multiply(target_q, quaternion_invert(reference.q)))

@@ -465,10 +465,9 @@ class AssemblyEnv(CoreViews, BaseEnv):
             if self.op_steps >= RELEASE_STEPS:
                 self._advance()
         elif op.kind == "insert":
-            wrench = contact_wrench(
-                self.scene, self.moving, self.arms[INSERTER].tcp.pose.p, 1.0 / SIM_FREQ, self._robot_entities[INSERTER]
-            )
-            self.insertion.after_control_step(wrench)
+            tcp = self.arms[INSERTER].tcp.pose
+            wrench = contact_wrench(self.scene, self.moving, tcp.p, 1.0 / SIM_FREQ, self._robot_entities[INSERTER])
+            self.insertion.after_control_step(wrench, tcp)
             if self.follow_held:
                 held_now = self.parts[self.plan.steps[op.step].held].pose
                 self.insertion.move_instance(held_now * self.held_at.inv())  # the joint moves with the sub-assembly

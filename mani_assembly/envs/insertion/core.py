@@ -26,6 +26,7 @@ from mani_assembly.control.admittance import (
     apply_admittance_offset,
     check_admittance_stability,
     reset_admittance_state,
+    wrench_about,
     zero_admittance_state,
 )
 from mani_assembly.evaluation.protocol import DEFAULT_NOISE_MODE, check_noise_mode
@@ -92,7 +93,7 @@ class InsertionCore:
         self.potential = torch.full((n,), float("nan"), device=dev)  # shaping potential after the last step
         self.admittance_state = zero_admittance_state(n, device=dev) if actions.admittance is not None else None
         self.command = torch.zeros((n, 7), device=dev)  # the commanded (virtual) object pose under admittance
-        self.contact_wrench = torch.zeros((n, 6), device=dev)
+        self.contact_wrench = torch.zeros((n, 6), device=dev)  # about the compliance centre
 
     # ------------------------------------------------------------------ the task instance
     def set_instance(
@@ -214,16 +215,30 @@ class InsertionCore:
             self.command = target
         return Pose(raw_pose=target)
 
+    def compliance_centre(self, part_pose: torch.Tensor) -> torch.Tensor | None:
+        """Where the admittance turns the part ``(B, 3)``, for the part at ``part_pose (B, 7)``: under a remote
+        centre of compliance its reference point, which every task puts at the part's leading feature (the peg's
+        tip; an assembly step's joint frame, ``plans.steps.leading_feature_frame``); else None (the TCP)."""
+        if self.actions.admittance is None or not self.actions.admittance.remote_centre:
+            return None
+        return part_pose[:, :3]
+
     def tool_target(self, action: torch.Tensor, tcp_pose: Pose) -> Pose:
         """The tool-frame target of an object action: through the nominal grasp, offset by the admittance law."""
-        tcp_world = compose_poses(self.object_target(action, tcp_pose).raw_pose, invert_pose(self.nominal_grasp))
+        target = self.object_target(action, tcp_pose).raw_pose
+        tcp_world = compose_poses(target, invert_pose(self.nominal_grasp))
         if self.admittance_state is not None:
-            tcp_world = apply_admittance_offset(tcp_world, self.admittance_state.offset)
+            offset = self.admittance_state.offset
+            tcp_world = apply_admittance_offset(tcp_world, offset, self.compliance_centre(target))
         return Pose(raw_pose=tcp_world)
 
-    def after_control_step(self, wrench: torch.Tensor) -> None:
-        """Advance the admittance law by one control step under the measured contact ``wrench (B, 6)``."""
+    def after_control_step(self, wrench: torch.Tensor, tcp_pose: Pose) -> None:
+        """Advance the admittance law by one control step under the measured contact ``wrench (B, 6)``, its torque
+        about the TCP at ``tcp_pose`` (a wrist sensor's); taken about the compliance centre of the believed part."""
         if self.admittance_state is not None:
+            centre = self.compliance_centre(self.believed_object_pose(tcp_pose).raw_pose)
+            if centre is not None:
+                wrench = wrench_about(wrench, tcp_pose.p, centre)
             self.contact_wrench = wrench
             dt = 1.0 / self.control_freq
             self.admittance_state = admittance_step(self.admittance_state, wrench, self.actions.admittance, dt)

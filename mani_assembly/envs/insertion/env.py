@@ -251,8 +251,9 @@ class InsertionEnv(CoreViews, BaseEnv):
 
     def _after_control_step(self):
         if self.insertion.admittance_state is not None:
-            wrench = contact_wrench(self.scene, self.held_part, self.agent.tcp.pose.p, 1.0 / self._sim_freq)
-            self.insertion.after_control_step(wrench)
+            tcp = self.agent.tcp.pose
+            wrench = contact_wrench(self.scene, self.held_part, tcp.p, 1.0 / self._sim_freq)
+            self.insertion.after_control_step(wrench, tcp)
 
     # ------------------------------------------------------------------ the interface (InsertionTask, CoreViews)
     def _insertion_tool(self):
