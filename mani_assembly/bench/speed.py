@@ -6,7 +6,9 @@ the motion tracker so that every kind of operation is timed, picks, transits and
 Both envs run in the same process, ``obs_mode="state"``, sparse reward, one CPU env each, with end-effector pose
 control on both sides (ManiSkill: ``pd_ee_delta_pose``; ours: object delta poses turned into joint targets by our
 pinocchio IK for the Panda, exact joint targets for the free gripper), random actions, reset on episode end.
-Rounds are interleaved so that machine noise hits every env alike; we report medians and the ratio ours/theirs.
+Rounds are interleaved so that machine noise hits every env alike; we report medians and the ratio ours/theirs, of
+wall-clock steps/s (``ratio*``) and of steps per CPU second of this process (``cpu_ratio*``: on a machine shared with
+other jobs the wall clock also counts the time the process waited for a core, the CPU clock does not).
 """
 
 from __future__ import annotations
@@ -54,7 +56,7 @@ def _make_envs() -> dict[str, gym.Env]:
     }
 
 
-def _time_steps(env: gym.Env, steps: int, rng: np.random.Generator) -> float:
+def _time_steps(env: gym.Env, steps: int, rng: np.random.Generator) -> tuple[float, float]:
     space = env.action_space
     base = env.unwrapped
     tracker = None
@@ -63,7 +65,7 @@ def _time_steps(env: gym.Env, steps: int, rng: np.random.Generator) -> float:
         from mani_assembly.evaluation.rollout import assembly_tracking
 
         tracker = MotionTracker(assembly_tracking())
-    start = time.perf_counter()
+    start, start_cpu = time.perf_counter(), time.process_time()
     for _ in range(steps):
         if tracker is not None:
             if base.insertion_started:
@@ -74,31 +76,42 @@ def _time_steps(env: gym.Env, steps: int, rng: np.random.Generator) -> float:
         _, _, terminated, truncated, _ = env.step(action)
         if bool(np.asarray(terminated).any()) or bool(np.asarray(truncated).any()):
             env.reset()
-    return steps / (time.perf_counter() - start)
+    return steps / (time.perf_counter() - start), steps / (time.process_time() - start_cpu)
 
 
 def run_speed_benchmark(steps: int = 300, warmup: int = 30, rounds: int = 3, seed: int = 0) -> dict:
-    """Interleaved timing of the three envs; returns medians, every round, and the ratios."""
+    """Interleaved timing of the envs; returns medians, every round, and the ratios (wall clock and CPU time)."""
     envs = _make_envs()
     rng = np.random.default_rng(seed)
     for env in envs.values():
         env.reset(seed=seed)
         _time_steps(env, warmup, rng)
     samples: dict[str, list[float]] = {name: [] for name in envs}
+    cpu_samples: dict[str, list[float]] = {name: [] for name in envs}
     for _ in range(rounds):
         for name, env in envs.items():
-            samples[name].append(_time_steps(env, steps, rng))
+            wall, cpu = _time_steps(env, steps, rng)
+            samples[name].append(wall)
+            cpu_samples[name].append(cpu)
     for env in envs.values():
         env.close()
     medians = {name: statistics.median(v) for name, v in samples.items()}
+    cpu = {name: statistics.median(v) for name, v in cpu_samples.items()}
+    ours = {"": OURS_PANDA, "_floating": OURS_FLOATING, "_assembly_step": OURS_STEP, "_assembly": OURS_ASSEMBLY}
     return {
         "benchmark": "control steps/s, single CPU env, obs_mode=state, sparse reward, random actions",
         "steps_per_round": steps,
         "rounds": rounds,
-        "envs": {name: {"steps_per_s": medians[name], "rounds": samples[name]} for name in envs},
+        "envs": {
+            name: {
+                "steps_per_s": medians[name],
+                "rounds": samples[name],
+                "steps_per_cpu_s": cpu[name],
+                "cpu_rounds": cpu_samples[name],
+            }
+            for name in envs
+        },
         "reference": REFERENCE,
-        "ratio": medians[OURS_PANDA] / medians[REFERENCE],
-        "ratio_floating": medians[OURS_FLOATING] / medians[REFERENCE],
-        "ratio_assembly_step": medians[OURS_STEP] / medians[REFERENCE],
-        "ratio_assembly": medians[OURS_ASSEMBLY] / medians[REFERENCE],
+        **{f"ratio{key}": medians[name] / medians[REFERENCE] for key, name in ours.items()},
+        **{f"cpu_ratio{key}": cpu[name] / cpu[REFERENCE] for key, name in ours.items()},
     }
