@@ -55,7 +55,7 @@ def _parser() -> argparse.ArgumentParser:
         "--max-pieces",
         type=int,
         help="most exact convex pieces (plane splits of the part's concave edges) a part may have; a part that "
-        "needs more (an organic mesh, many curved bores) goes to CoACD (default 256)",
+        "needs more (an organic mesh, many curved bores) goes to CoACD (default 512)",
     )
     p.add_argument("--out", help="output folder for plan.json and fixtures/ (default tasks/<name>)")
     p.add_argument("--name", help="assembly name (default: the folder's name, or its parent's for .../parts)")

@@ -116,3 +116,31 @@ def test_a_part_too_thin_for_the_clearance_names_the_neighbour_the_place_and_the
 def test_an_open_mesh_is_refused_by_name():
     with pytest.raises(GeometryError, match="flat: the mesh is not a closed solid"):
         exact_pieces(np.eye(3), np.array([[0, 1, 2]]), "flat")
+
+
+def test_a_5k_face_part_with_rounded_edges_and_a_bore_is_exact():
+    corners = [(x, y, z) for x in (-28, 28) for y in (-18, 18) for z in (2, 18)]
+    rounded = Manifold.batch_hull([Manifold.sphere(2, 96).translate(c) for c in corners])  # 2 mm fillets
+    mesh = _mesh_m(rounded - Manifold.cylinder(40, 5, 5, 64).translate([0, 0, -10]))
+    assert len(mesh.faces) > 5000
+    pieces, report = exact_pieces(mesh.vertices, mesh.faces, "rounded")
+    assert report.reflex_edges == 64 and report.pieces <= 70  # the fillets are convex: only the bore costs pieces
+    check_pieces("rounded", pieces, float(mesh.volume), volume_tolerance=1e-6)
+
+
+def test_a_finely_tessellated_export_still_gets_exact_pieces(tmp_path):
+    """128-segment bores in float32 STLs: the cuts along neighbouring facets (2.8 deg apart) leave slivers, which
+    are dropped; every part still gets exact pieces that keep the clearance."""
+    import fcl
+
+    from mani_assembly.geometry.clearance import worst_gap
+    from mani_assembly.geometry.mesh_bvh import bvh_model
+
+    report: list = []
+    folder = export_slider(tmp_path / "fine", seed=3, segments=128)
+    parts = load_parts(folder, "mm", report=report, coacd_seconds=1.0)  # CoACD, if it came to that, stops soon
+    assert [g.method for g in report] == ["exact"] * 4
+    assert max(len(p.pieces) for p in parts) <= 80
+    for part in parts:
+        others = {o.name: fcl.CollisionObject(bvh_model(*o.welded())) for o in neighbours(part, parts, CLEARANCE_M)}
+        assert worst_gap(part.pieces, others).distance >= 0.8 * CLEARANCE_M / 2, part.name

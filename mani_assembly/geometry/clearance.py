@@ -99,8 +99,8 @@ def _front_hits(
     others: Sequence[fcl.CollisionObject],
 ) -> bool:
     """Whether another part reaches into the prism in front of a face (``plane``: ``n . x + c = 0``, the face
-    its vertices among ``verts``): the face polygon, drawn in by ``2 x touch``, swept from ``touch`` behind it to
-    ``depth`` in front."""
+    its vertices among ``verts``): the face polygon, drawn in by ``2 x touch`` (by a quarter of its width where that
+    is less: the facets of a finely tessellated bore), swept from ``touch`` behind it to ``depth`` in front."""
     n, c = plane[:3], plane[3]
     scale = float(np.ptp(verts, axis=0).max())
     on = verts[np.abs(verts @ n + c) <= 1e-6 * scale + 1e-12]
@@ -114,8 +114,11 @@ def _front_hits(
         edges = ConvexHull((on - origin) @ np.stack([u, v]).T).equations  # a . q + b <= 0 in the face's plane
     except (ValueError, RuntimeError):  # a face too thin for a polygon: nothing rests on it
         return False
+    flat = (on - origin) @ np.stack([u, v]).T
+    width = float(np.min(np.max(-(flat @ edges[:, :2].T + edges[:, 2]), axis=0)))  # the face's narrowest extent
+    inset = min(2.0 * touch, 0.25 * width)
     m = edges[:, :1] * u + edges[:, 1:2] * v
-    sides = np.column_stack([m, edges[:, 2] - m @ origin + 2.0 * touch])
+    sides = np.column_stack([m, edges[:, 2] - m @ origin + inset])
     region = _polytope(np.vstack([sides, [*n, c - depth], [*(-n), -c - touch]]))
     if region is None:
         return False
@@ -152,7 +155,8 @@ def contact_clearance(
 
     ``others``: the other parts' exact meshes (same frame and units). ``touch``: how far a neighbour may already
     overlap the piece (the two parts' penetration tolerances: tessellated pins in tessellated holes). First, every
-    face with another part in front of it (within ``offset``, over the face drawn in by ``2 x touch``) moves inward
+    face with another part in front of it (within ``offset``, over the face drawn in by ``2 x touch``, or a quarter of
+    its width if less) moves inward
     by ``offset``: a slider's faces on the channel floor, against the channel's walls and around the pins move, its
     free top and ends stay, and a face between two pieces of the same part stays. Then, while a piece comes closer
     than ``0.8 x offset`` to another part (which meets it at an edge or a corner: the tip of a wedge at a bore),

@@ -33,8 +33,9 @@ from mani_assembly.geometry.verify import piece_width
 if TYPE_CHECKING:
     from mani_assembly.geometry.coacd import GateReport
 
-MAX_PIECES = 256
-"""Pieces one part may have before the exact method gives up (about eight 32-segment bores)."""
+MAX_PIECES = 512
+"""Cells (pieces and the slivers that are dropped) one part may need before the exact method gives up: a convex piece
+touches one facet of a bore, so about sixteen 32-segment bores, or four 128-segment ones."""
 MAX_PLANES = 1024
 """Distinct planes next to reflex edges a part may have before the exact method is not tried at all."""
 REFLEX_ANGLE_RAD = 1e-3
@@ -45,6 +46,14 @@ exported as float32 STL in a rotated frame has faces coplanar only to about 3e-8
 CONVEX_DEPTH = 1e-6
 """A cell is convex when its hull adds no more volume than its surface area times this fraction of the solid's size
 (0.1 um for a 100 mm part, a thousandth of the 0.1 mm that matters in contact)."""
+
+
+SLIVER_VOLUME = 1e-6
+"""A cell smaller than this fraction of the solid that no plane cuts any further (two cuts meeting at a bore's
+vertex to rounding's distance leave one) is dropped."""
+VOLUME_TOLERANCE = 1e-4
+"""The pieces must fill the solid to this fraction: what dropped slivers held (0.006 % for a 128-segment bore pair in
+a float32 STL) and rounding."""
 
 
 class ExactDecompositionError(GeometryError):
@@ -60,6 +69,7 @@ class ExactReport:
     planes: int
     splits: int
     merges: int
+    slivers: int  # cells dropped: thinner than the minimum width, or too small to cut further
     volume_error: float  # |union of the pieces' hulls - solid| / solid
     hull_depth: float  # the largest (hull volume - piece volume) / piece area over the pieces (length units)
     seconds: float
@@ -192,9 +202,10 @@ def exact_pieces(
 
     Raises :class:`ExactDecompositionError` naming ``name`` when the solid has more than ``max_planes`` distinct
     planes next to reflex edges, when the pieces would exceed ``max_pieces``, or when a cell keeps a reflex edge no
-    plane can cut; the union of the pieces is checked against the solid's volume (1e-6) and every piece against
-    its hull (:data:`CONVEX_DEPTH`). Pieces thinner than ``min_width`` (slivers between a cut and a face that is
-    coplanar with it only to rounding) are dropped; the volume check counts what they held.
+    plane can cut; the union of the pieces is checked against the solid's volume (:data:`VOLUME_TOLERANCE`) and
+    every piece against its hull (:data:`CONVEX_DEPTH`). Pieces thinner than ``min_width`` (slivers between a cut and
+    a face that is coplanar with it only to rounding) and cells below :data:`SLIVER_VOLUME` that no plane cuts are
+    dropped; the volume check counts what they held.
     """
     t0 = time.process_time()
     mesh = trimesh.Trimesh(np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64))
@@ -218,7 +229,7 @@ def exact_pieces(
     tiny = 1e-9 * total
     todo: list[tuple[Manifold, set]] = [(c, set()) for c in solid.decompose()]
     done: list[Manifold] = []
-    splits = 0
+    splits = slivers = 0
     while todo:
         cell, tried = todo.pop()
         if len(done) + len(todo) >= max_pieces:
@@ -234,6 +245,9 @@ def exact_pieces(
                 break
         if cut is None:
             excess = _hull_depth(cell)
+            if excess > CONVEX_DEPTH * scale and cell.volume() < SLIVER_VOLUME * total:
+                slivers += 1  # a sliver between cuts that meet at rounding's distance: nothing cuts it further
+                continue
             if excess > CONVEX_DEPTH * scale:
                 raise ExactDecompositionError(
                     f"{name}: a cell near {np.round(_mesh_of(cell).vertices.mean(axis=0), 6).tolist()} keeps reflex "
@@ -249,10 +263,11 @@ def exact_pieces(
     cells, merges = _merge(done, CONVEX_DEPTH * scale)
     pieces = [np.unique(np.asarray(c.to_mesh64().vert_properties)[:, :3], axis=0) for c in cells]
     keep = [k for k, p in enumerate(pieces) if piece_width(p) >= min_width]  # slivers from rounding
+    slivers += len(pieces) - len(keep)
     pieces, cells = [pieces[k] for k in keep], [cells[k] for k in keep]
     volume_error = abs(pieces_to_manifold(pieces).volume() - total) / total
     excess = max(_hull_depth(c) for c in cells)
-    if volume_error > 1e-6:
+    if volume_error > VOLUME_TOLERANCE:
         raise ExactDecompositionError(
             f"{name}: the {len(pieces)} exact pieces fill {100 * volume_error:.4f} % more or less than the solid"
         )
@@ -262,6 +277,7 @@ def exact_pieces(
         planes=distinct,
         splits=splits,
         merges=merges,
+        slivers=slivers,
         volume_error=float(volume_error),
         hull_depth=float(excess),
         seconds=time.process_time() - t0,
@@ -351,7 +367,8 @@ def gated_exact_pieces(
         method="exact",
         note=(
             f"{report.pieces} convex cells from {report.splits} plane splits of {report.reflex_edges} reflex edges "
-            f"({report.merges} merged, volume {report.volume_error:.1e} off the solid)"
+            f"({report.merges} merged, {report.slivers} slivers dropped, volume {report.volume_error:.1e} off the "
+            "solid)"
             + (
                 f"; {done.faces_moved} faces in contact moved in by {gap * 1e3:g} mm, {done.clips} edge contacts "
                 f"cut, {done.dropped} slivers dropped"
