@@ -49,7 +49,7 @@ def quaternion_multiply(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
         a, b = torch.broadcast_tensors(a, b)
     outer = (a.unsqueeze(-1) * b.unsqueeze(-2)).flatten(-2)
     out = outer @ _hamilton_table(a.dtype, a.device)
-    return out * torch.where(out[..., :1] < 0, -1.0, 1.0)
+    return torch.where(out[..., :1] < 0, -out, out)  # a tensor select: half the cost of a scalar one times out
 
 
 def quaternion_invert(q: torch.Tensor) -> torch.Tensor:
@@ -77,7 +77,7 @@ def axis_angle_to_quaternion(rotvec: torch.Tensor) -> torch.Tensor:
     angle = torch.linalg.vector_norm(rotvec, dim=-1, keepdim=True)
     half = 0.5 * angle
     small = angle < _SMALL_ANGLE
-    scale = torch.where(small, 0.5 - angle * angle / 48.0, torch.sin(half) / torch.where(small, 1.0, angle))
+    scale = torch.where(small, 0.5 - angle * angle / 48.0, torch.sin(half) / angle.masked_fill(small, 1.0))
     return torch.cat([torch.cos(half), rotvec * scale], dim=-1)
 
 
@@ -87,7 +87,7 @@ def quaternion_to_axis_angle(q: torch.Tensor) -> torch.Tensor:
     norm = torch.linalg.vector_norm(q[..., 1:], dim=-1, keepdim=True)
     angle = 2.0 * torch.atan2(norm, q[..., :1])
     small = norm < _SMALL_ANGLE
-    scale = torch.where(small, 2.0 / q[..., :1].clamp(min=_SMALL_ANGLE), angle / torch.where(small, 1.0, norm))
+    scale = torch.where(small, 2.0 / q[..., :1].clamp(min=_SMALL_ANGLE), angle / norm.masked_fill(small, 1.0))
     return q[..., 1:] * scale
 
 

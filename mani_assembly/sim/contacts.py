@@ -18,9 +18,10 @@ def contact_wrench(scene, actor, reference: torch.Tensor, dt: float, ignore: fro
     if scene.gpu_sim_enabled:
         force = actor.get_net_contact_forces()
         return torch.cat([force, torch.zeros_like(force)], dim=1)
-    wrench = np.zeros((num_envs, 6))
     entities = {obj: i for i, obj in enumerate(actor._objs)}
     ref = reference.detach().cpu().numpy()
+    impulses: list[list] = [[] for _ in range(num_envs)]  # per env: signed impulses, then contact positions
+    positions: list[list] = [[] for _ in range(num_envs)]
     for k, sub_scene in enumerate(scene.sub_scenes):
         for contact in sub_scene.get_contacts():
             e0, e1 = contact.bodies[0].entity, contact.bodies[1].entity
@@ -34,9 +35,17 @@ def contact_wrench(scene, actor, reference: torch.Tensor, dt: float, ignore: fro
                 continue
             i = i if len(entities) > 1 else k
             for point in contact.points:
-                f = sign * np.asarray(point.impulse) / dt
-                wrench[i, :3] += f
-                wrench[i, 3:] += np.cross(np.asarray(point.position) - ref[i], f)
+                impulses[i].append(point.impulse if sign > 0 else -point.impulse)
+                positions[i].append(point.position)
+    wrench = np.zeros((num_envs, 6))
+    for i in range(num_envs):
+        if impulses[i]:
+            # per point in the impulses' precision, then summed point after point in float64 from +0 (cumsum is
+            # sequential, unlike sum's pairwise reduction): the same numbers as adding up a loop over the points
+            f = np.stack(impulses[i]) / dt
+            torque = np.cross(np.stack(positions[i]) - ref[i], f)
+            wrench[i, :3] = 0.0 + np.cumsum(f, axis=0, dtype=np.float64)[-1]
+            wrench[i, 3:] = 0.0 + np.cumsum(torque, axis=0, dtype=np.float64)[-1]
     return torch.as_tensor(wrench, dtype=reference.dtype, device=reference.device)
 
 

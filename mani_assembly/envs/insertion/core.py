@@ -94,6 +94,7 @@ class InsertionCore:
         self.admittance_state = zero_admittance_state(n, device=dev) if actions.admittance is not None else None
         self.command = torch.zeros((n, 7), device=dev)  # the commanded (virtual) object pose under admittance
         self.contact_wrench = torch.zeros((n, 6), device=dev)  # about the compliance centre
+        self._grasp_inverse: tuple[torch.Tensor, int, torch.Tensor] | None = None  # see nominal_grasp_inverse
 
     # ------------------------------------------------------------------ the task instance
     def set_instance(
@@ -223,10 +224,22 @@ class InsertionCore:
             return None
         return part_pose[:, :3]
 
+    def nominal_grasp_inverse(self) -> torch.Tensor:
+        """``invert_pose(nominal_grasp)`` (the tool frame in the part frame, as the controller knows it), computed
+        again only after ``nominal_grasp`` is written (in place, as ``set_instance`` does, or replaced)."""
+        grasp, cached = self.nominal_grasp, self._grasp_inverse
+        try:
+            version = grasp._version
+        except RuntimeError:  # an inference-mode tensor counts no writes: nothing can be cached
+            return invert_pose(grasp)
+        if cached is None or cached[0] is not grasp or cached[1] != version:
+            cached = self._grasp_inverse = (grasp, version, invert_pose(grasp))
+        return cached[2]
+
     def tool_target(self, action: torch.Tensor, tcp_pose: Pose) -> Pose:
         """The tool-frame target of an object action: through the nominal grasp, offset by the admittance law."""
         target = self.object_target(action, tcp_pose).raw_pose
-        tcp_world = compose_poses(target, invert_pose(self.nominal_grasp))
+        tcp_world = compose_poses(target, self.nominal_grasp_inverse())
         if self.admittance_state is not None:
             offset = self.admittance_state.offset
             tcp_world = apply_admittance_offset(tcp_world, offset, self.compliance_centre(target))
@@ -236,8 +249,8 @@ class InsertionCore:
         """Advance the admittance law by one control step under the measured contact ``wrench (B, 6)``, its torque
         about the TCP at ``tcp_pose`` (a wrist sensor's); taken about the compliance centre of the believed part."""
         if self.admittance_state is not None:
-            centre = self.compliance_centre(self.believed_object_pose(tcp_pose).raw_pose)
-            if centre is not None:
+            if self.actions.admittance.remote_centre:  # only then is the believed part's pose needed
+                centre = self.compliance_centre(self.believed_object_pose(tcp_pose).raw_pose)
                 wrench = wrench_about(wrench, tcp_pose.p, centre)
             self.contact_wrench = wrench
             dt = 1.0 / self.control_freq

@@ -249,9 +249,20 @@ class InsertionEnv(CoreViews, BaseEnv):
             action = self.arm.tool_target_to_action(self.tool_target_of(action), self.finger_half_width())
         return super()._step_action(action)
 
+    def step(self, action):
+        """BaseEnv's step; from its physics to its end, the poses evaluate, observations and rewards read are read
+        once (``CoreViews._sim_poses``: nothing moves a body there)."""
+        self._sim_poses = None
+        try:
+            return super().step(action)
+        finally:
+            self._sim_poses = None
+
     def _after_control_step(self):
+        if not self.gpu_sim_enabled:  # on the GPU the poses are fetched after this hook, so nothing is kept
+            self._sim_poses = {}
         if self.insertion.admittance_state is not None:
-            tcp = self.agent.tcp.pose
+            tcp = self._tool_pose()
             wrench = contact_wrench(self.scene, self.held_part, tcp.p, 1.0 / self._sim_freq)
             self.insertion.after_control_step(wrench, tcp)
 
@@ -261,12 +272,12 @@ class InsertionEnv(CoreViews, BaseEnv):
 
     # ------------------------------------------------------------------ evaluation, observations, rewards
     def evaluate(self) -> dict:
-        return self.insertion.evaluate(self.held_part.pose.raw_pose)
+        return self.insertion.evaluate(self._held_raw_pose())
 
     def _get_obs_extra(self, info: dict):
         observed = self.observed_held_pose()
         return dict(
-            tcp_pose=self.agent.tcp.pose.raw_pose,
+            tcp_pose=self._tool_pose().raw_pose,
             **{f"{self.HELD_NAME}_pose": observed, f"{self.HELD_NAME}_vel": self.insertion.velocity(observed)},
             goal_pose=self.goal_pose,
             insertion_axis=self.insertion_axis,

@@ -83,9 +83,29 @@ class CoreViews:
     TASK_ID: str
     insertion: Any
     held_part: Any
+    _sim_poses: dict | None = None
+    """Poses read since the last physics step, while nothing can move the bodies (an env sets a dict from after the
+    physics of a step to its end, see ``InsertionEnv.step``); None elsewhere: every read is then a fresh one."""
 
     def _insertion_tool(self) -> Any:
         raise NotImplementedError
+
+    def _read(self, key: str, read):
+        """``read()``, or its value from earlier in the same post-physics stretch of a step (``_sim_poses``)."""
+        cache = self._sim_poses
+        if cache is None:
+            return read()
+        if key not in cache:
+            cache[key] = read()
+        return cache[key]
+
+    def _held_raw_pose(self) -> torch.Tensor:
+        """``(B, 7)``: the held part's true pose, as the simulator reports it."""
+        return self._read("held", lambda: self.held_part.pose.raw_pose)
+
+    def _tool_pose(self) -> Pose:
+        """The tool frame's pose, as the simulator reports it."""
+        return self._read("tool", lambda: self._insertion_tool().pose)
 
     @property
     def goal_pose(self) -> torch.Tensor:
@@ -121,20 +141,20 @@ class CoreViews:
 
     def believed_object_pose(self) -> Pose:
         """The tool pose composed with the *nominal* grasp: where the controller thinks the part is."""
-        return self.insertion.believed_object_pose(self._insertion_tool().pose)
+        return self.insertion.believed_object_pose(self._tool_pose())
 
     def command_reference(self) -> Pose:
         """The pose actions are deltas of (the commanded pose under admittance, else the believed pose)."""
-        return self.insertion.command_reference(self._insertion_tool().pose)
+        return self.insertion.command_reference(self._tool_pose())
 
     def object_target(self, action: torch.Tensor) -> Pose:
         """The object pose an action asks for (see :meth:`InsertionCore.object_target`)."""
-        return self.insertion.object_target(action, self._insertion_tool().pose)
+        return self.insertion.object_target(action, self._tool_pose())
 
     def observed_held_pose(self) -> torch.Tensor:
         """``(B, 7)``: the held part's pose as a policy observes it (the true pose under ``noise_mode="in_hand"``,
         the believed pose under ``"hidden"`` and ``"observation"``; see :meth:`InsertionCore.observed_pose`)."""
-        return self.insertion.observed_pose(lambda: self.held_part.pose.raw_pose, lambda: self._insertion_tool().pose)
+        return self._read("observed", lambda: self.insertion.observed_pose(self._held_raw_pose, self._tool_pose))
 
     def held_part_velocity(self) -> torch.Tensor:
         """Linear and angular velocity ``(B, 6)`` of the observed held part (world), from pose differences."""
@@ -155,4 +175,4 @@ class CoreViews:
         if not torch.isfinite(action).all():
             bad = (~torch.isfinite(action).all(dim=1)).nonzero().flatten().tolist()
             raise ValueError(f"{self.TASK_ID}: action has NaN or inf entries (envs {bad}); the sim was not stepped")
-        return self.insertion.tool_target(action.clamp(-1.0, 1.0), self._insertion_tool().pose)
+        return self.insertion.tool_target(action.clamp(-1.0, 1.0), self._tool_pose())
