@@ -14,7 +14,7 @@ from mani_assembly.plans import load_plan
 from planners.check import check_plan
 from planners.examples import export_bracket
 from planners.parts import PlanInputError, load_parts
-from planners.pipeline import plan_assembly
+from planners.pipeline import PlanWarning, plan_assembly
 
 
 @pytest.fixture(scope="module")
@@ -23,9 +23,16 @@ def bracket_plan(tmp_path_factory):
     folder = export_bracket(root / "cad", seed=1)
     gate: list = []
     parts = load_parts(folder, "mm", clearance=0.0005, cache_dir=root / "cache", report=gate)
-    summary = plan_assembly(
-        folder, root / "plan", units="mm", name="bracket", clearance=0.0005, cache_dir=root / "cache", progress=False
-    )
+    with pytest.warns(PlanWarning, match=r"\(channel\) engages 0\.00 mm .*a placement, not an insertion"):
+        summary = plan_assembly(
+            folder,
+            root / "plan",
+            units="mm",
+            name="bracket",
+            clearance=0.0005,
+            cache_dir=root / "cache",
+            progress=False,
+        )
     return root / "plan", parts, gate, summary
 
 
@@ -37,6 +44,8 @@ def test_bracket_plans_end_to_end_and_checks(bracket_plan):
     assert {g.part.split("'")[1] for g in gate} == {"bracket", "channel"}
     assert all(g.method == "exact" and g.min_gap >= 0.8 * 0.00025 and g.volume_error <= 0.02 for g in gate)
     assert sorted(summary["sequence"]) == sorted(sources) and summary["reference_ratio"] > 0
+    kinds = {s["part"]: s["kind"] for s in summary["steps"]}  # the channel rests on the plate; the rest go in
+    assert kinds == {"pin_left": "insertion", "pin_right": "insertion", "channel": "placement", "bracket": "insertion"}
     plan = load_plan(plan_dir)
     assert plan.clearance_m == 0.0005 and len(plan.steps) == 4
     assert load_pieces(plan.collision)[1]["pcm"] is False  # exact many-piece bodies: PCM off, as in the planner
