@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mani_assembly.bench.exploration import PUSH, guided_successes, policy_action
+from mani_assembly.bench.exploration import PUSH, policy_action, start_successes
 
 
 def test_the_push_policy_moves_along_the_insertion_direction_only_and_a_wrong_name_is_refused():
@@ -21,5 +21,5 @@ def test_the_push_policy_moves_along_the_insertion_direction_only_and_a_wrong_na
 def test_pushing_from_the_pre_insertion_pose_succeeds_when_the_observation_alone_is_off():
     """At curriculum level 1 every start is the pre-insertion pose, on the axis under observation noise (the
     observation is off, the part is not): a push along the axis is all it takes."""
-    wins, n = guided_successes("push", 2, "observation", lower_bound=1.0)
+    wins, n = start_successes("push", 2, "observation", lower_bound=1.0)
     assert (wins, n) == (2, 2)

@@ -2,6 +2,7 @@
 
     python -m mani_assembly.bench.exploration                         # the table of docs/physics.md
     python -m mani_assembly.bench.exploration --policies random --log-std -1.5 --episodes 10
+    python -m mani_assembly.bench.exploration --start nominal --pre-range 10 20      # 1-2 cm before the entry
 
 PPO learns from the sparse success reward only once its untrained policy succeeds now and then. This measures how
 often that happens from the path-guided starts at the curriculum's first level (``guided_lower_bound=0``), and how
@@ -12,6 +13,9 @@ space (``EquivariantWrapper``, 1 cm / 0.1 rad per unit):
   ``--init-log-std``, default -1), clipped to [-1, 1];
 - ``push``: 5 mm per control step along the insertion axis and nothing else;
 - ``push+random``: both.
+
+``--start nominal`` measures the non-guided start instead (Global and Equiv): the part on its planned path,
+``--pre-range`` millimetres before the joint's entry (the env's ``pre_insertion_range``).
 
 Floating Panda gripper, ``paper`` board, every peg drawn by the seed (``peg="all"``, reconfigured at every reset),
 seeds ``1000..1000+episodes-1``, 60 control steps (PPO's training horizon). Prints one JSON line per policy.
@@ -46,15 +50,25 @@ def policy_action(policy: str, rng: np.random.Generator, log_std: float) -> np.n
     return np.clip(action, -1.0, 1.0).astype(np.float32)[None]
 
 
-def guided_successes(
-    policy: str, episodes: int, noise_mode: str, log_std: float = -1.0, horizon: int = 60, lower_bound: float = 0.0
+def start_successes(
+    policy: str,
+    episodes: int,
+    noise_mode: str,
+    log_std: float = -1.0,
+    horizon: int = 60,
+    lower_bound: float = 0.0,
+    start: str = "guided",
+    pre_range_m: tuple[float, float] | None = None,
 ) -> tuple[int, int]:
-    """(successes, episodes) of ``policy`` from guided starts with ``lower_bound``."""
+    """(successes, episodes) of ``policy`` from ``start`` (``guided``, at curriculum level ``lower_bound``, or
+    ``nominal``) with the env's pre-insertion range ``pre_range_m`` (None: its default)."""
+    extra = {} if pre_range_m is None else {"pre_insertion_range": tuple(pre_range_m)}
     env = EquivariantWrapper(
         gym.make(
             "FMBPegInsert-v1",
             robot_uids="floating_panda_gripper",
-            reset_mode="guided",
+            reset_mode=start,
+            **extra,
             reward_mode="sparse",
             preset="paper",
             noise_mode=noise_mode,
@@ -64,7 +78,7 @@ def guided_successes(
     )
     rng, wins = np.random.default_rng(0), 0
     for episode in range(episodes):
-        env.reset(seed=1000 + episode, options={"guided_lower_bound": lower_bound})
+        env.reset(seed=1000 + episode, options={"guided_lower_bound": lower_bound} if start == "guided" else None)
         for _ in range(horizon):
             _, _, _, _, info = env.step(policy_action(policy, rng, log_std))
             if bool(info["success"][0]):
@@ -81,13 +95,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=40)
     parser.add_argument("--log-std", type=float, default=-1.0, help="log standard deviation of the random part")
     parser.add_argument("--lower-bound", type=float, default=0.0, help="the curriculum level of the starts")
+    parser.add_argument("--start", choices=("guided", "nominal"), default="guided")
+    parser.add_argument("--pre-range", type=float, nargs=2, default=None, help="mm before the entry (nominal)")
     args = parser.parse_args(argv)
+    pre = None if args.pre_range is None else (args.pre_range[0] * 1e-3, args.pre_range[1] * 1e-3)
     torch.set_num_threads(1)
     for noise_mode in args.noise_modes:
         for policy in args.policies:
             start = time.process_time()
-            wins, n = guided_successes(policy, args.episodes, noise_mode, args.log_std, lower_bound=args.lower_bound)
-            row = dict(policy=policy, noise_mode=noise_mode, log_std=args.log_std, lower_bound=args.lower_bound)
+            wins, n = start_successes(
+                policy, args.episodes, noise_mode, args.log_std, 60, args.lower_bound, args.start, pre
+            )
+            row = dict(policy=policy, noise_mode=noise_mode, log_std=args.log_std, start=args.start)
+            if args.start == "guided":
+                row.update(lower_bound=args.lower_bound)
+            else:
+                row.update(pre_range_mm=args.pre_range)
             row.update(successes=wins, episodes=n, cpu_s=round(time.process_time() - start, 1))
             print(json.dumps(row), flush=True)
     return 0
