@@ -144,3 +144,12 @@ def test_a_finely_tessellated_export_still_gets_exact_pieces(tmp_path):
     for part in parts:
         others = {o.name: fcl.CollisionObject(bvh_model(*o.welded())) for o in neighbours(part, parts, CLEARANCE_M)}
         assert worst_gap(part.pieces, others).distance >= 0.8 * CLEARANCE_M / 2, part.name
+
+
+def test_at_zero_clearance_the_pieces_are_the_solids_and_may_touch(tmp_path):
+    report: list = []
+    parts = load_parts(export_slider(tmp_path / "cad", seed=1), "mm", clearance=0.0, report=report)
+    assert [p.pieces_source for p in parts] == ["exact"] * 4
+    assert all(g.min_gap > 0 for g in report)  # shrunk by the touching tolerance, nothing meets a neighbour
+    for p in parts:
+        assert abs(pieces_to_manifold(p.pieces).volume() - p.mesh.volume) / p.mesh.volume < 1e-4, p.name
