@@ -1,9 +1,10 @@
 """The planner's input: a folder of part meshes in the assembled pose, read, unit-converted and validated.
 
 Collision pieces come from a ``collision.json`` beside the meshes (or one folder up, as in ``assets/<assembly>/``)
-for every part it has a group for (when the group matches its mesh's volume); the other parts are decomposed by
-CoACD (no remesh), through the gate. A file may give exact pieces for only the parts CoACD cannot do (a part whose
-holes are exactly its pins' size).
+for every part it has a group for (when the group matches its mesh's volume); the other parts are decomposed here:
+exactly, by plane splits at their reflex edges (:mod:`mani_assembly.geometry.exact`), with the clearance made where
+they meet the other parts (:mod:`mani_assembly.geometry.clearance`), and by CoACD (no remesh) only where the exact
+method does not apply (an organic mesh, more pieces than ``max_pieces``). Every part's pieces go through the gate.
 """
 
 from __future__ import annotations
