@@ -68,6 +68,10 @@ class Args:
     """steps per env per rollout"""
     max_episode_steps: int = 60
     """episode horizon during training"""
+    pre_insertion_mm: tuple[float, float] | None = None
+    """training starts this far (mm, uniform) before the joint's entry on the planned path, for every variant (the
+    guided reset runs along the same path); None: the env's 50-100 mm, the evaluation protocol's. From 0-5 mm an
+    untrained policy of init_log_std -2 finds the hole now and then, from 50-100 mm never (docs/physics.md)"""
     reconfiguration_freq: int = 25
     """resets between reconfigurations (a new random peg); 1 is ManiSkill's evaluation protocol, slower"""
     init_log_std: float = -1.0
@@ -169,6 +173,11 @@ def make_env(args: Args, rank: int):
             preset=args.preset,
             noise_mode=args.noise_mode,
             obs_mode="none",  # the wrappers build the observation
+            **(
+                {}
+                if args.pre_insertion_mm is None
+                else {"pre_insertion_range": tuple(x * 1e-3 for x in args.pre_insertion_mm)}
+            ),
         )
         env = (GlobalWrapper if args.variant == "global" else EquivariantWrapper)(env)
         env = NumpyEnv(env, guided, args.max_episode_steps)

@@ -33,7 +33,7 @@ def _scalars(run_dir: Path, tag: str) -> list[tuple[int, float]]:
 
 def test_tiny_training_run_writes_a_weights_only_checkpoint(tmp_path):
     cmd = [sys.executable, str(PPO), "--variant", "equiv_guided", "--total-timesteps", "128", "--checkpoint-every", "1"]
-    cmd += ["--measure-env-sps-steps", "8", "--no-policy-step-needs-reward"]
+    cmd += ["--measure-env-sps-steps", "8", "--no-policy-step-needs-reward", "--pre-insertion-mm", "0", "5"]
     done = subprocess.run(
         cmd + TINY + ["--runs-dir", str(tmp_path), "--run-name", "smoke"],
         cwd=REPO,
@@ -49,6 +49,7 @@ def test_tiny_training_run_writes_a_weights_only_checkpoint(tmp_path):
     assert config["variant"] == "equiv_guided" and config["obs_dim"] == 15
     # the benchmark's protocol by default, recorded where export and evaluation read it
     assert (config["reward_mode"], config["preset"], config["noise_mode"]) == ("sparse", "paper", "in_hand")
+    assert list(config["pre_insertion_mm"]) == [0.0, 5.0]  # the training start, recorded
     assert checkpoint["resumed_at"] == []
     # with the policy step on reward-free rollouts (the old rule), normalized value noise moves the policy anyway
     assert config["policy_step_needs_reward"] is False
