@@ -19,7 +19,7 @@ import argparse
 import json
 from pathlib import Path
 
-from mani_assembly.evaluation.protocol import FLOOR_POLICIES
+from mani_assembly.protocol import FLOOR_POLICIES
 
 KEY_OF_CONTROLLER = {"motion_tracking": "mt", "blind_push": "bp", "random": "rnd"}
 

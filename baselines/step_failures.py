@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import argparse
 
-from mani_assembly.evaluation.protocol import ASSEMBLY_PRESET, DEFAULT_NOISE_MODE, NOISE_MODES
+from mani_assembly.protocol import ASSEMBLY_PRESET, DEFAULT_NOISE_MODE, NOISE_MODES
 
 
 def classify(

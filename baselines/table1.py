@@ -26,8 +26,8 @@ import re
 from pathlib import Path
 
 from mani_assembly.evaluation.evaluate import task_cells
-from mani_assembly.evaluation.protocol import DEFAULT_NOISE_MODE, FLOOR_POLICIES, SCRIPTED_POLICIES, is_ranked
 from mani_assembly.evaluation.stats import paired_bootstrap_mean, seed_spread
+from mani_assembly.protocol import DEFAULT_NOISE_MODE, FLOOR_POLICIES, SCRIPTED_POLICIES, is_ranked
 
 PAPER_MEANS = {"motion_tracking": 0.64, "global": 0.71, "equiv": 0.78, "equiv_guided": 0.89}
 PAPER_NOISE_MODE = DEFAULT_NOISE_MODE  # the paper's error is physical: "noise to the pose of the object to be inserted"

@@ -17,7 +17,7 @@ import re
 from pathlib import Path
 
 from mani_assembly.evaluation.evaluate import assembly_summaries
-from mani_assembly.evaluation.protocol import ASSEMBLY_NAMES, SCRIPTED_POLICIES
+from mani_assembly.protocol import ASSEMBLY_NAMES, SCRIPTED_POLICIES
 
 # Table 2 of the paper: mean (+- std over steps) success per assembly step, zero-shot after training on FMB pegs
 PAPER = {

@@ -13,7 +13,7 @@ from leaderboard.checks import ROOT, UNVERIFIED
 from leaderboard.submissions import Entry
 from leaderboard.trust import runnable_policy
 from mani_assembly.evaluation import evaluate as ev
-from mani_assembly.evaluation.protocol import (
+from mani_assembly.protocol import (
     is_ranked,
 )
 

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from mani_assembly.evaluation import evaluate as ev
 from mani_assembly.evaluation import stats
-from mani_assembly.evaluation.protocol import (
+from mani_assembly.protocol import (
     CHECKPOINT_KINDS,
     ENV_HORIZON_LIMITS,
     POSE_NOISE,

@@ -19,7 +19,7 @@ from leaderboard.checks import (
 )
 from leaderboard.trust import check_record, compare
 from mani_assembly.evaluation.evaluate import file_sha256
-from mani_assembly.evaluation.protocol import (
+from mani_assembly.protocol import (
     FLOOR_POLICIES,
 )
 

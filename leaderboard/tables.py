@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 from leaderboard.checks import FLAGGED, SELF_REPORTED, UNVERIFIED, VERIFIED, columns, suite_env
 from leaderboard.submissions import Entry
-from mani_assembly.evaluation.protocol import (
+from mani_assembly.protocol import (
     ENV_HORIZON_LIMITS,
     NOISE_MODES,
     ROBOTS,

@@ -23,7 +23,7 @@ from leaderboard.checks import (
 )
 from mani_assembly.evaluation import evaluate as ev
 from mani_assembly.evaluation import stats
-from mani_assembly.evaluation.protocol import (
+from mani_assembly.protocol import (
     CHECKPOINT_KINDS,
     protocol_episodes,
 )

@@ -8,7 +8,7 @@ import sys
 import time
 from pathlib import Path
 
-from mani_assembly.evaluation.protocol import ASSEMBLY_PRESET, DEFAULT_NOISE_MODE, NOISE_MODES, POLICY_KINDS
+from mani_assembly.protocol import ASSEMBLY_PRESET, DEFAULT_NOISE_MODE, NOISE_MODES, POLICY_KINDS
 
 
 def _cmd_assets_build(args: argparse.Namespace) -> int:

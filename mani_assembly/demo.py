@@ -13,7 +13,7 @@ import numpy as np
 
 import mani_assembly.envs  # noqa: F401  (registers the tasks, as `import mani_skill.envs` does)
 from mani_assembly.control.motion_tracking import MotionTracker
-from mani_assembly.evaluation.protocol import ASSEMBLY_PRESET, DEFAULT_NOISE_MODE, env_pose_noise
+from mani_assembly.protocol import ASSEMBLY_PRESET, DEFAULT_NOISE_MODE, env_pose_noise
 
 
 def run_assembly_demo(

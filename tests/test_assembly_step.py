@@ -14,9 +14,9 @@ import mani_assembly.envs  # noqa: F401
 from mani_assembly.control.motion_tracking import track_until_success
 from mani_assembly.envs.insertion.core import axis_of
 from mani_assembly.envs.insertion.interface import InsertionTask
-from mani_assembly.evaluation.protocol import ASSEMBLY_NAMES
 from mani_assembly.paths import tasks_dir
 from mani_assembly.plans import load_plan
+from mani_assembly.protocol import ASSEMBLY_NAMES
 
 ZERO_NOISE = dict(pose_noise_pos=0.0, pose_noise_rot_deg=0.0)
 

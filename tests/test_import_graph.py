@@ -17,10 +17,9 @@ REPO = Path(__file__).resolve().parents[1]
 PACKAGES = ("mani_assembly", "planners")
 DRAWN = (*PACKAGES, "leaderboard", "baselines")  # the diagram also shows the two packages on top
 
-KNOWN_CYCLES = {frozenset({"envs", "evaluation"})}
-"""Subpackage cycles that stand today and are being removed: the envs read their defaults from
-``evaluation/protocol.py`` while the evaluator imports the envs to register them. Empty this set when the protocol
-module leaves ``evaluation/``; the test below fails once an entry is no longer needed."""
+KNOWN_CYCLES: set[frozenset[str]] = set()
+"""Subpackage cycles allowed while they are being removed (none now: the envs <-> evaluation one went when the
+protocol module moved to ``mani_assembly/protocol.py``); the test below fails once an entry is no longer needed."""
 
 
 def _module_name(path: Path) -> str:

@@ -1,5 +1,5 @@
 """Light entry points stay light: the planner, ``plan check``, the CLI's help (the noise-mode choices come from the
-torch-free ``mani_assembly.evaluation.protocol``), a refused ``evaluate`` protocol and the leaderboard import neither
+torch-free ``mani_assembly.protocol``), a refused ``evaluate`` protocol and the leaderboard import neither
 torch nor ManiSkill; only ``import mani_assembly.envs`` registers the tasks (ManiSkill's own convention)."""
 
 from __future__ import annotations

@@ -16,8 +16,8 @@ from leaderboard import build as board
 from leaderboard import checks, submissions, tables
 from mani_assembly.cad.fmb import PEG_NAMES
 from mani_assembly.evaluation.evaluate import assembly_summaries
-from mani_assembly.evaluation.protocol import DEFAULT_NOISE_MODE, ENV_HORIZON_LIMITS, ROBOTS, protocol_episodes, suites
 from mani_assembly.evaluation.stats import paired_bootstrap_mean, wilson_interval
+from mani_assembly.protocol import DEFAULT_NOISE_MODE, ENV_HORIZON_LIMITS, ROBOTS, protocol_episodes, suites
 
 ROOT = Path(__file__).resolve().parents[1]
 

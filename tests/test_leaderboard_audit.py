@@ -10,7 +10,7 @@ from test_leaderboard import board
 
 from leaderboard import audit
 from mani_assembly.evaluation import evaluate as ev
-from mani_assembly.evaluation.protocol import env_pose_noise
+from mani_assembly.protocol import env_pose_noise
 
 HORIZON = 100  # steps: the env's limit, the protocol's horizon
 

@@ -10,9 +10,9 @@ import pytest
 import torch
 
 import mani_assembly.envs  # noqa: F401  (registers the tasks)
-from mani_assembly.evaluation import protocol
+from mani_assembly import protocol
 from mani_assembly.evaluation.evaluate import Controller, evaluate
-from mani_assembly.evaluation.protocol import BLIND_PUSH_CEILING, DEFAULT_NOISE_MODE, suites
+from mani_assembly.protocol import BLIND_PUSH_CEILING, DEFAULT_NOISE_MODE, suites
 
 SHIPPED = "baselines/checkpoints/equiv_guided.pt"
 FLOOR_SEEDS = 7000  # seeds 7000.. : away from the 0..99 the tables are measured on

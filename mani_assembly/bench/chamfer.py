@@ -20,7 +20,7 @@ import torch
 
 import mani_assembly.envs  # noqa: F401  (registers the tasks)
 from mani_assembly.control.motion_tracking import track_until_success
-from mani_assembly.evaluation.protocol import POSE_NOISE, env_pose_noise
+from mani_assembly.protocol import POSE_NOISE, env_pose_noise
 
 GRID_PEGS = ("round", "hexagon", "arch", "double_square")
 

@@ -30,7 +30,7 @@ from mani_assembly.control.admittance import AdmittanceConfig
 from mani_assembly.control.motion_tracking import MotionTracker
 from mani_assembly.control.scripted import BlindPush
 from mani_assembly.envs.insertion.env import DEFAULT_ADMITTANCE
-from mani_assembly.evaluation.protocol import env_pose_noise
+from mani_assembly.protocol import env_pose_noise
 
 CONTROLLERS = {"motion_tracking": MotionTracker, "blind_push": BlindPush}
 TUNING_SEED_START = 500_000

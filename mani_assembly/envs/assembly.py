@@ -31,11 +31,11 @@ from mani_assembly.envs.insertion.core import ActionConfig, InsertionCore
 from mani_assembly.envs.insertion.env import DEFAULT_ADMITTANCE
 from mani_assembly.envs.insertion.interface import CoreViews
 from mani_assembly.envs.insertion.sampling import NOISE, episode_rng, random_rotation, random_translation
-from mani_assembly.evaluation.protocol import ASSEMBLY_PRESET, DEFAULT_NOISE_MODE, POSE_NOISE, check_noise_mode
 from mani_assembly.frames import pose_matrices
 from mani_assembly.geometry import transform_points
 from mani_assembly.plans import load_workcell_spec
 from mani_assembly.plans.steps import resolve_step_plan, step_scene
+from mani_assembly.protocol import ASSEMBLY_PRESET, DEFAULT_NOISE_MODE, POSE_NOISE, check_noise_mode
 from mani_assembly.sim.actors import PiecesActorBuilder
 from mani_assembly.sim.attach import detach, rigid_attach
 from mani_assembly.sim.config import CONTROL_FREQ, SIM_FREQ, contact_sim_config

@@ -31,12 +31,12 @@ from mani_assembly.envs.insertion.sampling import (
     random_rotation,
     tilted_placement,
 )
-from mani_assembly.evaluation.protocol import ASSEMBLY_PRESET, ENV_HORIZON_LIMITS
 from mani_assembly.frames import pose_matrices
 from mani_assembly.geometry import load_pieces
 from mani_assembly.geometry.joints import convex_manager, pieces_collide
 from mani_assembly.geometry.verify import _fcl_convex
 from mani_assembly.plans.steps import collision_path, resolve_step_plan, step_scene
+from mani_assembly.protocol import ASSEMBLY_PRESET, ENV_HORIZON_LIMITS
 from mani_assembly.sim.actors import build_pieces_actor
 from mani_assembly.sim.config import contact_sim_config
 from mani_assembly.sim.fixtures import assembly_sim_config_kwargs

@@ -25,7 +25,7 @@ from mani_assembly.cad.fmb_assets import load_fmb_asset
 from mani_assembly.envs.insertion.arms import ObstacleBox
 from mani_assembly.envs.insertion.env import DEFAULT_ADMITTANCE, InsertionEnv
 from mani_assembly.envs.insertion.sampling import PLACEMENT, episode_rng, quat_from_axis_angle, tilted_placement
-from mani_assembly.evaluation.protocol import ENV_HORIZON_LIMITS, FMB_PRESET
+from mani_assembly.protocol import ENV_HORIZON_LIMITS, FMB_PRESET
 from mani_assembly.sim.actors import build_pieces_actor
 
 SUCCESS_DEPTH = 0.01  # m: the paper's "initial alignment", the peg tip 1 cm inside the hole
@@ -65,7 +65,7 @@ class FMBPegInsertEnv(InsertionEnv):
       (default 30 deg) about a uniformly random axis, from a top-down grasp 15 mm below the peg's top;
     - the pose error (every reset): a translation of norm uniform in [0, ``pose_noise_pos``] (default 4 mm) and a
       rotation of angle uniform in [0, ``pose_noise_rot_deg``] (default 4 deg), both in random directions, read as
-      ``noise_mode`` (``mani_assembly.evaluation.protocol``): ``in_hand`` (default, the benchmark's), the true grasp
+      ``noise_mode`` (``mani_assembly.protocol``): ``in_hand`` (default, the benchmark's), the true grasp
       is off the planned one by it and the true peg pose is observed; ``hidden``, the same physical error, and the
       observed peg pose is the believed one (tool pose through the planned grasp), so the error shows only through
       contact; ``observation`` (unranked: a blind push passes it), the grasp is exact and the observed peg pose

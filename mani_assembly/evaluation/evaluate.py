@@ -11,7 +11,7 @@ clearance, the default, or ``hard``, 0.5 mm and no chamfer; assembly steps: ``pl
 default, or ``paper``, the same 2 mm lead-in at every joint's opening) and the 4 mm / 4 deg pose error is
 ``--noise-mode`` (``in_hand``, the default: the grasp is off, the observation true; ``hidden``: the grasp is off and
 only the believed pose is observed; ``observation``: the grasp is exact and only the observed pose is off, unranked
-because a blind push passes it; see :mod:`mani_assembly.evaluation.protocol`, which owns every protocol fact).
+because a blind push passes it; see :mod:`mani_assembly.protocol`, which owns every protocol fact).
 ``--policy`` also takes the two floors, ``blind_push`` and ``random``. The same seed gives every
 task the same draws, so the suite mean gets a paired bootstrap interval (``mean_ci95``). The JSON written here is the
 results format the leaderboard consumes (``schema_version`` 2, the protocol recorded in full with the package
@@ -38,8 +38,9 @@ from concurrent.futures import ProcessPoolExecutor
 from datetime import datetime, timezone
 from pathlib import Path
 
-from mani_assembly.evaluation import protocol
-from mani_assembly.evaluation.protocol import (
+from mani_assembly import protocol
+from mani_assembly.evaluation.stats import paired_bootstrap_mean, wilson_interval
+from mani_assembly.protocol import (
     ASSEMBLY_PRESET,
     DEFAULT_NOISE_MODE,
     FMB_PRESET,
@@ -51,7 +52,6 @@ from mani_assembly.evaluation.protocol import (
     env_pose_noise,
     suites,
 )
-from mani_assembly.evaluation.stats import paired_bootstrap_mean, wilson_interval
 
 __all__ = [
     "RESULTS_SCHEMA_VERSION",

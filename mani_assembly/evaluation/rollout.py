@@ -19,7 +19,8 @@ import numpy as np
 
 from mani_assembly.cad.assemblies import ASSEMBLY_PRESETS
 from mani_assembly.evaluation.evaluate import Controller, file_sha256
-from mani_assembly.evaluation.protocol import (
+from mani_assembly.evaluation.stats import wilson_interval
+from mani_assembly.protocol import (
     ASSEMBLY_PRESET,
     DEFAULT_NOISE_MODE,
     NOISE_MODES,
@@ -27,7 +28,6 @@ from mani_assembly.evaluation.protocol import (
     check_policy,
     env_pose_noise,
 )
-from mani_assembly.evaluation.stats import wilson_interval
 
 ROLLOUT_SCHEMA_VERSION = 1
 

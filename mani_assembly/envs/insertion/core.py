@@ -29,8 +29,8 @@ from mani_assembly.control.admittance import (
     wrench_about,
     zero_admittance_state,
 )
-from mani_assembly.evaluation.protocol import DEFAULT_NOISE_MODE, check_noise_mode
 from mani_assembly.frames import compose_poses, invert_pose
+from mani_assembly.protocol import DEFAULT_NOISE_MODE, check_noise_mode
 from mani_assembly.rotations import (
     axis_angle_to_quaternion,
     quaternion_apply,

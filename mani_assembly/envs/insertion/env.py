@@ -35,7 +35,7 @@ from mani_assembly.envs.insertion.sampling import (
     random_rotation,
     random_translation,
 )
-from mani_assembly.evaluation.protocol import DEFAULT_NOISE_MODE, POSE_NOISE, RESET_MODE, check_noise_mode
+from mani_assembly.protocol import DEFAULT_NOISE_MODE, POSE_NOISE, RESET_MODE, check_noise_mode
 from mani_assembly.sim.attach import rigid_attach
 from mani_assembly.sim.config import CONTROL_FREQ, SIM_FREQ, contact_sim_config
 from mani_assembly.sim.contacts import contact_wrench
