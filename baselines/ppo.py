@@ -38,8 +38,8 @@ from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
 from mani_assembly.curriculum import SuccessCurriculum
-from mani_assembly.evaluation.protocol import DEFAULT_NOISE_MODE, FMB_PRESET, check_noise_mode
 from mani_assembly.policies import MLPActorCritic
+from mani_assembly.protocol import DEFAULT_NOISE_MODE, FMB_PRESET, check_noise_mode
 
 
 @dataclass
@@ -55,7 +55,7 @@ class Args:
     preset: str = FMB_PRESET
     """peg geometry: paper (a lead-in chamfer and a clearance) or hard (0.5 mm clearance, no chamfer)"""
     noise_mode: str = DEFAULT_NOISE_MODE
-    """where the 4 mm / 4 deg pose error goes (mani_assembly.evaluation.protocol): in_hand (the grasp itself, the
+    """where the 4 mm / 4 deg pose error goes (mani_assembly.protocol): in_hand (the grasp itself, the
     true pose observed; the benchmark's), hidden (the grasp, only the believed pose observed) or observation (only
     the observed pose; unranked, a blind push passes it)"""
     seed: int = 1
@@ -71,7 +71,8 @@ class Args:
     pre_insertion_mm: tuple[float, float] | None = None
     """training starts this far (mm, uniform) before the joint's entry on the planned path, for every variant (the
     guided reset runs along the same path); None: the env's 50-100 mm, the evaluation protocol's. From 0-5 mm an
-    untrained policy of init_log_std -2 finds the hole now and then, from 50-100 mm never (docs/physics.md)"""
+    untrained policy of init_log_std -2 succeeds in 4 of 120 episodes; of -1, from 0-5 or 5-10 mm, in none of 40
+    (docs/physics.md, "Sparse reward")"""
     reconfiguration_freq: int = 25
     """resets between reconfigurations (a new random peg); 1 is ManiSkill's evaluation protocol, slower"""
     init_log_std: float = -1.0
