@@ -3,7 +3,9 @@
 The tracker knows what a real controller knows: the planned path of the object and the *nominal* grasp, so it
 believes the object is at ``tool pose * nominal grasp``. It moves a target along the path at a constant speed, never
 more than ``max_lead`` ahead of the believed progress (so a blocked part is pushed with a bounded force, not wound
-up), and commands the object delta that brings the commanded pose to the target. Works on any insertion task
+up), and commands the object delta that brings the commanded pose to the target. Once the part stalls in contact it
+stops pulling it back onto the path's line and orientation and only pushes along the axis (the contact mode,
+``comply_after_stall``). Works on any insertion task
 (:class:`~mani_assembly.envs.insertion.interface.InsertionTask`), through what a controller may read of it
 (:class:`~mani_assembly.control.observed.ObservedInsertion`): never the true pose of the part.
 """
@@ -46,10 +48,10 @@ class MotionTrackerConfig:
     comply_after_stall: bool = True
     """Once the believed progress stalls (contact), stop tracking the path's line and orientation: the target takes
     the believed part's lateral position and orientation, and leads it only along the axis (as before, at most
-    ``max_lead`` ahead of the believed progress). This is
-    a compliant position tracker's contact mode: it holds a push along the axis and lets the lateral and rotational
-    axes give to the contact, so a lead-in and the hole's walls can slide and turn the part in (False: always track
-    the path rigidly, through the admittance only)."""
+    ``max_lead`` ahead of the believed progress). This is a compliant position tracker's contact mode: it holds a
+    push along the axis and lets the lateral and rotational axes give to the contact, so a lead-in and the hole's
+    walls can slide and turn the part in (False: always track the path rigidly, through the admittance only;
+    docs/physics.md, "A compliance that complies")."""
     comply_lateral: float = 0.005
     comply_angle: float = 0.1
     """In the contact mode the target gives way at most this far (m, rad) from the path's line and orientation: the
