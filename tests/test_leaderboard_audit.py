@@ -43,20 +43,15 @@ def final_part_poses(policy: str, seeds: list[int], noise_mode: str) -> dict[int
     return poses
 
 
-OBSERVATION_DRIFTS = pytest.mark.xfail(
-    strict=True,
-    reason="PhysX's solver state survives a reset (the same contact points get other impulses after earlier "
-    "episodes): under the observation reading that flips this episode (17 mm on rectangle seed 3 after seeds 0..2); "
-    "the other readings drift by 0.005-0.1 mm; a fresh scene per episode (reconfiguration_freq=1) is exact",
-)
-
-
+# PhysX's solver state survives a reset (the same contact points get other impulses after earlier episodes;
+# leaderboard/README.md, "Known limit"). With the rigid tracker that flipped rectangle seed 3 under the observation
+# reading (17 mm after seeds 0..2); the tracker's contact mode no longer jams there, and these episodes end to the bit.
 @pytest.mark.parametrize(
     ("policy", "noise_mode"),
     [
         ("motion_tracking", "in_hand"),
         ("motion_tracking", "hidden"),
-        pytest.param("motion_tracking", "observation", marks=OBSERVATION_DRIFTS),
+        ("motion_tracking", "observation"),
         ("blind_push", "in_hand"),  # pushes into the board: contacts at every episode
     ],
 )
