@@ -16,7 +16,7 @@ from collections.abc import Sequence
 import fcl
 import numpy as np
 
-from mani_assembly.geometry.joints import frame_with_z
+from mani_assembly.geometry.joints import bisect_extent, frame_with_z
 from mani_assembly.geometry.mesh_bvh import planning_mesh
 
 PROBE_M = 0.002
@@ -69,12 +69,4 @@ def engaged_length_exact(
         back = -d * s
         return any(hits(back + probe * u) and hits(back - probe * u) for u in across)
 
-    if not inside(0.0):
-        return 0.0
-    if inside(max_length):
-        return float(max_length)
-    lo, hi = 0.0, float(max_length)
-    while hi - lo > tol:
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if inside(mid) else (lo, mid)
-    return lo
+    return bisect_extent(inside, max_length, tol)[0]

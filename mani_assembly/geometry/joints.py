@@ -79,15 +79,22 @@ def engaged_length(
                     return False
         return True
 
-    if clear(0.0):
-        return 0.0
-    if not clear(max_length):
-        return float(max_length)
-    lo, hi = 0.0, float(max_length)
+    return bisect_extent(lambda s: not clear(s), max_length, tol)[1]
+
+
+def bisect_extent(holds, high: float, tol: float) -> tuple[float, float]:
+    """Where a property that holds from 0 stops holding on ``[0, high]``, by bisection: ``(lo, hi)`` with ``holds(lo)``,
+    not ``holds(hi)`` and ``hi - lo <= tol``; ``(0, 0)`` if it does not hold at 0, ``(high, high)`` if it holds at
+    ``high``."""
+    if not holds(0.0):
+        return 0.0, 0.0
+    if holds(high):
+        return float(high), float(high)
+    lo, hi = 0.0, float(high)
     while hi - lo > tol:
         mid = 0.5 * (lo + hi)
-        lo, hi = (lo, mid) if clear(mid) else (mid, hi)
-    return hi
+        lo, hi = (mid, hi) if holds(mid) else (lo, mid)
+    return lo, hi
 
 
 def convex_manager(pieces: list[np.ndarray]) -> fcl.DynamicAABBTreeCollisionManager:
