@@ -8,6 +8,7 @@ the user's CAD -> plan -> task path."""
 from __future__ import annotations
 
 import pytest
+from _tasks import assert_every_step_inserts
 
 from mani_assembly.geometry import load_pieces
 from mani_assembly.plans import load_plan
@@ -54,24 +55,7 @@ def test_bracket_plans_end_to_end_and_checks(bracket_plan):
 
 
 def test_every_bracket_step_inserts_in_assembly_step(bracket_plan):
-    gym = pytest.importorskip("gymnasium")
-    import mani_assembly.envs  # noqa: F401
-    from mani_assembly.control.motion_tracking import track_until_success
-
-    plan_dir = bracket_plan[0]
-    for step in load_plan(plan_dir).steps:
-        env = gym.make(
-            "AssemblyStep-v1",
-            plan=str(plan_dir),
-            step=step.index,
-            robot_uids="floating_panda_gripper",
-            pose_noise_pos=0.0,
-            pose_noise_rot_deg=0.0,
-        )
-        env.reset(seed=1)
-        info = track_until_success(env)
-        assert bool(info["success"][0]), (step.moving, {k: float(info[k][0]) for k in ("depth", "lateral")})
-        env.close()
+    assert_every_step_inserts(bracket_plan[0])
 
 
 def test_bracket_without_exact_plate_pieces_names_the_plate(tmp_path):

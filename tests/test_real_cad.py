@@ -10,6 +10,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from _tasks import assert_every_step_inserts
 
 from mani_assembly.plans import load_plan
 from planners.check import check_plan
@@ -43,24 +44,7 @@ def test_touching_face_cad_plans_with_exact_pieces_and_checks(slider_plan):
 
 @pytest.mark.slow
 def test_every_slider_step_inserts_in_assembly_step(slider_plan):
-    gym = pytest.importorskip("gymnasium")
-    import mani_assembly.envs  # noqa: F401
-    from mani_assembly.control.motion_tracking import track_until_success
-
-    plan_dir = slider_plan[0]
-    for step in load_plan(plan_dir).steps:
-        env = gym.make(
-            "AssemblyStep-v1",
-            plan=str(plan_dir),
-            step=step.index,
-            robot_uids="floating_panda_gripper",
-            pose_noise_pos=0.0,
-            pose_noise_rot_deg=0.0,
-        )
-        env.reset(seed=1)
-        info = track_until_success(env)
-        assert bool(info["success"][0]), (step.moving, {k: float(info[k][0]) for k in ("depth", "lateral")})
-        env.close()
+    assert_every_step_inserts(slider_plan[0])
 
 
 def test_a_box_set_on_another_is_a_placement(tmp_path):
