@@ -55,15 +55,31 @@ def _piece_volumes(path: Path) -> dict[str, tuple[int, float]]:
     }
 
 
+def _vertex_order_free(pieces_json: bytes) -> bytes:
+    """A pieces file with each piece's vertices sorted: the file's content up to the order of a convex point set.
+
+    Measured: on the same locked wheels, the beams pin (a 32-gon from sin/cos) is triangulated from another start
+    vertex on an AVX-512 EPYC than on the machine that built the shipped file: the same 64 vertices, to the 10 nm
+    the file keeps, in a rotated order. A piece is the convex hull of its points, so that order carries nothing.
+    """
+    doc = json.loads(pieces_json)
+    doc["groups"] = {name: [sorted(map(tuple, piece)) for piece in pieces] for name, pieces in doc["groups"].items()}
+    return json.dumps(doc, sort_keys=True).encode()
+
+
 def assert_rebuild_matches(shipped: Path, rebuilt: Path, rel_paths: list[str]) -> None:
-    """Byte-identical against the lock; off the lock, the same geometry (volumes, piece counts within 25 %).
+    """Byte-identical against the lock (a pieces file up to the order of each piece's vertices); off the lock, the
+    same geometry (volumes, piece counts within 25 %).
 
     Off the lock, other files (a manifest: gate numbers and piece counts) may differ; the warning names them.
     """
     changed = off_lock()
     if not changed:
         for rel in rel_paths:
-            assert (rebuilt / rel).read_bytes() == (shipped / rel).read_bytes(), f"{rel} differs from the shipped file"
+            new, old = (rebuilt / rel).read_bytes(), (shipped / rel).read_bytes()
+            if new != old and rel.endswith(".json") and "groups" in json.loads(old):
+                new, old = _vertex_order_free(new), _vertex_order_free(old)
+            assert new == old, f"{rel} differs from the shipped file"
         return
     libraries = ", ".join(f"{n} {v} (lock {lk})" for n, (v, lk) in changed.items())
     differ = [rel for rel in rel_paths if (rebuilt / rel).read_bytes() != (shipped / rel).read_bytes()]
