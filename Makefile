@@ -11,7 +11,7 @@ demo: bootstrap
 
 test: bootstrap
 	.venv/bin/ruff check $(LINTED)
-	.venv/bin/python -m pytest -q tests
+	.venv/bin/python -m pytest -q -n 2 --dist loadfile tests
 
 lint: bootstrap
 	.venv/bin/ruff check $(LINTED)

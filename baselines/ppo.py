@@ -73,6 +73,9 @@ class Args:
     guided reset runs along the same path); None: the env's 50-100 mm, the evaluation protocol's. From 0-5 mm an
     untrained policy of init_log_std -2 succeeds in 4 of 120 episodes; of -1, from 0-5 or 5-10 mm, in none of 40
     (docs/physics.md, "Sparse reward")"""
+    pre_insertion_sampling: str = "uniform"
+    """how the training start's distance is drawn in pre_insertion_mm: uniform, or log_uniform (as many starts within
+    each factor of ten, e.g. 1-10 mm as 10-100 mm: the hole's mouth, where exploration succeeds, and the approach)"""
     reconfiguration_freq: int = 25
     """resets between reconfigurations (a new random peg); 1 is ManiSkill's evaluation protocol, slower"""
     init_log_std: float = -1.0
@@ -174,6 +177,7 @@ def make_env(args: Args, rank: int):
             preset=args.preset,
             noise_mode=args.noise_mode,
             obs_mode="none",  # the wrappers build the observation
+            pre_insertion_sampling=args.pre_insertion_sampling,
             **(
                 {}
                 if args.pre_insertion_mm is None

@@ -18,7 +18,7 @@ space (``EquivariantWrapper``, 1 cm / 0.1 rad per unit):
 ``--pre-range`` millimetres before the joint's entry (the env's ``pre_insertion_range``).
 
 Floating Panda gripper, ``paper`` board, every peg drawn by the seed (``peg="all"``, reconfigured at every reset),
-seeds ``1000..1000+episodes-1``, 60 control steps (PPO's training horizon). Prints one JSON line per policy.
+seeds ``1000..1000+episodes-1``, ``--horizon`` control steps (default 60). Prints one JSON line per policy.
 """
 
 from __future__ import annotations
@@ -32,6 +32,7 @@ import numpy as np
 import torch
 
 import mani_assembly.envs  # noqa: F401  (registers the tasks)
+from mani_assembly.envs.insertion.sampling import PRE_INSERTION_SAMPLINGS
 from mani_assembly.wrappers import EquivariantWrapper
 
 POLICIES = ("random", "push", "push+random")
@@ -59,10 +60,13 @@ def start_successes(
     lower_bound: float = 0.0,
     start: str = "guided",
     pre_range_m: tuple[float, float] | None = None,
+    pre_sampling: str = "uniform",
 ) -> tuple[int, int]:
     """(successes, episodes) of ``policy`` from ``start`` (``guided``, at curriculum level ``lower_bound``, or
-    ``nominal``) with the env's pre-insertion range ``pre_range_m`` (None: its default)."""
-    extra = {} if pre_range_m is None else {"pre_insertion_range": tuple(pre_range_m)}
+    ``nominal``) with the env's pre-insertion range ``pre_range_m`` (None: its default), drawn by ``pre_sampling``."""
+    extra = {"pre_insertion_sampling": pre_sampling}
+    if pre_range_m is not None:
+        extra["pre_insertion_range"] = tuple(pre_range_m)
     env = EquivariantWrapper(
         gym.make(
             "FMBPegInsert-v1",
@@ -97,6 +101,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--lower-bound", type=float, default=0.0, help="the curriculum level of the starts")
     parser.add_argument("--start", choices=("guided", "nominal"), default="guided")
     parser.add_argument("--pre-range", type=float, nargs=2, default=None, help="mm before the entry (nominal)")
+    parser.add_argument("--pre-sampling", choices=PRE_INSERTION_SAMPLINGS, default="uniform")
+    parser.add_argument("--horizon", type=int, default=60, help="control steps per episode")
     args = parser.parse_args(argv)
     pre = None if args.pre_range is None else (args.pre_range[0] * 1e-3, args.pre_range[1] * 1e-3)
     torch.set_num_threads(1)
@@ -104,13 +110,22 @@ def main(argv: list[str] | None = None) -> int:
         for policy in args.policies:
             start = time.process_time()
             wins, n = start_successes(
-                policy, args.episodes, noise_mode, args.log_std, 60, args.lower_bound, args.start, pre
+                policy,
+                args.episodes,
+                noise_mode,
+                args.log_std,
+                args.horizon,
+                args.lower_bound,
+                args.start,
+                pre,
+                args.pre_sampling,
             )
             row = dict(policy=policy, noise_mode=noise_mode, log_std=args.log_std, start=args.start)
             if args.start == "guided":
                 row.update(lower_bound=args.lower_bound)
             else:
-                row.update(pre_range_mm=args.pre_range)
+                row.update(pre_range_mm=args.pre_range, pre_sampling=args.pre_sampling)
+            row.update(horizon=args.horizon)
             row.update(successes=wins, episodes=n, cpu_s=round(time.process_time() - start, 1))
             print(json.dumps(row), flush=True)
     return 0

@@ -30,7 +30,21 @@ from mani_assembly.envs.insertion.arms import GRIPPER_LOW, ArmDriver, gripper_ac
 from mani_assembly.envs.insertion.core import ActionConfig, InsertionCore
 from mani_assembly.envs.insertion.env import DEFAULT_ADMITTANCE
 from mani_assembly.envs.insertion.interface import CoreViews
-from mani_assembly.envs.insertion.sampling import NOISE, episode_rng, random_rotation, random_translation
+from mani_assembly.envs.insertion.sampling import (
+    NOISE,
+    episode_rng,
+    quat_from_matrix,
+    random_rotation,
+    random_translation,
+)
+from mani_assembly.envs.transit_contacts import (
+    COLLISION_FORCE_N,
+    Body,
+    PairContact,
+    TransitState,
+    is_expected,
+    worst_unexpected,
+)
 from mani_assembly.frames import pose_matrices
 from mani_assembly.geometry import transform_points
 from mani_assembly.plans import load_workcell_spec
@@ -39,7 +53,7 @@ from mani_assembly.protocol import ASSEMBLY_PRESET, DEFAULT_NOISE_MODE, POSE_NOI
 from mani_assembly.sim.actors import PiecesActorBuilder
 from mani_assembly.sim.attach import detach, rigid_attach
 from mani_assembly.sim.config import CONTROL_FREQ, SIM_FREQ, contact_sim_config
-from mani_assembly.sim.contacts import contact_wrench, touching
+from mani_assembly.sim.contacts import contact_wrench, pair_forces, touching
 from mani_assembly.sim.fixtures import (
     assembly_sim_config_kwargs,
     build_fixture_actor,
@@ -62,6 +76,10 @@ FINGER_EASE_M = 0.003  # each finger backs off this much once the grasp is locke
 # part left 0.9 mm proud jams the next one: measured on the stool's seat)
 SEAT_TOLERANCE_M = 0.0003
 DISTURBED_M = 0.005  # a part waiting in its fixture that moved this far was knocked out of it
+DISTURBED_DEG = 5.0  # or turned this far
+TRANSIT_CHECK_EVERY = 2  # control steps between the contact checks of a transit (moves and the retreat)
+OTHER_BODY = Body("other", "")
+TRANSIT_CONTACT_MODES = ("record", "fail")
 RETREAT_M = 0.05
 FAILURE_REASONS = ("grasp_missed", "collision_in_transit", "insertion_stuck", "part_dropped", "timeout")
 FIXTURE_COLOR = (0.82, 0.82, 0.78)
@@ -126,7 +144,12 @@ class AssemblyEnv(CoreViews, BaseEnv):
       ``insertion_stuck``;
     - then release, the next step, and at the end a 5 cm retreat of the inserting arm.
 
-    A part waiting in its fixture that is knocked more than 5 mm out of place fails the episode with ``part_dropped``.
+    Every second control step of a transit (the plan's moves and the retreat) the contacts are read: one the plan does
+    not expect (:mod:`mani_assembly.envs.transit_contacts`: arm against arm, a link against a part it does not work
+    on, a carried part against anything but its hand) above 10 N is recorded in :meth:`report`, or, with
+    ``transit_contacts="fail"``, fails the episode with ``collision_in_transit``, naming both bodies and the force;
+    an arm that settles more than 0.05 rad short of a target fails it with that reason too. A part
+    waiting in its fixture that is knocked more than 5 mm or 5 deg out of place fails it with ``part_dropped``.
     ``info``: ``success`` (the whole assembly), ``fail``, ``step`` (the current step), ``steps_done``, ``inserting``,
     ``depth``/``lateral`` of the current insertion; :meth:`report` gives the per-step outcomes and the first failure
     with its reason, as JSON-ready data. CPU, one env per process.
@@ -154,6 +177,7 @@ class AssemblyEnv(CoreViews, BaseEnv):
         command_lead: float = 0.01,
         follow_held: bool = True,
         wide_regrasp: bool = True,
+        transit_contacts: str = "record",
         **kwargs,
     ):
         """``assembly``: a shipped assembly, or ``plan``: a plan folder or plan.json; the insertion knobs are those
@@ -163,7 +187,13 @@ class AssemblyEnv(CoreViews, BaseEnv):
         ``noise_mode``: ``"in_hand"``, ``"hidden"`` or ``"observation"``, where the pose error goes (see the class
         docstring);
         ``preset``: the joint geometry, ``"plan"`` (sharp holes) or ``"paper"`` (2 mm lead-ins), as in
-        ``AssemblyStep-v1``."""
+        ``AssemblyStep-v1``;
+        ``transit_contacts``: what a transit's contact the plan does not expect does, ``"fail"`` the episode
+        (``collision_in_transit``) or ``"record"`` it in :meth:`report` and go on (the default while three shipped
+        plans still drag parts over their fixtures or touch arm to arm: ``docs/assembly.md``)."""
+        if transit_contacts not in TRANSIT_CONTACT_MODES:
+            raise ValueError(f"transit_contacts {transit_contacts!r} is not one of: {', '.join(TRANSIT_CONTACT_MODES)}")
+        self.transit_contacts = transit_contacts
         self.noise_mode = check_noise_mode(noise_mode, "Assembly-v1")
         self.plan = resolve_step_plan(assembly, plan, task_id="Assembly-v1")
         if tuple(robot_uids) not in [tuple(r) for r in self.SUPPORTED_ROBOTS]:
@@ -223,7 +253,7 @@ class AssemblyEnv(CoreViews, BaseEnv):
     def _load_scene(self, options: dict):
         wc = self.workcell
         top = float(wc.table_center[2] + 0.5 * wc.table_size[2])
-        build_ground(self.scene, floor_width=6, altitude=top - 0.75)
+        ground = build_ground(self.scene, floor_width=6, altitude=top - 0.75)
         table = self.scene.create_actor_builder()
         table.add_box_collision(half_size=0.5 * wc.table_size)
         table.add_box_visual(
@@ -260,6 +290,20 @@ class AssemblyEnv(CoreViews, BaseEnv):
         self.finger_links = [[link for link in arm.robot.get_links() if "finger" in link.name] for arm in self.arms]
         self._finger_entities = [frozenset(link._objs[0].entity for link in links) for links in self.finger_links]
         self._robot_entities = [frozenset(link._objs[0].entity for link in arm.robot.get_links()) for arm in self.arms]
+        self._bodies = self._label_bodies(ground)
+
+    def _label_bodies(self, ground) -> dict:
+        """Every entity a transit's contact check may meet, labelled for :mod:`transit_contacts`."""
+        bodies = {ground._objs[0]: Body("ground", "ground"), self.table._objs[0]: Body("table", "table")}
+        for name, actor in self.fixtures.items():
+            bodies[actor._objs[0]] = Body("fixture", name)
+        for name, actor in self.parts.items():
+            bodies[actor._objs[0]] = Body("part", name)
+        for i, arm in enumerate(self.arms):
+            for link in arm.robot.get_links():
+                hand = "finger" in link.name or "hand" in link.name
+                bodies[link._objs[0].entity] = Body("arm", link.name, arm=i, hand=hand)
+        return bodies
 
     def _part_frames(self, groups: dict) -> dict[str, np.ndarray]:
         """Each part's actor frame in its CAD frame: a moving part's is the joint frame of its insertion step (as in
@@ -283,7 +327,7 @@ class AssemblyEnv(CoreViews, BaseEnv):
         for arm in self.arms:
             arm.robot.set_qpos(torch.as_tensor(home, dtype=torch.float32)[None])
             arm.robot.set_qvel(torch.zeros((1, 9)))
-        self.rest_pose = {}
+        self.rest_pose, self.rest_pq = {}, {}
         moved = {options.get("miss_grasp")} if options.get("miss_grasp") is not None else set()
         for fixture in self.plan.fixtures:
             m = _matrix(fixture.part_pose) @ self.frame_in_cad[fixture.part]
@@ -292,6 +336,7 @@ class AssemblyEnv(CoreViews, BaseEnv):
                 m[:2, 3] = self.workcell.table_center[:2] + 0.5 * self.workcell.table_size[:2] - 0.15
                 m[2, 3] -= float(fixture.size_m[2]) - fixture.pocket_depth_m
             self.rest_pose[fixture.part] = m
+            self.rest_pq[fixture.part] = (m[:3, 3].copy(), quat_from_matrix(m[:3, :3]))
             actor = self.parts[fixture.part]
             _set_gravity(actor, True)
             actor.set_pose(_pose(m))
@@ -318,6 +363,8 @@ class AssemblyEnv(CoreViews, BaseEnv):
             {"step": s.index, "moving": s.moving, "success": None, "reason": None} for s in self.plan.steps
         ]
         self.failure: dict | None = None
+        self._transit_cache: tuple = (-1, None, {})  # (op index, TransitState, pair verdicts) of the last check
+        self.transit_collisions: list[dict] = []  # recorded (transit_contacts="record"): pair, step, segment, peak N
         self.finished = False
         self.control_steps = 0
         self.insertion_started = False
@@ -444,6 +491,10 @@ class AssemblyEnv(CoreViews, BaseEnv):
         self.op_steps += 1
         arm = ROLES.index(op.arm)
         if op.kind in ("move", "retreat"):
+            if self.op_steps % TRANSIT_CHECK_EVERY == 0:
+                self._check_transit(op)
+                if self.failure is not None:
+                    return
             if self.op_steps >= len(self.targets):
                 error = float(np.abs(self._arm_q(arm) - self.targets[-1]).max())
                 if error <= ARRIVED_RAD or self.op_steps >= len(self.targets) + SETTLE_STEPS:
@@ -537,13 +588,86 @@ class AssemblyEnv(CoreViews, BaseEnv):
         self.welds[step.moving] = rigid_attach(self.scene, held, moving, (held.pose.inv() * moving.pose).sp)
 
     def _check_waiting_parts(self) -> None:
-        for name, actor in self.parts.items():
-            if self._ever_grasped(name):  # held, welded or inserted: no longer waiting
-                continue
-            now = pose_matrices(actor.pose.raw_pose.double())[0].numpy()
-            moved = float(np.linalg.norm(now[:3, 3] - self.rest_pose[name][:3, 3]))
-            if moved > DISTURBED_M:
-                return self._fail("part_dropped", f"{name} moved {moved * 1e3:.1f} mm out of its fixture")
+        """Fail with ``part_dropped`` when a part not yet grasped moved or turned in its fixture (read from the
+        PhysX body's pose: this runs every other transit step)."""
+        waiting = [name for name in self.parts if not self._ever_grasped(name)]  # held, welded, inserted: not waiting
+        for name in waiting:
+            now = self.parts[name]._objs[0].get_pose()
+            rest_p, rest_q = self.rest_pq[name]
+            moved = float(np.linalg.norm(now.p - rest_p))
+            turned = float(np.degrees(2 * np.arccos(min(1.0, abs(float(np.dot(now.q, rest_q)))))))
+            if moved > DISTURBED_M or turned > DISTURBED_DEG:
+                return self._fail(
+                    "part_dropped", f"{name} moved {moved * 1e3:.1f} mm and turned {turned:.1f} deg in its fixture"
+                )
+
+    def _transit_state(self, op: Operation) -> TransitState:
+        """What the plan lets touch what during the move ``op`` (see :mod:`transit_contacts`)."""
+        assembled = frozenset({self.plan.first_part, *self.welds})
+        hand_parts = []
+        for arm, role in enumerate(ROLES):
+            parts = {self.carried[arm]}
+            later = (o for o in self.script[self.op_index + 1 :] if o.arm == role and o.kind == "grasp")
+            parts.add(next((o.part for o in later), None))  # the part it is about to grasp
+            for o in reversed(self.script[: self.op_index + 1]):  # the part it last let go of
+                if o.arm == role and o.kind in ("grasp", "release"):
+                    parts.add(o.part if o.kind == "release" else None)
+                    break
+            parts.discard(None)
+            hand_parts.append(frozenset(parts | assembled if parts & assembled else parts))
+        resting = {name for name in self.parts if not self._ever_grasped(name)}
+        if op.segment == "lift" and self.carried[ROLES.index(op.arm)] is not None:
+            resting.add(self.carried[ROLES.index(op.arm)])
+        return TransitState(assembled, tuple(hand_parts), frozenset(resting))
+
+    def _check_transit(self, op: Operation) -> None:
+        """The strongest contact of the last physics step the plan does not expect, above ``COLLISION_FORCE_N``,
+        fails the episode naming both bodies (``transit_contacts="fail"``) or is recorded; then a waiting part
+        knocked in its fixture fails it."""
+        if self._transit_cache[0] != self.op_index:  # what may touch what changes only between operations
+            self._transit_cache = (self.op_index, self._transit_state(op), {})
+        _, state, verdicts = self._transit_cache
+        bodies = self._bodies
+
+        def unexpected(a, b) -> bool:  # per pair of entities, once per operation
+            if (a, b) not in verdicts:
+                contact = PairContact(bodies.get(a, OTHER_BODY), bodies.get(b, OTHER_BODY), 0.0)
+                verdicts[(a, b)] = not is_expected(contact, state)
+            return verdicts[(a, b)]
+
+        contacts = [
+            PairContact(bodies.get(a, OTHER_BODY), bodies.get(b, OTHER_BODY), force)
+            for a, b, force in pair_forces(self.scene, 1.0 / SIM_FREQ, keep=unexpected)
+        ]
+        worst = worst_unexpected(contacts, state, COLLISION_FORCE_N)
+        if worst is not None:
+            bodies, segment = [worst.a.label(ROLES), worst.b.label(ROLES)], f"{op.arm} {op.segment or op.kind}"
+            if self.transit_contacts == "fail":
+                return self._fail(
+                    "collision_in_transit",
+                    f"{segment}: {bodies[0]} against {bodies[1]}, {worst.force_n:.0f} N (a contact the plan does not "
+                    f"expect; the limit is {COLLISION_FORCE_N:.0f} N)",
+                )
+            seen = next(
+                (
+                    c
+                    for c in self.transit_collisions
+                    if (c["step"], c["segment"], c["bodies"]) == (self.current_step, segment, bodies)
+                ),
+                None,
+            )
+            if seen is None:
+                self.transit_collisions.append(
+                    {
+                        "step": self.current_step,
+                        "segment": segment,
+                        "bodies": bodies,
+                        "force_n": round(worst.force_n, 1),
+                    }
+                )
+            else:
+                seen["force_n"] = max(seen["force_n"], round(worst.force_n, 1))
+        self._check_waiting_parts()
 
     def _ever_grasped(self, name: str) -> bool:
         return any(op.kind == "grasp" and op.part == name for op in self.script[: self.op_index + 1])
@@ -620,13 +744,16 @@ class AssemblyEnv(CoreViews, BaseEnv):
 
     def report(self) -> dict:
         """The episode so far as JSON-ready data: per step ``success`` and ``reason``, the first failure, the whole
-        assembly's success, its simulated time and, after the retreat, each part's final error (mm, deg)."""
+        assembly's success, its simulated time, the transit contacts the plan does not expect (``transit_collisions``:
+        step, segment, the two bodies, the peak force; recorded under ``transit_contacts="record"``) and, after the
+        retreat, each part's final error (mm, deg)."""
         return {
             "whole_success": self.whole_success,
             "steps": [dict(r) for r in self.step_results],
             "failure": dict(self.failure) if self.failure else None,
             "control_steps": self.control_steps,
             "sim_time_s": self.control_steps / CONTROL_FREQ,
+            "transit_collisions": [dict(c) for c in self.transit_collisions],
             "final_errors": getattr(self, "final_errors", None) if self.finished else None,
         }
 

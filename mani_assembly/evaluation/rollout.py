@@ -78,9 +78,11 @@ def run_rollouts(
     progress: bool = True,
     noise_mode: str = DEFAULT_NOISE_MODE,
     preset: str = ASSEMBLY_PRESET,
+    transit_contacts: str = "record",
 ) -> dict:
     """Run ``episodes`` rollouts (seeds ``seed .. seed + episodes - 1``); returns the results document. ``preset``: the
-    joint geometry, ``plan`` (sharp holes) or ``paper`` (2 mm lead-ins)."""
+    joint geometry, ``plan`` (sharp holes) or ``paper`` (2 mm lead-ins); ``transit_contacts``: ``record`` or
+    ``fail`` on a transit contact the plan does not expect (``Assembly-v1``'s option)."""
     import gymnasium as gym
     import torch
     from tqdm import tqdm
@@ -97,6 +99,7 @@ def run_rollouts(
         noise_mode=noise_mode,
         preset=preset,
         insertion_horizon=insertion_horizon,
+        transit_contacts=transit_contacts,
         render_mode="rgb_array" if video_dir else None,
     )
     base = env.unwrapped
@@ -211,6 +214,13 @@ def format_summary(doc: dict) -> str:
         f"{s['whole_success']}/{s['episodes']} = {s['whole_rate']:.2f} [{lo:.2f}, {hi:.2f}], "
         f"{s['median_sim_time_s']:.1f} s simulated, {s['median_wall_s']:.1f} s wall per rollout (median)"
     ]
+    hit = [e for e in doc["episodes"] if e.get("transit_collisions")]
+    if hit:
+        worst = max((c for e in hit for c in e["transit_collisions"]), key=lambda c: c["force_n"])
+        lines.append(
+            f"  transit contacts the plan does not expect: {len(hit)} of {len(doc['episodes'])} rollouts (strongest: "
+            f"step {worst['step']} {worst['segment']}, {' against '.join(worst['bodies'])}, {worst['force_n']:.0f} N)"
+        )
     for step in s["steps"]:
         rate = "-" if step["rate"] is None else f"{step['rate']:.2f}"
         why = ", ".join(f"{k} {v}" for k, v in step["failures"].items())
@@ -241,6 +251,13 @@ def main(argv: list[str] | None = None) -> int:
         help="joint geometry: the plan's sharp holes (plan, default) or a 2 mm lead-in at every joint (paper)",
     )
     parser.add_argument("--insertion-horizon", type=int, default=100, help="control steps per insertion")
+    parser.add_argument(
+        "--transit-contacts",
+        choices=("record", "fail"),
+        default="record",
+        help="a contact the plan does not expect while an arm moves (above 10 N): record it in the JSON and go on "
+        "(default), or fail the episode with collision_in_transit",
+    )
     parser.add_argument("--video", help="folder for RecordEpisode's mp4 and trajectory (renders: slower)")
     parser.add_argument("--frame-every", type=int, default=FRAME_EVERY, help="control steps per rendered frame")
     parser.add_argument("--out", help="write the results JSON here")
@@ -261,6 +278,7 @@ def main(argv: list[str] | None = None) -> int:
         args.frame_every,
         noise_mode=args.noise_mode,
         preset=args.preset,
+        transit_contacts=args.transit_contacts,
     )
     print(format_summary(doc))
     if args.out:

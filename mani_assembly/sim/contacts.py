@@ -59,3 +59,18 @@ def touching(scene, entity, others) -> set:
         if other in others and any(np.linalg.norm(p.impulse) > 0 for p in contact.points):
             found.add(other)
     return found
+
+
+def pair_forces(scene, dt: float, keep=None) -> list[tuple[object, object, float]]:
+    """CPU, one sub-scene: ``(entity_a, entity_b, force)`` for every pair of entities in contact in the last physics
+    step, the force (N) the norm of the pair's summed contact impulses over the step ``dt``. ``keep(entity_a,
+    entity_b)``, if given, picks the pairs whose points are summed (the rest are skipped unread)."""
+    totals: dict[tuple, np.ndarray] = {}
+    for contact in scene.sub_scenes[0].get_contacts():
+        pair = (contact.bodies[0].entity, contact.bodies[1].entity)
+        if keep is not None and not keep(*pair):
+            continue
+        impulse = totals.setdefault(pair, np.zeros(3))
+        for point in contact.points:
+            impulse += point.impulse
+    return [(e0, e1, float(np.linalg.norm(impulse)) / dt) for (e0, e1), impulse in totals.items()]

@@ -30,7 +30,9 @@ from mani_assembly.envs.insertion.sampling import (
     GRASP,
     NOISE,
     PATH,
+    PRE_INSERTION_SAMPLINGS,
     START,
+    draw_pre_insertion,
     episode_rng,
     random_rotation,
     random_translation,
@@ -73,6 +75,7 @@ class InsertionEnv(CoreViews, BaseEnv):
         pose_noise_pos: float = POSE_NOISE["position_m"],
         pose_noise_rot_deg: float = POSE_NOISE["rotation_deg"],
         pre_insertion_range: tuple[float, float] = (0.05, 0.10),
+        pre_insertion_sampling: str = "uniform",
         action_pos_scale: float = 0.01,
         action_rot_scale: float = 0.1,
         reset_mode: str = RESET_MODE,
@@ -96,6 +99,16 @@ class InsertionEnv(CoreViews, BaseEnv):
         self.pose_noise_pos = float(pose_noise_pos)
         self.pose_noise_rot = np.deg2rad(pose_noise_rot_deg)
         self.pre_insertion_range = tuple(pre_insertion_range)
+        if pre_insertion_sampling not in PRE_INSERTION_SAMPLINGS:
+            raise ValueError(
+                f"pre_insertion_sampling {pre_insertion_sampling!r} is not one of: {', '.join(PRE_INSERTION_SAMPLINGS)}"
+            )
+        if (
+            pre_insertion_sampling == "log_uniform"
+            and not 0 < self.pre_insertion_range[0] <= self.pre_insertion_range[1]
+        ):
+            raise ValueError(f"a log-uniform pre_insertion_range needs 0 < low <= high, got {self.pre_insertion_range}")
+        self.pre_insertion_sampling = pre_insertion_sampling
         self.action_pos_scale = float(action_pos_scale)
         self.action_rot_scale = float(action_rot_scale)
         self.admittance = admittance if admittance is None or admittance.enabled else None
@@ -182,7 +195,12 @@ class InsertionEnv(CoreViews, BaseEnv):
         noise = [episode_rng(s, NOISE) for s in seeds]
         noise_t = np.stack([random_translation(r, self.pose_noise_pos) for r in noise])
         noise_r = np.stack([random_rotation(r, self.pose_noise_rot) for r in noise])
-        pre = np.array([episode_rng(s, PATH).uniform(*self.pre_insertion_range) for s in seeds])
+        pre = np.array(
+            [
+                draw_pre_insertion(episode_rng(s, PATH), self.pre_insertion_range, self.pre_insertion_sampling)
+                for s in seeds
+            ]
+        )
         # path-guided reset: the part starts on the path, from `inside` past the entry (negative height) to `pre`
         # before it, at a fraction uniform in [lower_bound, 1] of that stretch (see `GUIDED_INSIDE_FRACTION`)
         lower = float(options.get("guided_lower_bound", self.guided_lower_bound))

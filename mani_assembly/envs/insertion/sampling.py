@@ -19,6 +19,19 @@ def episode_rng(seed: int, stream: int) -> np.random.Generator:
     return np.random.default_rng([int(seed), stream])
 
 
+PRE_INSERTION_SAMPLINGS = ("uniform", "log_uniform")
+
+
+def draw_pre_insertion(rng: np.random.Generator, bounds: tuple[float, float], sampling: str = "uniform") -> float:
+    """A pre-insertion distance in ``bounds`` (m): ``uniform``, or ``log_uniform`` (as many draws in each factor of
+    ten: a non-guided training start that reaches both the hole's mouth and the evaluation's approach)."""
+    if sampling == "uniform":
+        return float(rng.uniform(*bounds))
+    if sampling == "log_uniform":
+        return float(np.exp(rng.uniform(np.log(bounds[0]), np.log(bounds[1]))))
+    raise ValueError(f"pre-insertion sampling {sampling!r} is not one of: {', '.join(PRE_INSERTION_SAMPLINGS)}")
+
+
 def random_rotation(rng: np.random.Generator, max_angle: float) -> np.ndarray:
     """Axis uniform on the sphere, angle uniform in [0, max_angle]: an axis-angle vector (rad)."""
     axis = rng.normal(size=3)
