@@ -66,21 +66,21 @@ class Args:
     """parallel envs, one process each on the CPU"""
     num_steps: int = 256
     """steps per env per rollout"""
-    max_episode_steps: int = 60
-    """episode horizon during training"""
-    pre_insertion_mm: tuple[float, float] | None = None
-    """training starts this far (mm, uniform) before the joint's entry on the planned path, for every variant (the
-    guided reset runs along the same path); None: the env's 50-100 mm, the evaluation protocol's. From 0-5 mm an
-    untrained policy of init_log_std -2 succeeds in 4 of 120 episodes; of -1, from 0-5 or 5-10 mm, in none of 40
-    (docs/physics.md, "Sparse reward")"""
-    pre_insertion_sampling: str = "uniform"
+    max_episode_steps: int = 100
+    """episode horizon during training (the evaluation protocol's 100)"""
+    pre_insertion_mm: tuple[float, float] | None = (1.0, 100.0)
+    """training starts this far (mm) before the joint's entry on the planned path, for every variant (the guided
+    reset runs along the same path); None: the env's 50-100 mm, the evaluation protocol's. The default, with
+    log_uniform sampling and init_log_std -2, is the start the README's table measures (baselines/README.md, "Where a
+    training episode starts"): an untrained policy succeeds from it in 1 of 120 episodes, and Equiv learns from it"""
+    pre_insertion_sampling: str = "log_uniform"
     """how the training start's distance is drawn in pre_insertion_mm: uniform, or log_uniform (as many starts within
     each factor of ten, e.g. 1-10 mm as 10-100 mm: the hole's mouth, where exploration succeeds, and the approach)"""
     reconfiguration_freq: int = 25
     """resets between reconfigurations (a new random peg); 1 is ManiSkill's evaluation protocol, slower"""
-    init_log_std: float = -1.0
+    init_log_std: float = -2.0
     """initial log standard deviation of the Gaussian policy (actions are 1 cm / 0.1 rad per unit; the clearance
-    is 0.5 mm, so a wide start mostly shakes the part)"""
+    is 0.5 mm, so a wide start mostly shakes the part: with -1 no untrained episode succeeds from any start)"""
     learning_rate: float = 3e-4
     """Adam learning rate, linearly annealed to 0"""
     gamma: float = 0.97

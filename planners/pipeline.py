@@ -90,6 +90,15 @@ class MotionPlanner:
         self.rng = np.random.default_rng(0)
         self.last_collision = ""
 
+    def lift_height(self, name: str) -> float:
+        """How far a pick lifts ``name`` straight up: its height as it stands in its fixture (turned for the grasp)
+        or as assembled, whichever is more, plus ``LIFT_EXTRA_M``, at least 5 cm. The assembled height alone left the
+        gamepad's top shell and the stool's seat and stretcher in their 6-7 cm pockets, dragged over the walls by the
+        transfer; where it is the larger, the plans keep the lifts (and the paths) they had."""
+        vertices = np.asarray(self.pb.parts[name].vertices)
+        standing = float(np.ptp(vertices @ self.pick_pose[name][2, :3]))
+        return max(max(standing, float(np.ptp(vertices[:, 2]))) + LIFT_EXTRA_M, 0.05)
+
     def env(self, assembled, waiting) -> list:
         """Obstacles as ``(name, bodies)``: the table, the fixtures, the parts at the assembly area, the parts in
         their fixtures."""
@@ -308,8 +317,7 @@ def plan_motions(
             open_,
         )
     )
-    height = float(np.ptp(pb.parts[root].vertices[:, 2])) + LIFT_EXTRA_M
-    up = need(mp.cartesian(hol, down[-1], np.array([0, 0, max(height, 0.05)]), valid_c), f"holder lifting {root}")
+    up = need(mp.cartesian(hol, down[-1], np.array([0, 0, mp.lift_height(root)]), valid_c), f"holder lifting {root}")
     setup.append(_segment("holder", "approach", down, hold_opening, None, [], waiting, home, open_))
     setup.append(_segment("holder", "lift", up, hold_opening, root, [], waiting, home, open_))
     stats["rrt_calls"] += 1
@@ -415,8 +423,9 @@ def plan_motions(
         )
         waiting.discard(step.part)
         env = env_w
-        height = float(np.ptp(pb.parts[step.part].vertices[:, 2])) + LIFT_EXTRA_M
-        up = need(mp.cartesian(ins, down[-1], np.array([0, 0, max(height, 0.05)]), valid_c), f"lifting {step.part}")
+        up = need(
+            mp.cartesian(ins, down[-1], np.array([0, 0, mp.lift_height(step.part)]), valid_c), f"lifting {step.part}"
+        )
         segs.append(_segment("inserter", "approach", down, opening_m, None, assembled, waiting, step.q_hold, opening_h))
         segs.append(_segment("inserter", "lift", up, opening_m, step.part, assembled, waiting, step.q_hold, opening_h))
         stats["rrt_calls"] += 1

@@ -33,7 +33,7 @@ def _scalars(run_dir: Path, tag: str) -> list[tuple[int, float]]:
 
 def test_tiny_training_run_writes_a_weights_only_checkpoint(tmp_path):
     cmd = [sys.executable, str(PPO), "--variant", "equiv_guided", "--total-timesteps", "128", "--checkpoint-every", "1"]
-    cmd += ["--measure-env-sps-steps", "8", "--no-policy-step-needs-reward", "--pre-insertion-mm", "0", "5"]
+    cmd += ["--measure-env-sps-steps", "8", "--no-policy-step-needs-reward"]
     done = subprocess.run(
         cmd + TINY + ["--runs-dir", str(tmp_path), "--run-name", "smoke"],
         cwd=REPO,
@@ -49,11 +49,13 @@ def test_tiny_training_run_writes_a_weights_only_checkpoint(tmp_path):
     assert config["variant"] == "equiv_guided" and config["obs_dim"] == 15
     # the benchmark's protocol by default, recorded where export and evaluation read it
     assert (config["reward_mode"], config["preset"], config["noise_mode"]) == ("sparse", "paper", "in_hand")
-    assert list(config["pre_insertion_mm"]) == [0.0, 5.0]  # the training start, recorded
+    # the training start, recorded: 1-100 mm before the entry, log-uniform (baselines/README.md)
+    assert list(config["pre_insertion_mm"]) == [1.0, 100.0] and config["pre_insertion_sampling"] == "log_uniform"
     assert checkpoint["resumed_at"] == []
     # with the policy step on reward-free rollouts (the old rule), normalized value noise moves the policy anyway
     assert config["policy_step_needs_reward"] is False
-    assert not torch.equal(checkpoint["model"]["actor_logstd"], torch.full((1, 6), -1.0))
+    assert config["init_log_std"] == -2.0
+    assert not torch.equal(checkpoint["model"]["actor_logstd"], torch.full((1, 6), -2.0))
     assert [v for _, v in _scalars(tmp_path / "smoke", "losses/policy_step")] == [1.0, 1.0]
     # throughput: env-only steps/s of the same vector env, training steps/s, their ratio, logged and written
     throughput = json.loads((tmp_path / "smoke" / "throughput.json").read_text())
@@ -77,6 +79,7 @@ def test_tiny_training_run_writes_a_weights_only_checkpoint(tmp_path):
 
 def test_killed_run_resumes_from_its_last_checkpoint(tmp_path):
     cmd = [sys.executable, str(PPO), "--variant", "equiv", "--total-timesteps", "640", "--checkpoint-every", "1"]
+    cmd += ["--pre-insertion-mm", "50", "100", "--pre-insertion-sampling", "uniform"]  # the evaluation's start
     cmd += TINY + ["--runs-dir", str(tmp_path), "--run-name", "killed"]
     ckpt = tmp_path / "killed" / "checkpoints" / "last.pt"
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
@@ -98,10 +101,10 @@ def test_killed_run_resumes_from_its_last_checkpoint(tmp_path):
     # the curve shows where it resumed: in the checkpoint and as a scalar at that step
     assert final["resumed_at"] == [killed_at * 64]
     assert _scalars(tmp_path / "killed", "charts/resumed_at") == [(killed_at * 64, 1.0)]
-    # from the nominal start the untrained policy never succeeds: no reward, so no policy step, ever (the default);
-    # the critic still learns
+    # from the evaluation's start the untrained policy never succeeds: no reward, so no policy step, ever (the
+    # default); the critic still learns
     assert {v for _, v in _scalars(tmp_path / "killed", "losses/policy_step")} == {0.0}
-    assert torch.equal(final["model"]["actor_logstd"], torch.full((1, 6), -1.0))
+    assert torch.equal(final["model"]["actor_logstd"], torch.full((1, 6), -2.0))
     assert _scalars(tmp_path / "killed", "losses/value_loss")
 
 

@@ -3,6 +3,8 @@
     python -m mani_assembly.bench.exploration                         # the table of docs/physics.md
     python -m mani_assembly.bench.exploration --policies random --log-std -1.5 --episodes 10
     python -m mani_assembly.bench.exploration --start nominal --pre-range 10 20      # 1-2 cm before the entry
+    python -m mani_assembly.bench.exploration --start nominal --pre-range 1 100 --pre-sampling log_uniform \
+        --horizon 100 --log-std -2 --noise-modes in_hand --episodes 120               # ppo.py's training start
 
 PPO learns from the sparse success reward only once its untrained policy succeeds now and then. This measures how
 often that happens from the path-guided starts at the curriculum's first level (``guided_lower_bound=0``), and how
