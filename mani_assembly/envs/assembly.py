@@ -189,8 +189,8 @@ class AssemblyEnv(CoreViews, BaseEnv):
         ``preset``: the joint geometry, ``"plan"`` (sharp holes) or ``"paper"`` (2 mm lead-ins), as in
         ``AssemblyStep-v1``;
         ``transit_contacts``: what a transit's contact the plan does not expect does, ``"fail"`` the episode
-        (``collision_in_transit``) or ``"record"`` it in :meth:`report` and go on (the default while three shipped
-        plans still drag parts over their fixtures or touch arm to arm: ``docs/assembly.md``)."""
+        (``collision_in_transit``) or ``"record"`` it in :meth:`report` and go on (the default while two shipped
+        plans still touch: the toy car's inserter finger on the chassis, the stool's regrasp: ``docs/assembly.md``)."""
         if transit_contacts not in TRANSIT_CONTACT_MODES:
             raise ValueError(f"transit_contacts {transit_contacts!r} is not one of: {', '.join(TRANSIT_CONTACT_MODES)}")
         self.transit_contacts = transit_contacts
@@ -641,18 +641,18 @@ class AssemblyEnv(CoreViews, BaseEnv):
         ]
         worst = worst_unexpected(contacts, state, COLLISION_FORCE_N)
         if worst is not None:
-            bodies, segment = [worst.a.label(ROLES), worst.b.label(ROLES)], f"{op.arm} {op.segment or op.kind}"
+            names, segment = [worst.a.label(ROLES), worst.b.label(ROLES)], f"{op.arm} {op.segment or op.kind}"
             if self.transit_contacts == "fail":
                 return self._fail(
                     "collision_in_transit",
-                    f"{segment}: {bodies[0]} against {bodies[1]}, {worst.force_n:.0f} N (a contact the plan does not "
+                    f"{segment}: {names[0]} against {names[1]}, {worst.force_n:.0f} N (a contact the plan does not "
                     f"expect; the limit is {COLLISION_FORCE_N:.0f} N)",
                 )
             seen = next(
                 (
                     c
                     for c in self.transit_collisions
-                    if (c["step"], c["segment"], c["bodies"]) == (self.current_step, segment, bodies)
+                    if (c["step"], c["segment"], c["bodies"]) == (self.current_step, segment, names)
                 ),
                 None,
             )
@@ -661,7 +661,7 @@ class AssemblyEnv(CoreViews, BaseEnv):
                     {
                         "step": self.current_step,
                         "segment": segment,
-                        "bodies": bodies,
+                        "bodies": names,
                         "force_n": round(worst.force_n, 1),
                     }
                 )
