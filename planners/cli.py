@@ -62,7 +62,13 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--base", help="part the holding arm holds throughout (optional)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--budget", type=int, default=400, help="(part, direction) evaluations per orientation")
-    p.add_argument("--time-limit", type=float, default=300.0, help="CPU seconds for the whole search (default 300)")
+    p.add_argument(
+        "--time-limit",
+        type=float,
+        default=300.0,
+        help="safety net: CPU seconds the parts and the sequence search may take before planning stops with an "
+        "error (default 300); the search itself stops on --budget, so the plan does not depend on the machine's load",
+    )
     p.add_argument("--all", action="store_true", help="rebuild the six shipped plans (in parallel)")
     p.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1), help="processes for --all")
     p.add_argument("--quiet", action="store_true", help="no progress bars")

@@ -2,7 +2,9 @@
 
 A state is valid when it is within the joint limits and the arm's links (posed by pinocchio FK), plus whatever it
 carries, clear the environment (table, fixtures, parts, the other arm). OMPL's global RNG is seeded once per process
-(:func:`seed_ompl`), so a plan is reproducible when each assembly is planned in a fresh process.
+(:func:`seed_ompl`), so a plan is reproducible when each assembly is planned in a fresh process. Every budget that can
+change a path is a count of state checks; a CPU-time limit is only a safety net, and it raises
+:class:`SafetyLimitError` rather than return another path.
 """
 
 from __future__ import annotations
@@ -15,9 +17,20 @@ import numpy as np
 from planners.robot import ARM_DOF, PandaArm
 
 _SEEDED: list[int] = []
+RRT_CHECKS = 40_000
+"""State validity checks one RRT-connect call may spend searching (a quarter of that again, at least 1,000, for the
+simplification): the budget that decides the path, the same on a quiet and on a loaded machine."""
+RRT_CPU_SECONDS = 300.0
+"""Safety net for one RRT-connect call, in CPU seconds of this process (about 30 x what 40,000 checks cost here): if
+it runs out first, :class:`SafetyLimitError` is raised; it never ends a search early with another answer."""
 RESOLUTION = 0.02
 """Joint-space step (rad, largest joint change) at which every path is checked, by the planner and by
 ``mani-assembly plan check`` alike: both check the same configurations (:func:`path_states`)."""
+
+
+class SafetyLimitError(RuntimeError):
+    """A CPU-time safety net ran out before the counted budget it guards (state checks, evaluations): the planner
+    stops with this error instead of returning a result that would depend on the machine's speed or load."""
 
 
 def seed_ompl(seed: int) -> None:
@@ -83,15 +96,16 @@ def rrt_connect(
     goal: np.ndarray,
     valid: Callable[[np.ndarray], bool],
     rng: np.random.Generator,
-    time_limit: float = 2.0,
+    max_checks: int = RRT_CHECKS,
     resolution: float = RESOLUTION,
-    max_checks: int | None = None,
+    cpu_limit: float = RRT_CPU_SECONDS,
 ) -> list[np.ndarray] | None:
     """A collision-free joint path from ``start`` to ``goal`` (both must be valid), shortcut; None if none found.
 
     ``resolution`` is the joint-space step (rad) at which edges are checked, here and in OMPL. The search stops after
-    ``max_checks`` state validity checks (if given) or ``time_limit`` wall seconds, whichever comes first: a budget
-    in checks does not depend on how loaded the machine is, so with OMPL's seeded RNG the result is reproducible.
+    ``max_checks`` state validity checks, the simplification after a quarter of that again (at least 1,000): budgets
+    that do not depend on how loaded the machine is, so with OMPL's seeded RNG the result is reproducible.
+    ``cpu_limit`` (CPU seconds of this process) is a safety net: reaching it raises :class:`SafetyLimitError`.
     """
     from ompl import base as ob
     from ompl import geometric as og
@@ -123,16 +137,33 @@ def rrt_connect(
         s[i], g[i] = float(start[i]), float(goal[i])
     setup.setStartAndGoalStates(s, g)
     setup.setPlanner(og.RRTConnect(info))
-    deadline = time.time() + time_limit
-    limit = float("inf") if max_checks is None else max_checks
-    status = setup.solve(ob.PlannerTerminationCondition(lambda: checks[0] >= limit or time.time() > deadline))
+    deadline = time.process_time() + cpu_limit
+    over = [False]
+
+    def stop_at(limit: int):
+        def done() -> bool:
+            if checks[0] >= limit:
+                return True
+            if time.process_time() > deadline:
+                over[0] = True
+                return True
+            return False
+
+        return ob.PlannerTerminationCondition(done)
+
+    def safety() -> None:
+        if over[0]:
+            raise SafetyLimitError(
+                f"RRT-connect for {arm.name} ran past its safety limit of {cpu_limit:g} CPU s after {checks[0]} state "
+                f"checks (budget {max_checks}); the checks decide the path, so it stops rather than return another"
+            )
+
+    status = setup.solve(stop_at(max_checks))
+    safety()
     if not setup.haveExactSolutionPath() or "Exact" not in str(status):
         return None
-    if max_checks is None:
-        setup.simplifySolution()
-    else:  # simplify (shortcut + smooth) on a budget of checks too: a quarter of the search's
-        end = checks[0] + max(1000, max_checks // 4)
-        setup.simplifySolution(ob.PlannerTerminationCondition(lambda: checks[0] >= end or time.time() > deadline))
+    setup.simplifySolution(stop_at(checks[0] + max(1000, max_checks // 4)))  # shortcut + smooth, on checks too
+    safety()
     solution = setup.getSolutionPath()
     path = [np.array([solution.getState(k)[i] for i in range(ARM_DOF)]) for k in range(solution.getStateCount())]
     path = shortcut(path, valid, rng, resolution)

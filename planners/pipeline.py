@@ -27,7 +27,7 @@ from mani_assembly.plans import (
     write_plan,
 )
 from planners.fixtures import Fixture, FixtureError, layout
-from planners.motion import RESOLUTION, path_valid, rrt_connect, seed_ompl, segment_valid
+from planners.motion import RESOLUTION, RRT_CHECKS, path_valid, rrt_connect, seed_ompl, segment_valid
 from planners.parts import DENSITY_KG_M3, PartGeom, load_parts, unit_scale
 from planners.robot import FINGER_MAX, PandaArm
 from planners.sequence import N_SPREAD, AssemblyProblem, Step
@@ -38,11 +38,6 @@ PREGRASP_M = 0.08
 RETREAT_M = 0.06
 LIFT_EXTRA_M = 0.03
 CART_STEP_M = 0.01
-RRT_CHECKS = 40_000
-"""State validity checks one RRT-connect call may spend (about 10 s of one core): a budget that does not change
-with the machine's load, so a plan is reproducible."""
-RRT_SECONDS = 60.0
-"""Wall-clock backstop for one RRT-connect call."""
 RRT_TRIES = 2
 """RRT-connect calls per motion before giving up (OMPL's RNG moves on between them)."""
 FIXTURE_GAP_M = 0.02
@@ -238,9 +233,7 @@ class MotionPlanner:
             return None
         path = None
         for _ in range(RRT_TRIES):
-            path = rrt_connect(
-                arm, start, goal, lambda q: valid(q, False), self.rng, time_limit=RRT_SECONDS, max_checks=RRT_CHECKS
-            )
+            path = rrt_connect(arm, start, goal, lambda q: valid(q, False), self.rng, max_checks=RRT_CHECKS)
             if path is not None:
                 break
         if path is None:
@@ -486,6 +479,10 @@ def plan_assembly(
 ) -> dict[str, Any]:
     """Plan the assembly whose part meshes are in ``folder``; write ``out/plan.json`` and ``out/fixtures/``.
 
+    ``budget``: (part, direction) evaluations per orientation tried, the count that decides the plan.
+    ``time_limit``: CPU seconds of this process the parts and the sequence search may take, a safety net only:
+    reaching it raises :class:`planners.motion.SafetyLimitError` (so does one RRT-connect call past
+    :data:`planners.motion.RRT_CPU_SECONDS`); nothing the plan depends on is measured in time.
     ``gravity_pass``: search every orientation without upward insertions first, then (if none plans) the full
     search; off by default (the six shipped plans were made without it).
     ``poses``, ``repair``, ``clearance``, ``coacd_seconds``, ``max_pieces``: see :func:`planners.parts.load_parts`. With
@@ -539,7 +536,7 @@ def plan_assembly(
         pb = AssemblyProblem(parts, wc, rot, seed, shared, n_spread, allow_upward=upward)
         if base is not None:
             pb.holder_candidates = _base_first(pb.holder_candidates, base)
-        steps = pb.search(budget=budget, time_limit=max(5.0, time_limit - (time.process_time() - c0)))
+        steps = pb.search(budget=budget, time_limit=time_limit, deadline=c0 + time_limit)
         attempts.append(
             {
                 "orientation": orient_name,
@@ -553,8 +550,6 @@ def plan_assembly(
         if steps is not None and (base is None or _root_of(steps, part_names) == base):
             break
         steps = None
-        if time.process_time() - c0 > time_limit:
-            break
     if steps is None:
         best = max(attempts, key=lambda a: a["deepest"])
         f = best["failure"]

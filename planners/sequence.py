@@ -8,7 +8,9 @@ deeper than the two parts' size-scaled tolerances is not, :mod:`mani_assembly.ge
 SAPIEN); (3) the **dual-arm check** passes (a grasp pair: the inserting gripper clear of the rest along the whole
 straight-line path and off the section that goes in, the holding gripper clear of everything, both arms reachable by
 IK at the pre-insertion and inserted poses and collision-free against parts, table and each other). Depth-first
-search with an evaluation budget; the reversed action list is the assembly sequence.
+search with an evaluation budget (a count, so the result does not depend on the machine's load; a CPU-time limit is
+only a safety net that raises :class:`planners.motion.SafetyLimitError`); the reversed action list is the assembly
+sequence.
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ from mani_assembly.geometry.collide import (
 )
 from planners.fixtures import Fixture, FixtureError, build_fixture, fixture_depth
 from planners.grasps import Grasp, collision_free_grasps, flipped, gripper_body
-from planners.motion import path_states
+from planners.motion import SafetyLimitError, path_states
 from planners.parts import PartGeom
 from planners.robot import PandaArm, seed_list
 from planners.stability import simulate_held, use_pcm
@@ -470,15 +472,31 @@ class AssemblyProblem:
         friendly = [p for p in pairs if p[1][2] >= -UPWARD_Z]
         return friendly if not self.allow_upward else friendly + [p for p in pairs if p[1][2] < -UPWARD_Z]
 
-    def search(self, budget: int = 400, time_limit: float = 120.0) -> list[Step] | None:
-        """Depth-first search; stops after ``budget`` evaluations or ``time_limit`` CPU seconds of this process
-        (CPU, not wall time: the result then does not depend on what else the machine is running)."""
+    def search(self, budget: int = 400, time_limit: float = 120.0, deadline: float | None = None) -> list[Step] | None:
+        """Depth-first search; stops after ``budget`` evaluations (None if no plan was found within them).
+
+        ``time_limit`` CPU seconds of this process from now (or the absolute :func:`time.process_time` ``deadline``,
+        if given) is a safety net only: reaching it raises :class:`SafetyLimitError`, naming the evaluations done and
+        the deepest failure so far, instead of returning a result that would depend on the machine's speed."""
         t0 = time.time()
-        self._deadline = time.process_time() + time_limit
+        self._deadline = time.process_time() + time_limit if deadline is None else deadline
+        self._time_limit = time_limit if deadline is None else None
         self._budget = budget
         result = self._dfs(frozenset(self.names), None, 0)
         self.stats.seconds = time.time() - t0
         return None if result is None else list(reversed(result))
+
+    def _check_time(self) -> None:
+        if time.process_time() <= self._deadline:
+            return
+        f = self.stats.deepest_failure
+        where = f" (deepest node {f['depth']}: {f['part']!r} failed the {f['check']} check: {f['detail']})" if f else ""
+        limit = f"its {self._time_limit:g} CPU s" if self._time_limit is not None else "the CPU-time limit"
+        raise SafetyLimitError(
+            f"the sequence search ran past {limit} (a safety net; --time-limit) after {self.stats.evaluations} of "
+            f"{self._budget} evaluations{where}; the evaluation budget decides the plan, so it stops rather than "
+            "return another"
+        )
 
     def _fail(self, depth: int, part: str, check: str, detail: str) -> None:
         """Remember the deepest node reached and the furthest check that failed there."""
@@ -497,7 +515,8 @@ class AssemblyProblem:
             return []
         for part, removal in self.actions(state):
             rest = state - {part}
-            if self.stats.evaluations >= self._budget or time.process_time() > self._deadline:
+            self._check_time()
+            if self.stats.evaluations >= self._budget:
                 self._fail(depth, part, "budget", f"{self.stats.evaluations} evaluations")
                 return None
             self.stats.evaluations += 1
@@ -557,7 +576,7 @@ class AssemblyProblem:
                     rest_plan = self._dfs(rest, step, depth + 1)
                     if rest_plan is not None:
                         return [step, *rest_plan]
-                    if self.stats.evaluations >= self._budget or time.process_time() > self._deadline:
+                    if self.stats.evaluations >= self._budget:
                         return None
                 if banned:
                     break  # this removal had feasible grasp pairs here; other holders rarely fix the subtree

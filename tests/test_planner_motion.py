@@ -28,7 +28,7 @@ def test_rrt_connect_goes_around_a_wall():
     assert valid(start) and valid(goal)
     straight = densify([start, goal], 0.02)
     assert not all(valid(q) for q in straight)  # the direct swing hits the wall
-    path = rrt_connect(arm, start, goal, valid, np.random.default_rng(0), time_limit=10.0)
+    path = rrt_connect(arm, start, goal, valid, np.random.default_rng(0), max_checks=20_000)
     assert path is not None
     assert np.allclose(path[0], start) and np.allclose(path[-1], goal)
     assert all(valid(q) for q in densify(path, 0.02))
