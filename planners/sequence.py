@@ -164,6 +164,8 @@ class AssemblyProblem:
         self._fixture_depth: dict = shared.setdefault("fixture_depth", {})
         self._clear_all: dict = {}
         self._good_m: dict = {}
+        self._gripper_sweeps: dict = {}  # (part, held, holding grasp, removal, length) -> clear of the gripper
+        self._arm_sweeps: dict = {}  # (part, holding arm's q, opening, removal, length) -> clear of the holding arm
         self._states: dict = {}  # insertion paths' check configurations and whether they clear the subassembly
 
     def fixture(self, part: str, k: int) -> Fixture | None:
@@ -398,22 +400,27 @@ class AssemblyProblem:
             ghb = gripper_body(self.T @ gh.pose, gh.finger_opening())
             if collides(ghb.manager, others_mgr):
                 continue
-            ok, _, _ = sweep_clear(part_body, ghb.manager, np.eye(4), removal, length, 0.002)
-            part_body.set_pose(np.eye(4))
-            if not ok:
+            # the part's path against the holding gripper, then against the holding arm: the same sweeps come back at
+            # other nodes (another subassembly, the same part, direction and length), so they are cached by their
+            # exact inputs
+            key = (part, held, kh, removal.tobytes(), length)
+            if key not in self._gripper_sweeps:
+                self._gripper_sweeps[key] = sweep_clear(part_body, ghb.manager, np.eye(4), removal, length, 0.002)[0]
+                part_body.set_pose(np.eye(4))
+            if not self._gripper_sweeps[key]:
                 continue
             hold = self.hold_config(held, kh, self.manager([n for n in rest if n != held]))
             if hold is None:
                 continue
             q_h, target_h = hold
-            ok, _, _ = sweep_clear(
-                part_body, self.holder.set_config(q_h, gh.finger_opening()).manager, np.eye(4), removal, length, 0.002
-            )
-            part_body.set_pose(np.eye(4))
-            if not ok:
+            holder_mgr = self.holder.set_config(q_h, gh.finger_opening()).manager
+            key = (part, q_h.tobytes(), gh.finger_opening(), removal.tobytes(), length)
+            if key not in self._arm_sweeps:
+                self._arm_sweeps[key] = sweep_clear(part_body, holder_mgr, np.eye(4), removal, length, 0.002)[0]
+                part_body.set_pose(np.eye(4))
+            if not self._arm_sweeps[key]:
                 reason = "the moving part hits the holding arm on its path"
                 continue
-            holder_mgr = self.holder.manager
             for km in good_m:
                 gm = self.grasps[part][km]
                 for path, waypoints, target_m in self.insert_path(part, km, direction, length):

@@ -96,7 +96,9 @@ def simulate_held(
     import sapien
 
     _configure(pcm)
-    scene = sapien.Scene()
+    # physics only: the default scene also makes a render system, 14 ms per scene and nothing the check reads (the
+    # simulated poses are bit for bit the same without it)
+    scene = sapien.Scene([sapien.physx.PhysxCpuSystem()])
     scene.set_timestep(1.0 / SIM_FREQ)
     for static in extra_static:
         build_body(scene, static, kinematic=True, density=density)
