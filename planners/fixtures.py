@@ -16,8 +16,8 @@ import numpy as np
 import trimesh
 from manifold3d import CrossSection, JoinType, Manifold, Mesh
 
-from mani_assembly.geometry import extrude_region
 from mani_assembly.geometry.collide import Body, fcl_convex, group_manager, hulls_body, pieces_body, sweep_clear
+from mani_assembly.geometry.decompose import convex_decomposition_2d, extrude_convex_2d
 from planners.grasps import Grasp
 from planners.stability import simulate_held
 
@@ -89,12 +89,19 @@ def stands_on_base(mesh: trimesh.Trimesh, grasp: Grasp, tolerance: float = 0.001
 
 
 def build_fixture(
-    part: str, mesh: trimesh.Trimesh, pieces: list[np.ndarray], grasp: Grasp, hulls: list | None = None
+    part: str,
+    mesh: trimesh.Trimesh,
+    pieces: list[np.ndarray],
+    grasp: Grasp,
+    hulls: list | None = None,
+    outlines: dict | None = None,
 ) -> Fixture:
     """Design and verify the fixture for one part and its planned (inserting or first holding) grasp.
 
     ``hulls``: the part's shrunk collision hulls (:func:`mani_assembly.geometry.collide.shrunk_hulls`), if already
-    computed."""
+    computed. ``outlines``: a cache (one per part) of the pocket's outline and its convex decomposition by the
+    fixture's orientation: grasps that differ only in where along the approach the hand holds (so only in the
+    pocket's depth) share it, and the fixture is the same as built without the cache."""
     depth = fixture_depth(mesh, grasp)
     if depth is None:
         raise FixtureError(f"{part}: the planned grasp is too close to the part's bottom for a fixture pocket")
@@ -104,23 +111,19 @@ def build_fixture(
             f"({depth * 1e3:.1f} mm) is too shallow for its walls to hold it upright"
         )
     rot = fixture_orientation(grasp)
-    verts = np.asarray(mesh.vertices) @ rot.T
-    lo, hi = verts.min(axis=0), verts.max(axis=0)
-    offset = np.array([-(lo[0] + hi[0]) / 2, -(lo[1] + hi[1]) / 2, FLOOR_M - lo[2]])
-    place = np.eye(4)
-    place[:3, :3], place[:3, 3] = rot, offset
-    turned = Manifold(
-        Mesh(np.asarray((verts + offset) * 1000.0, dtype=np.float32), np.asarray(mesh.faces, dtype=np.uint32))
-    )
-    # 32 segments per circle, passed positionally: manifold3d 3 names it circular_segments, manifold3d 4 quality
-    hole = turned.project().offset(FIXTURE_CLEARANCE_M * 1000.0, JoinType.Round, 2.0, 32)
-    hole = hole.simplify(0.01)
-    (x0, y0, x1, y1) = hole.bounds()
+    key = rot.tobytes()
+    if outlines is None or key not in outlines:
+        outline = _pocket_outline(mesh, rot)
+        if outlines is not None:
+            outlines[key] = outline
+    else:
+        outline = outlines[key]
+    place, block, hole, (x0, y0, x1, y1), (floor_cells, wall_cells), height = outline
     wall = WALL_M * 1000.0
-    block = CrossSection.square([x1 - x0 + 2 * wall, y1 - y0 + 2 * wall]).translate([x0 - wall, y0 - wall])
     top = (FLOOR_M + depth) * 1000.0
     floor = FLOOR_M * 1000.0
-    pieces_mm = extrude_region(block, 0.0, floor, tries=4) + extrude_region(block - hole, floor, top, tries=4)
+    pieces_mm = [extrude_convex_2d(c, 0.0, floor) for c in floor_cells]
+    pieces_mm += [extrude_convex_2d(c, floor, top) for c in wall_cells]
     fixture_pieces = [p * 1e-3 for p in pieces_mm]
     solid = Manifold.extrude(block, top) - Manifold.extrude(hole, top - floor + 1.0).translate([0, 0, floor])
     out = solid.scale([1e-3] * 3).to_mesh()
@@ -135,10 +138,33 @@ def build_fixture(
         fixture_pieces,
         tcp_in_fixture=place @ grasp.pose,
         finger_opening_m=grasp.finger_opening(),
-        part_top_m=float(hi[2] - lo[2] + FLOOR_M),
+        part_top_m=height,
     )
     verify_fixture(fixture, pieces, hulls)
     return fixture
+
+
+def _pocket_outline(mesh: trimesh.Trimesh, rot: np.ndarray) -> tuple:
+    """What a fixture's design takes from the part turned by ``rot`` alone (not from the pocket's depth): the part's
+    placement in the fixture frame, the block and the pocket's outline (mm, manifold3d CrossSections), the outline's
+    bounds, the exact convex cells of the floor and of the walls (:func:`convex_decomposition_2d`, 4 randomised
+    orders each), and the part's standing height (m) above the fixture frame's origin."""
+    verts = np.asarray(mesh.vertices) @ rot.T
+    lo, hi = verts.min(axis=0), verts.max(axis=0)
+    offset = np.array([-(lo[0] + hi[0]) / 2, -(lo[1] + hi[1]) / 2, FLOOR_M - lo[2]])
+    place = np.eye(4)
+    place[:3, :3], place[:3, 3] = rot, offset
+    turned = Manifold(
+        Mesh(np.asarray((verts + offset) * 1000.0, dtype=np.float32), np.asarray(mesh.faces, dtype=np.uint32))
+    )
+    # 32 segments per circle, passed positionally: manifold3d 3 names it circular_segments, manifold3d 4 quality
+    hole = turned.project().offset(FIXTURE_CLEARANCE_M * 1000.0, JoinType.Round, 2.0, 32)
+    hole = hole.simplify(0.01)
+    (x0, y0, x1, y1) = hole.bounds()
+    wall = WALL_M * 1000.0
+    block = CrossSection.square([x1 - x0 + 2 * wall, y1 - y0 + 2 * wall]).translate([x0 - wall, y0 - wall])
+    cells = (convex_decomposition_2d(block, tries=4), convex_decomposition_2d(block - hole, tries=4))
+    return place, block, hole, (x0, y0, x1, y1), cells, float(hi[2] - lo[2] + FLOOR_M)
 
 
 def verify_fixture(fixture: Fixture, part_pieces: list[np.ndarray], hulls: list | None = None) -> None:

@@ -162,6 +162,7 @@ class AssemblyProblem:
         self._insert_ik: dict = {}
         self._fixtures: dict = shared.setdefault("fixtures", {})  # CAD frame: the same in every orientation
         self._fixture_depth: dict = shared.setdefault("fixture_depth", {})
+        self._outlines: dict = shared.setdefault("fixture_outlines", {})  # per part: pocket outlines by orientation
         self._clear_all: dict = {}
         self._good_m: dict = {}
         self._gripper_sweeps: dict = {}  # (part, held, holding grasp, removal, length) -> clear of the gripper
@@ -175,7 +176,12 @@ class AssemblyProblem:
             g = self.grasps[part][k]
             try:
                 self._fixtures[key] = build_fixture(
-                    part, self.parts[part].mesh, self.parts[part].pieces, g, hulls=self.hulls[part]
+                    part,
+                    self.parts[part].mesh,
+                    self.parts[part].pieces,
+                    g,
+                    hulls=self.hulls[part],
+                    outlines=self._outlines.setdefault(part, {}),
                 )
             except FixtureError:
                 self._fixtures[key] = None
