@@ -399,6 +399,28 @@ class AssemblyProblem:
         root = len(rest) == 1  # the holding arm picks the first part from its fixture with this grasp
         others_mgr = group_manager([self.bodies[n] for n in rest if n != held])
         grippers_m = {km: gripper_body(np.eye(4), self.grasps[part][km].finger_opening()) for km in good_m}
+        samples: dict = {}
+
+        def sampled(km: int, j: int, path, waypoints, target_m, opening: float) -> tuple[list, bool]:
+            """The states of insertion path ``j`` of grasp ``km`` checked against the holding arm (about 7 of its
+            waypoints: joints, part pose, TCP pose), and whether the inserting arm clears the subassembly at all of
+            them: that does not depend on the holding grasp, so it is found once per call, not once per holding
+            grasp."""
+            if (km, j) not in samples:
+                every = max(1, len(path) // 6)
+                to_part = rigid_inverse(target_m)
+                states = [
+                    (q, w @ to_part, w)
+                    for q, w in zip(path[::every] + [path[-1]], waypoints[::every] + [waypoints[-1]], strict=True)
+                ]
+                clear = True
+                for q, _, _ in states:
+                    if collides(self.inserter.set_config(q, opening).manager, rest_mgr):
+                        clear = False
+                        break
+                samples[km, j] = (states, clear)
+            return samples[km, j]
+
         for kh in holder_order[:24]:
             gh = self.grasps[held][kh]
             if root and self.depth(held, kh) is None:
@@ -429,24 +451,20 @@ class AssemblyProblem:
                 continue
             for km in good_m:
                 gm = self.grasps[part][km]
-                for path, waypoints, target_m in self.insert_path(part, km, direction, length):
-                    ok = True
-                    for q, w in zip(
-                        path[:: max(1, len(path) // 6)] + [path[-1]],
-                        waypoints[:: max(1, len(path) // 6)] + [waypoints[-1]],
-                        strict=True,
-                    ):
-                        self.inserter.set_config(q, gm.finger_opening())
-                        part_body.set_pose(w @ rigid_inverse(target_m))
-                        gbm = grippers_m[km].set_pose(w)
-                        if (
-                            collides(self.inserter.manager, rest_mgr)
-                            or collides(self.inserter.manager, holder_mgr)
-                            or collides(part_body.manager, holder_mgr)
-                            or collides(gbm.manager, holder_mgr)
-                        ):
-                            ok = False
-                            break
+                for j, (path, waypoints, target_m) in enumerate(self.insert_path(part, km, direction, length)):
+                    states, ok = sampled(km, j, path, waypoints, target_m, gm.finger_opening())
+                    if ok:  # clear of the subassembly: now the holding arm, at every sampled state
+                        for q, pose, w in states:
+                            self.inserter.set_config(q, gm.finger_opening())
+                            part_body.set_pose(pose)
+                            gbm = grippers_m[km].set_pose(w)
+                            if (
+                                collides(self.inserter.manager, holder_mgr)
+                                or collides(part_body.manager, holder_mgr)
+                                or collides(gbm.manager, holder_mgr)
+                            ):
+                                ok = False
+                                break
                     part_body.set_pose(np.eye(4))
                     self.holder.set_config(q_h, gh.finger_opening())
                     if not ok:
