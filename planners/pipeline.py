@@ -1,11 +1,10 @@
-"""Plan one assembly end to end: sequence + grasps + IK (search), fixtures and their layout, RRT-connect motions,
-and the plan file. ``plan_assembly`` is what ``mani-assembly plan`` runs.
+"""Plan one assembly end to end: sequence + grasps + IK (search, :mod:`planners.sequence`), fixtures and their
+layout, RRT-connect motions, and the plan folder (:mod:`planners.writer`). ``plan_assembly`` is what
+``mani-assembly plan`` runs.
 """
 
 from __future__ import annotations
 
-import shutil
-import tempfile
 import time
 import warnings
 from pathlib import Path
@@ -14,25 +13,19 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from mani_assembly.geometry import save_pieces
 from mani_assembly.geometry.collide import collides, group_manager, hulls_body, pieces_body, rigid_inverse, translation
 from mani_assembly.geometry.engagement import PLACEMENT_M, engaged_length_exact
 from mani_assembly.plans import (
-    fixture_entry,
-    part_entry,
-    plan_document,
     relpath,
     segment_entry,
-    step_entry,
-    write_plan,
 )
 from planners.fixtures import Fixture, FixtureError, layout
 from planners.motion import RESOLUTION, RRT_CHECKS, path_valid, rrt_connect, seed_ompl, segment_valid
-from planners.parts import DENSITY_KG_M3, PartGeom, load_parts, unit_scale
+from planners.parts import PartGeom, load_parts, unit_scale
 from planners.robot import FINGER_MAX, PandaArm
 from planners.sequence import N_SPREAD, AssemblyProblem, Step
-from planners.stability import use_pcm
 from planners.workcell import Workcell, load_workcell
+from planners.writer import PlannedAssembly, write_plan_folder
 
 PREGRASP_M = 0.08
 RETREAT_M = 0.06
@@ -454,9 +447,6 @@ def plan_motions(
     return setup, per_step, stats
 
 
-_relpath = relpath
-
-
 def plan_assembly(
     folder: str | Path,
     out: str | Path,
@@ -652,28 +642,30 @@ def plan_assembly(
     if ref_cpu is not None:
         summary["reference_cpu_seconds"] = round(ref_cpu, 3)
         summary["reference_ratio"] = round(summary["cpu_seconds"]["total"] / ref_cpu, 2)
-    _write_plan(
-        out,
-        name,
-        folder,
-        parts,
-        pb,
-        steps,
-        root,
-        root_grasp,
-        fixtures,
-        fixture_poses,
-        setup,
-        per_step,
-        summary,
-        seed,
-        wc,
-        unit_scale(units),
-        {
-            "clearance_m": clearance_m(parts, clearance),
-            "poses_file": None if poses is None else relpath(poses, out),
-            "units_in": units,
-        },
+    write_plan_folder(
+        PlannedAssembly(
+            out=out,
+            name=name,
+            folder=folder,
+            parts=parts,
+            assembly_frame=pb.T,
+            steps=steps,
+            root=root,
+            root_grasp=root_grasp,
+            fixtures=fixtures,
+            fixture_poses=fixture_poses,
+            setup=setup,
+            per_step=per_step,
+            summary=summary,
+            seed=seed,
+            workcell=wc,
+            mesh_scale=unit_scale(units),
+            optional={
+                "clearance_m": clearance_m(parts, clearance),
+                "poses_file": None if poses is None else relpath(poses, out),
+                "units_in": units,
+            },
+        )
     )
     bar.update(1)
     bar.close()
@@ -722,152 +714,3 @@ def _base_first(fn, base: str):
         return order
 
     return candidates
-
-
-def _pieces_meta(parts: list[PartGeom], optional: dict | None) -> dict:
-    """``meta`` of the collision.json written beside a plan: where the pieces came from, the clearance they keep and
-    whether the physics should run with PCM (on only when every part is CoACD's, as in the planner's stability check:
-    with exact many-piece bodies in the scene PCM ejects pins from their holes). ``source`` starts with "exact"
-    whenever PCM is off, which is what AssemblyStep-v1 reads today."""
-    pcm = use_pcm([p.pieces_source for p in parts])
-    coacd = sorted(p.name for p in parts if "coacd" in p.pieces_source)
-    exact = sorted(p.name for p in parts if "coacd" not in p.pieces_source)
-    clearance = (optional or {}).get("clearance_m")
-    how = f" (clearance {clearance * 1e3:g} mm)" if clearance else ""
-    if pcm:
-        source = f"coacd{how}"
-    elif coacd:
-        source = f"exact pieces for {', '.join(exact)}; CoACD for {', '.join(coacd)}{how}"
-    else:
-        source = f"exact ({', '.join(sorted({p.pieces_source for p in parts}))})"
-    return {"source": source, "clearance_m": clearance, "pcm": pcm}
-
-
-def _write_plan(
-    out: Path,
-    name: str,
-    folder: Path,
-    parts: list[PartGeom],
-    pb: AssemblyProblem,
-    steps: list[Step],
-    root: str,
-    root_grasp: np.ndarray,
-    fixtures: dict[str, Fixture],
-    fixture_poses: dict,
-    setup,
-    per_step,
-    summary: dict,
-    seed: int,
-    wc: Workcell,
-    mesh_scale: float = 1.0,
-    optional: dict | None = None,
-) -> None:
-    out = out.resolve()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    tmp.chmod(0o755)
-    try:
-        (tmp / "fixtures").mkdir()
-        own = [p for p in parts if "coacd" in p.pieces_source or "clearance" in p.pieces_source or p.posed]
-        if own:  # pieces made (or moved) here: written beside the plan
-            save_pieces(tmp / "collision.json", {p.name: p.pieces for p in parts}, _pieces_meta(parts, optional))
-            collision_ref = "collision.json"
-        else:
-            collision_ref = (
-                _relpath(folder / ".." / "collision.json", out)
-                if (folder / "collision.json").is_file() is False
-                else _relpath(folder / "collision.json", out)
-            )
-            if not (folder / "collision.json").is_file():
-                collision_ref = _relpath(folder.parent / "collision.json", out)
-        for f in fixtures.values():
-            f.mesh.export(tmp / "fixtures" / f"{f.part}.stl")
-        mesh_refs, scales = {}, {}
-        for p in parts:
-            if p.posed:  # part-local meshes placed by a poses file: written out assembled, in metres
-                (tmp / "parts").mkdir(exist_ok=True)
-                p.mesh.export(tmp / "parts" / f"{p.name}.stl")
-                mesh_refs[p.name], scales[p.name] = f"parts/{p.name}.stl", 1.0
-            else:
-                mesh_refs[p.name], scales[p.name] = relpath(p.mesh_file, out), mesh_scale
-        save_pieces(
-            tmp / "fixtures" / "collision.json", {f.part: f.pieces for f in fixtures.values()}, {"clearance_m": 0.001}
-        )
-        T = pb.T
-        steps_doc = []
-        for k, (s, segs) in enumerate(zip(steps, per_step, strict=True)):
-            n = len(s.q_insert)
-            path = [translation(s.direction * (-s.length * (1 - t))) @ T for t in np.linspace(0, 1, n)]
-            steps_doc.append(
-                step_entry(
-                    k,
-                    s.part,
-                    s.held,
-                    s.into,
-                    s.direction,
-                    s.length,
-                    path,
-                    np.linalg.inv(T) @ s.grasp_m_pose,
-                    s.grasp_m.width,
-                    np.linalg.inv(T) @ s.grasp_h_pose,
-                    s.grasp_h.width,
-                    s.q_hold,
-                    s.stability,
-                    segs,
-                )
-            )
-        plan = plan_document(
-            assembly=name,
-            seed=seed,
-            workcell=relpath(wc.source, out),
-            parts_folder=relpath(folder, out),
-            collision=collision_ref,
-            orientation=summary["orientation"],
-            assembly_frame=T,
-            parts=[
-                part_entry(
-                    p.name,
-                    mesh_refs[p.name],
-                    scales[p.name],
-                    p.pieces_source,
-                    T,
-                    float(p.mesh.volume),
-                    DENSITY_KG_M3,
-                )
-                for p in parts
-            ],
-            first_part=root,
-            first_grasp=root_grasp,
-            fixtures=[
-                fixture_entry(
-                    f.part,
-                    fixture_poses[f.part],
-                    fixture_poses[f.part] @ f.part_in_fixture,
-                    f.depth,
-                    f.size,
-                    f.drop_settle_m,
-                    f.lift_clear,
-                )
-                for f in fixtures.values()
-            ],
-            setup=setup,
-            steps=steps_doc,
-            summary=summary,
-            **(optional or {}),
-        )
-        write_plan(tmp / "plan.json", plan)
-        if out.exists():
-            shutil.rmtree(out / "fixtures", ignore_errors=True)
-            if (tmp / "parts").is_dir():
-                shutil.rmtree(out / "parts", ignore_errors=True)
-            for f in ("plan.json", "collision.json"):
-                (out / f).unlink(missing_ok=True)
-            out.mkdir(exist_ok=True)
-            for item in tmp.iterdir():
-                item.rename(out / item.name)
-            tmp.rmdir()
-        else:
-            tmp.rename(out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
