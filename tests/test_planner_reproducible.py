@@ -22,6 +22,28 @@ from planners.workcell import load_workcell
 
 ASSEMBLY = "plumber_block"  # the smallest shipped assembly with RRT-connect paths (two 3-waypoint transfers)
 
+RRT_AROUND_A_SLAB = """
+import json, sys, time
+import numpy as np
+from planners.motion import rrt_connect, seed_ompl
+from planners.workcell import load_workcell
+
+if sys.argv[1] == "slow":  # every reading of the wall clock is 100 s after the last: a machine far slower than this
+    now = [time.time()]
+
+    def clock():
+        now[0] += 100.0
+        return now[0]
+
+    time.time = clock
+seed_ompl(0)
+arm = load_workcell().arms["inserter"]
+path = rrt_connect(
+    arm, arm.lower + 0.1, arm.upper - 0.1, lambda q: bool(abs(q[0]) > 0.05 or q[1] > 1.0), np.random.default_rng(0)
+)
+print(json.dumps(None if path is None else [[float(x) for x in q] for q in path]))
+"""
+
 
 def _plan(out) -> None:
     cmd = [sys.executable, "-m", "mani_assembly.cli", "plan", str(assets_dir() / ASSEMBLY / "parts")]
@@ -71,3 +93,18 @@ def test_rrt_connect_stops_with_an_error_when_its_cpu_safety_net_runs_out():
 
     with pytest.raises(SafetyLimitError, match=r"RRT-connect for inserter ran past its safety limit of 0 CPU s"):
         rrt_connect(arm, start, goal, valid, np.random.default_rng(0), cpu_limit=0.0)
+
+
+def test_rrt_connect_gives_the_same_path_whatever_the_wall_clock_says():
+    """In a fresh process each (OMPL's RNG is seeded once per process): the same path when every reading of the wall
+    clock jumps by 100 s, where a wall-clock deadline would have stopped the search at once."""
+    paths = [
+        json.loads(
+            subprocess.run(
+                [sys.executable, "-c", RRT_AROUND_A_SLAB, how], check=True, capture_output=True, text=True, timeout=120
+            ).stdout
+        )
+        for how in ("normal", "slow")
+    ]
+    assert paths[0] is not None and len(paths[0]) > 2
+    assert paths[1] == paths[0]
