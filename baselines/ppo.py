@@ -25,6 +25,7 @@ from __future__ import annotations
 import json
 import os
 import random
+import shutil
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -62,6 +63,10 @@ class Args:
     """seed of the run (torch, numpy, env seeds)"""
     total_timesteps: int = 1_000_000
     """environment steps to train for, over all envs"""
+    stop_at_timesteps: int | None = None
+    """end this invocation once the run holds this many env steps, checkpointed (also kept as
+    ``checkpoints/step_<N>.pt``); the learning rate still anneals over total_timesteps, so ``--resume`` continues
+    the same run: an equal-budget comparison stopped short of the schedule"""
     num_envs: int = 2
     """parallel envs, one process each on the CPU"""
     num_steps: int = 256
@@ -76,6 +81,10 @@ class Args:
     pre_insertion_sampling: str = "log_uniform"
     """how the training start's distance is drawn in pre_insertion_mm: uniform, or log_uniform (as many starts within
     each factor of ten, e.g. 1-10 mm as 10-100 mm: the hole's mouth, where exploration succeeds, and the approach)"""
+    board_tilt_deg: tuple[float, float] = (0.0, 90.0)
+    """the FMB board's hole axis tilt from vertical, uniform in this range (the env's default 0-90 deg); (0, 0), a
+    top-down board whose insertion is the same world direction in every episode, is a diagnostic of the world-frame
+    ablation (baselines/README.md, "Why Global does not learn"), not a protocol anything is ranked on"""
     reconfiguration_freq: int = 25
     """resets between reconfigurations (a new random peg); 1 is ManiSkill's evaluation protocol, slower"""
     init_log_std: float = -2.0
@@ -178,6 +187,7 @@ def make_env(args: Args, rank: int):
             noise_mode=args.noise_mode,
             obs_mode="none",  # the wrappers build the observation
             pre_insertion_sampling=args.pre_insertion_sampling,
+            board_tilt_deg=tuple(args.board_tilt_deg),
             **(
                 {}
                 if args.pre_insertion_mm is None
@@ -241,6 +251,12 @@ def main(args: Args) -> Path:
     minibatch_size = batch_size // args.num_minibatches
     num_updates = args.total_timesteps // batch_size
 
+    checkpoint = torch.load(ckpt_path, map_location="cpu", weights_only=True) if args.resume else None
+    if checkpoint is not None and args.stop_at_timesteps is not None:
+        if checkpoint["global_step"] >= args.stop_at_timesteps:
+            held, stop = int(checkpoint["global_step"]), args.stop_at_timesteps
+            raise ValueError(f"{run_name} already holds {held} env steps (--stop-at-timesteps {stop})")
+
     random.seed(args.seed)
     np.random.seed(args.seed)
     torch.manual_seed(args.seed)
@@ -255,8 +271,7 @@ def main(args: Args) -> Path:
     optimizer = optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5, fused=True)
     curriculum = SuccessCurriculum(step=args.curriculum_step, threshold=args.curriculum_threshold)
     start_update, global_step, resumed_at = 1, 0, []
-    if args.resume:
-        checkpoint = torch.load(ckpt_path, map_location="cpu", weights_only=True)
+    if checkpoint is not None:
         agent.load_state_dict(checkpoint["model"])
         optimizer.load_state_dict(checkpoint["optimizer"])
         optimizer.param_groups[0]["fused"] = True  # a checkpoint of an unfused Adam would turn it off
@@ -380,9 +395,13 @@ def main(args: Args) -> Path:
         writer.add_scalar("losses/policy_step", float(policy_step), global_step)
         writer.add_scalar("charts/policy_std", agent.actor_logstd.exp().mean().item(), global_step)
         progress.set_postfix(success=f"{success:.2f}", level=f"{curriculum.lower_bound:.1f}", sps=f"{sps:.0f}")
-        if update % args.checkpoint_every == 0 or update == num_updates:
+        stopping = args.stop_at_timesteps is not None and global_step >= args.stop_at_timesteps
+        if update % args.checkpoint_every == 0 or update == num_updates or stopping:
             state = {"update": update, "global_step": global_step, "config": config, "resumed_at": resumed_at}
             save_checkpoint(ckpt_path, agent, optimizer, {**state, "curriculum": curriculum.state_dict()})
+        if stopping:
+            shutil.copyfile(ckpt_path, ckpt_path.with_name(f"step_{global_step}.pt"))
+            break
     envs.close()
     writer.close()
     if env_sps:

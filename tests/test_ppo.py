@@ -124,3 +124,25 @@ def test_bench_ppo_prints_the_ratio(monkeypatch, capsys):
     assert calls == [{"env_steps": 64}]
     assert "env-only 80.0 steps/s, PPO 68.0 steps/s, ratio PPO/env-only = 0.85" in capsys.readouterr().out
     assert ppo_throughput.PPO_SCRIPT == PPO
+
+
+def test_run_stopped_at_a_budget_keeps_its_schedule_and_refuses_to_run_past_it(tmp_path):
+    """``--stop-at-timesteps``: an equal-budget comparison stopped short of the schedule the run continues on."""
+    cmd = [sys.executable, str(PPO), "--variant", "global", "--total-timesteps", "640", "--checkpoint-every", "5"]
+    cmd += ["--board-tilt-deg", "0", "0"] + TINY + ["--runs-dir", str(tmp_path), "--run-name", "budget"]
+    done = subprocess.run(cmd + ["--stop-at-timesteps", "192"], cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    ckpts = tmp_path / "budget" / "checkpoints"
+    last = torch.load(ckpts / "last.pt", weights_only=True)
+    # stopped at the first update past the budget, checkpointed although 3 is no multiple of --checkpoint-every
+    assert (last["update"], last["global_step"]) == (3, 192)
+    assert torch.equal(
+        torch.load(ckpts / "step_192.pt", weights_only=True)["model"]["actor_logstd"], last["model"]["actor_logstd"]
+    )
+    # the learning rate of update 3 of 10: annealed over --total-timesteps, not over the budget
+    assert abs(last["optimizer"]["param_groups"][0]["lr"] - 3e-4 * (1 - 2 / 10)) < 1e-12
+    assert list(last["config"]["board_tilt_deg"]) == [0.0, 0.0]
+    again = subprocess.run(
+        cmd + ["--resume", "--stop-at-timesteps", "192"], cwd=REPO, capture_output=True, text=True, timeout=600
+    )
+    assert again.returncode != 0 and "budget already holds 192 env steps (--stop-at-timesteps 192)" in again.stderr
