@@ -15,10 +15,10 @@ from mani_assembly.control.motion_tracking import MotionTracker, MotionTrackerCo
 from mani_assembly.envs.insertion.core import ActionConfig, InsertionCore
 
 
-def _first_successes(tracker: MotionTracker, seeds, horizon: int = 100) -> list[bool]:
+def _first_successes(tracker: MotionTracker, seeds, horizon: int = 100, peg: str = "hexagon") -> list[bool]:
     """The default protocol (``paper`` board, the physical error, floating gripper): first success per seed, the
     seeds run in order in one env as the evaluation runs them."""
-    env = gym.make("FMBPegInsert-v1", peg="hexagon", robot_uids="floating_panda_gripper", obs_mode="none")
+    env = gym.make("FMBPegInsert-v1", peg=peg, robot_uids="floating_panda_gripper", obs_mode="none")
     outcomes = []
     for seed in seeds:
         env.reset(seed=seed)
@@ -40,6 +40,16 @@ def test_the_contact_mode_lets_the_lead_in_slide_and_turn_the_part_in():
     rigid = MotionTracker(MotionTrackerConfig(comply_after_stall=False))
     assert _first_successes(rigid, [0, 1]) == [False, False]
     assert _first_successes(MotionTracker(), [0, 1]) == [True, True]
+
+
+def test_in_contact_the_tracker_turns_the_part_as_a_wrist_ten_times_softer_would():
+    """Round-peg tuning seeds where the part jams tilted in the bore: taking the wrist's give as it comes (gain 1)
+    leaves it jammed; taken 10 times over (the default: 10 N m/rad made the remote centre's 1.0 N m/rad), the
+    contact's moment turns it in."""
+    as_it_comes = MotionTracker(MotionTrackerConfig(comply_rotation_gain=1.0))
+    assert _first_successes(as_it_comes, [500102, 500107], peg="round") == [False, False]
+    assert MotionTrackerConfig().comply_rotation_gain == 10.0
+    assert _first_successes(MotionTracker(), [500102, 500107], peg="round") == [True, True]
 
 
 def _core(admittance: AdmittanceConfig) -> tuple[InsertionCore, Pose]:

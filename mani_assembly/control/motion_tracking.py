@@ -57,6 +57,13 @@ class MotionTrackerConfig:
     """In the contact mode the target gives way at most this far (m, rad) from the path's line and orientation: the
     in-hand error is bounded (4 mm / 4 deg in the benchmark), so a part turned or pushed further is not being led in
     but dragged off, by friction, and is held there."""
+    comply_rotation_gain: float = 10.0
+    """In the contact mode the target's orientation follows the believed one, which the contact has turned from the
+    commanded one through the wrist's compliance, and takes that turn this many times over: 1 accommodates it as it
+    comes; above 1 the part turns to the contact's moment as through a rotational stiffness this many times softer,
+    while the wrist stays as stiff in free space. 10 makes the default wrist's 10 N m/rad the remote centre's
+    ``K_t L^2`` = 500 N/m x (45 mm)^2 = 1.0 N m/rad in contact, the stiffness at which a push on the tip meets the
+    same give through the part's turn as through its slide (docs/physics.md, "A compliance that complies")."""
     stall_progress: float = 0.0005
     """A control step whose believed progress is below this (m) while the target leads counts towards a stall."""
     stall_steps: int = 2
@@ -124,6 +131,10 @@ class MotionTracker:
             ).clamp(max=1.0)
             along = target_p + off_line
             turn = quaternion_to_axis_angle(quaternion_multiply(believed.q, quaternion_invert(target_q)))
+            if cfg.comply_rotation_gain != 1.0:  # the wrist's give this step, taken gain times over
+                commanded = env.command_reference().q
+                give = quaternion_to_axis_angle(quaternion_multiply(believed.q, quaternion_invert(commanded)))
+                turn = turn + (cfg.comply_rotation_gain - 1.0) * give
             turn = turn * (cfg.comply_angle / torch.linalg.norm(turn, dim=1, keepdim=True).clamp(min=1e-9)).clamp(
                 max=1.0
             )
