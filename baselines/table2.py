@@ -55,7 +55,9 @@ def label(doc: dict) -> str:
     protocol = doc.get("protocol")
     preset = f", {protocol['preset']} joints" if isinstance(protocol, dict) else ""
     episodes = min(t["episodes"] for t in doc["tasks"].values())
-    return f"{LABELS.get(method(doc), method(doc))}{preset} ({episodes} ep.)"
+    seed = re.search(r"_seed(\d+)$", Path(doc["policy"].partition(":")[2]).stem)
+    trained = f", seed {seed.group(1)}" if seed else ""  # a training run's seed: its rows side by side
+    return f"{LABELS.get(method(doc), method(doc))}{trained}{preset} ({episodes} ep.)"
 
 
 def method(doc: dict) -> str:

@@ -32,8 +32,8 @@ def test_rows_name_their_joint_preset_and_seeded_checkpoints_get_the_papers_numb
     assert "| method | beams | mean over assemblies | mean over steps |" in text
     assert "nominal resets, episodes end at their first success." in text
     rows = [line for line in text.splitlines() if line.startswith("| Equiv + Guided")]
-    assert rows[0].startswith("| Equiv + Guided, plan joints (20 ep.) | 0.55 [")
-    assert rows[1].startswith("| Equiv + Guided, paper joints (20 ep.) | 0.95 [")
+    assert rows[0].startswith("| Equiv + Guided, seed 1, plan joints (20 ep.) | 0.55 [")
+    assert rows[1].startswith("| Equiv + Guided, seed 1, paper joints (20 ep.) | 0.95 [")
     assert rows[0].endswith("(0.93) | 0.55 (0.93) | 0.55 |"), rows[0]  # the paper's beams and its mean over it
     assert "| Blind push (floor), plan joints (20 ep.) | 0.10 [0.04, 0.23] | 0.10 | 0.10 |" in text  # no paper row
 
