@@ -84,9 +84,8 @@ def test_killed_run_resumes_from_its_last_checkpoint(tmp_path):
     ckpt = tmp_path / "killed" / "checkpoints" / "last.pt"
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     deadline = time.time() + 240
-    while time.time() < deadline and not ckpt.exists():
-        time.sleep(0.5)
-    time.sleep(1.0)
+    while time.time() < deadline and not ckpt.exists():  # checkpoints are written atomically: one that exists is whole
+        time.sleep(0.02)  # kill at once: on a quiet machine the 10 tiny updates take about a second in all
     import os
 
     os.killpg(proc.pid, signal.SIGKILL)
