@@ -124,6 +124,7 @@ class MotionTracker:
         self._target_s = torch.minimum(self._target_s, length + cfg.overshoot)
         target_p = start + direction * self._target_s[:, None]
         target_q = path[:, -1, 3:]
+        reference = env.command_reference()  # the pose actions are deltas of (under admittance: the commanded one)
         if cfg.comply_after_stall:  # in contact: push along the axis from where the part is, let the rest give
             off_line = believed.p - start - direction * progress[:, None]
             off_line = off_line * (
@@ -132,8 +133,7 @@ class MotionTracker:
             along = target_p + off_line
             turn = quaternion_to_axis_angle(quaternion_multiply(believed.q, quaternion_invert(target_q)))
             if cfg.comply_rotation_gain != 1.0:  # the wrist's give this step, taken gain times over
-                commanded = env.command_reference().q
-                give = quaternion_to_axis_angle(quaternion_multiply(believed.q, quaternion_invert(commanded)))
+                give = quaternion_to_axis_angle(quaternion_multiply(believed.q, quaternion_invert(reference.q)))
                 turn = turn + (cfg.comply_rotation_gain - 1.0) * give
             turn = turn * (cfg.comply_angle / torch.linalg.norm(turn, dim=1, keepdim=True).clamp(min=1e-9)).clamp(
                 max=1.0
@@ -141,7 +141,6 @@ class MotionTracker:
             comply = self._complying[:, None]
             target_p = torch.where(comply, along, target_p)
             target_q = torch.where(comply, quaternion_multiply(axis_angle_to_quaternion(turn), target_q), target_q)
-        reference = env.command_reference()
         dp = (target_p - reference.p) / env.action_pos_scale
         drot = quaternion_to_axis_angle(quaternion_multiply(target_q, quaternion_invert(reference.q)))
         # translation and rotation each scaled down uniformly when they saturate, keeping their directions
