@@ -13,8 +13,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 from pathlib import Path
+
+from table1 import SEED_SUFFIX  # a sibling script: baselines/ is on the path when either runs
 
 from mani_assembly.evaluation.evaluate import assembly_summaries
 from mani_assembly.protocol import ASSEMBLY_NAMES, SCRIPTED_POLICIES
@@ -55,16 +56,23 @@ def label(doc: dict) -> str:
     protocol = doc.get("protocol")
     preset = f", {protocol['preset']} joints" if isinstance(protocol, dict) else ""
     episodes = min(t["episodes"] for t in doc["tasks"].values())
-    seed = re.search(r"_seed(\d+)$", Path(doc["policy"].partition(":")[2]).stem)
-    trained = f", seed {seed.group(1)}" if seed else ""  # a training run's seed: its rows side by side
+    seed = _checkpoint(doc)[2]
+    trained = f", seed {seed}" if seed else ""  # a training run's seed: its rows side by side
     return f"{LABELS.get(method(doc), method(doc))}{trained}{preset} ({episodes} ep.)"
+
+
+def _checkpoint(doc: dict) -> tuple[str, str, str | None]:
+    """The policy's kind, its checkpoint's name without a training run's ``_seed<k>`` suffix, and that seed."""
+    kind, _, path = doc["policy"].partition(":")
+    stem = Path(path).stem
+    match = SEED_SUFFIX.match(stem)
+    return kind, (match["variant"] if match else stem), (match["seed"] if match else None)
 
 
 def method(doc: dict) -> str:
     """A scripted controller's name (``motion_tracking``, ``blind_push``, ``random``), or ``global``, ``equiv`` or
     ``equiv_guided`` (from the checkpoint name; a training run's ``<variant>_seed<k>`` is its variant)."""
-    kind, _, path = doc["policy"].partition(":")
-    stem = re.sub(r"_seed\d+$", "", Path(path).stem)
+    kind, stem, _ = _checkpoint(doc)
     return kind if kind in SCRIPTED_POLICIES else (stem if kind == "ppo" else f"hybrid_{stem}")
 
 
