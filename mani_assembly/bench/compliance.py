@@ -32,9 +32,9 @@ import torch
 import mani_assembly.envs  # noqa: F401  (registers the tasks)
 from mani_assembly.cad.fmb import PEG_NAMES
 from mani_assembly.control.admittance import AdmittanceConfig
-from mani_assembly.control.motion_tracking import MotionTracker, MotionTrackerConfig
-from mani_assembly.control.scripted import BlindPush
+from mani_assembly.control.motion_tracking import MotionTrackerConfig
 from mani_assembly.envs.insertion.env import DEFAULT_ADMITTANCE
+from mani_assembly.evaluation.evaluate import Controller
 from mani_assembly.protocol import env_pose_noise
 
 CONTROLLERS = ("motion_tracking", "blind_push")
@@ -58,16 +58,6 @@ def gains_config(cell: str, base: AdmittanceConfig = DEFAULT_ADMITTANCE) -> Admi
         max_offset_rotation=base.max_offset_rotation,
         remote_centre=centre == "tip",
     )
-
-
-def make_controller(controller: str, rotation_gain: float | None = None):
-    """A fresh ``controller``; the tracker with ``comply_rotation_gain=rotation_gain`` (None: its default)."""
-    if controller == "blind_push":
-        return BlindPush()
-    if controller == "motion_tracking":
-        gain = {} if rotation_gain is None else {"comply_rotation_gain": rotation_gain}
-        return MotionTracker(MotionTrackerConfig(**gain))
-    raise ValueError(f"controller {controller!r} is not one of: {', '.join(CONTROLLERS)}")
 
 
 def episode_outcomes(
@@ -94,13 +84,14 @@ def episode_outcomes(
             obs_mode="none",
             **env_kwargs,
         )
-        policy = make_controller(controller, rotation_gain)
+        gain = None if rotation_gain is None else MotionTrackerConfig(comply_rotation_gain=rotation_gain)
+        policy = Controller(controller, tracker_config=gain)  # the evaluator's: the tracker with that gain
         for seed in (s + i * seed_stride for s in seeds):
             _, start = env.reset(seed=seed)
             policy.reset(seed)
             steps = 0
             while steps < horizon:
-                *_, info = env.step(policy(env.unwrapped))
+                *_, info = env.step(policy(env.unwrapped, None))
                 steps += 1
                 if bool(info["success"][0]):
                     break
