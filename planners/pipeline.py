@@ -15,10 +15,7 @@ from tqdm import tqdm
 
 from mani_assembly.geometry.collide import collides, group_manager, hulls_body, pieces_body, rigid_inverse, translation
 from mani_assembly.geometry.engagement import PLACEMENT_M, engaged_length_exact
-from mani_assembly.plans import (
-    relpath,
-    segment_entry,
-)
+from mani_assembly.plans import relpath, segment_entry
 from planners.fixtures import Fixture, FixtureError, layout
 from planners.motion import RESOLUTION, RRT_CHECKS, path_valid, rrt_connect, seed_ompl, segment_valid
 from planners.parts import PartGeom, load_parts, unit_scale
