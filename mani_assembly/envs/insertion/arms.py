@@ -31,6 +31,7 @@ from mani_skill.utils.structs.pose import Pose
 
 from mani_assembly.control.ik import ArmIK
 from mani_assembly.frames import compose_poses, invert_pose, pose_matrices
+from mani_assembly.plans.poses import pose_to_matrix
 from mani_assembly.rotations import quaternion_to_euler_xyz
 
 FLOATING = "floating_panda_gripper"
@@ -101,10 +102,12 @@ class ArmDriver:
         """
         if self.ik is None:
             return self.agent.controller.controllers["arm"].kinematics.compute_ik(tcp_world, qpos)
-        local = pose_matrices(self.agent.robot.pose.inv() * tcp_world).double().cpu().numpy()
+        # in float64 with our pose functions: ManiSkill's Pose product and inverse cost 0.5 ms a step here
+        base_inv = invert_pose(self.agent.robot.pose.raw_pose.double())
+        local = compose_poses(base_inv, tcp_world.raw_pose.double()).cpu().numpy()
         n = len(self.agent.arm_joint_names)
         q0 = qpos[:, :n].double().cpu().numpy()
-        out = [self.ik.solve(m, q).q for m, q in zip(local, np.broadcast_to(q0, (len(local), n)))]
+        out = [self.ik.solve(pose_to_matrix(p), q).q for p, q in zip(local, np.broadcast_to(q0, (len(local), n)))]
         return torch.as_tensor(np.stack(out), dtype=torch.float32, device=self.device)
 
     def ik_seeds(self, tcp: Pose) -> list[torch.Tensor]:
