@@ -78,7 +78,16 @@ def _offending(graph: dict[str, set[str]], importer: str, forbidden: tuple[str, 
 
 def test_the_graph_is_read(graph):
     assert "mani_assembly.plans.steps" in graph["mani_assembly.sim.fixtures"]
-    assert "mani_assembly.geometry.collide" in graph["planners.pipeline"]
+    assert "planners.motions" in graph["planners.pipeline"]
+
+
+def test_the_planner_and_the_simulator_share_one_collision_geometry(graph):
+    """The FCL collision of the planner's search and motions is ``mani_assembly.geometry.collide``, the module the
+    simulator's fixture checks use too; the planner holds no collision module of its own."""
+    collide = "mani_assembly.geometry.collide"
+    assert collide in graph["mani_assembly.sim.fixtures"]
+    assert any(collide in targets for src, targets in graph.items() if _within(src, "planners"))
+    assert not [m for m in graph if _within(m, "planners") and m.rpartition(".")[2] == "collide"]
 
 
 def test_sim_imports_neither_envs_nor_planners(graph):
