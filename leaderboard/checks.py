@@ -17,6 +17,7 @@ from pathlib import Path
 
 from mani_assembly.evaluation import evaluate as ev
 from mani_assembly.evaluation import stats
+from mani_assembly.hashing import file_sha256
 from mani_assembly.protocol import (
     CHECKPOINT_KINDS,
     ENV_HORIZON_LIMITS,
@@ -166,7 +167,7 @@ def _checkpoint_trust(doc: dict, kind: str, rel: str, root: Path, load: bool) ->
     claimed = doc.get("checkpoint_sha256")
     if claimed is None:
         return [], Trust(SELF_REPORTED, f"no checkpoint_sha256: the claim is not tied to the shipped {rel}")
-    actual = ev.file_sha256(file)
+    actual = file_sha256(file)
     if claimed != actual:
         return [f"checkpoint_sha256 {claimed} is not the sha256 of {rel} ({actual})"], Trust(SELF_REPORTED, "")
     weights = None

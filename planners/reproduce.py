@@ -11,10 +11,11 @@ the files they resolve to, so two folders at different places compare equal when
 
 from __future__ import annotations
 
-import hashlib
 import json
 import sys
 from pathlib import Path
+
+from mani_assembly.hashing import file_sha256
 
 TIMING_KEYS = ("seconds", "cpu_seconds", "reference_cpu_seconds", "reference_ratio")
 """Summary fields measured in time (the only ones allowed to differ between two runs of the same planning)."""
@@ -30,7 +31,7 @@ def _resolve(ref, folder: Path):
     p = Path(ref)
     p = (p if p.is_absolute() else folder / p).resolve()
     if p.is_file():
-        return "sha256:" + hashlib.sha256(p.read_bytes()).hexdigest()
+        return "sha256:" + file_sha256(p)
     if p.is_dir():
         return {c.name: _resolve(str(c), p) for c in sorted(p.iterdir()) if c.is_file()}
     return f"missing:{p}"

@@ -4,6 +4,7 @@ nets that raise, never budgets that end a search with another answer."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import shutil
 import subprocess
@@ -16,7 +17,7 @@ from mani_assembly.paths import assets_dir
 from planners.examples import peg_and_block, write_case
 from planners.motion import SafetyLimitError, rrt_connect, seed_ompl
 from planners.parts import load_parts
-from planners.reproduce import plan_differences
+from planners.reproduce import comparable, plan_differences
 from planners.sequence import AssemblyProblem
 from planners.workcell import load_workcell
 
@@ -108,3 +109,11 @@ def test_rrt_connect_gives_the_same_path_whatever_the_wall_clock_says():
     ]
     assert paths[0] is not None and len(paths[0]) > 2
     assert paths[1] == paths[0]
+
+
+def test_a_file_reference_compares_as_the_sha256_of_its_bytes(tmp_path):
+    blob = (b"0123456789abcdef" * 70_000)[:1_048_579]  # one 1 MiB block and 3 bytes: hashed block by block
+    (tmp_path / "pieces.json").write_bytes(blob)
+    (tmp_path / "plan.json").write_text(json.dumps({"collision": "pieces.json", "summary": {"seconds": {}}}))
+    doc = comparable(tmp_path / "plan.json")
+    assert doc == {"collision": "sha256:" + hashlib.sha256(blob).hexdigest(), "summary": {}}

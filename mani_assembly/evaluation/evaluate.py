@@ -27,7 +27,6 @@ per-step rates (the whole-assembly success that independent steps would give).
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import multiprocessing
 import os
@@ -40,6 +39,7 @@ from pathlib import Path
 
 from mani_assembly import protocol
 from mani_assembly.evaluation.stats import paired_bootstrap_mean, wilson_interval
+from mani_assembly.hashing import file_sha256
 from mani_assembly.protocol import (
     ASSEMBLY_PRESET,
     DEFAULT_NOISE_MODE,
@@ -148,15 +148,6 @@ def verification_seed_start(checkpoint_sha256: str) -> int:
     if len(digest) < 12 or any(c not in "0123456789abcdef" for c in digest):
         raise ValueError(f"verification_seed_start: {checkpoint_sha256!r} is not a SHA-256 hex digest")
     return int(digest[:12], 16) % 1_000_000_000 + 1_000_000
-
-
-def file_sha256(path: str | Path) -> str:
-    """SHA-256 hex digest of a file (a checkpoint), read in 1 MiB blocks."""
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def exit_with_parent(parent_pid: int) -> None:
