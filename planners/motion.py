@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -31,6 +32,23 @@ RESOLUTION = 0.02
 class SafetyLimitError(RuntimeError):
     """A CPU-time safety net ran out before the counted budget it guards (state checks, evaluations): the planner
     stops with this error instead of returning a result that would depend on the machine's speed or load."""
+
+
+@dataclass(frozen=True)
+class CpuDeadline:
+    """A CPU-time safety net: the :func:`time.process_time` ``at`` which it runs out, and the ``seconds`` it allows,
+    which only the error names."""
+
+    at: float
+    seconds: float
+
+    @classmethod
+    def after(cls, seconds: float, start: float | None = None) -> CpuDeadline:
+        """``seconds`` CPU seconds of this process from ``start`` (a :func:`time.process_time`; None: now)."""
+        return cls((time.process_time() if start is None else start) + seconds, seconds)
+
+    def passed(self) -> bool:
+        return time.process_time() > self.at
 
 
 def seed_ompl(seed: int) -> None:

@@ -19,7 +19,7 @@ from tqdm import tqdm
 from mani_assembly.geometry.engagement import PLACEMENT_M, engaged_length_exact
 from mani_assembly.plans import relpath
 from planners.fixtures import Fixture, FixtureError, layout
-from planners.motion import seed_ompl
+from planners.motion import CpuDeadline, seed_ompl
 from planners.motions import MotionPlanner, PlanningError, check_descents, plan_motions
 from planners.parts import PartGeom, load_parts, unit_scale
 from planners.sequence import N_SPREAD, AssemblyProblem, SearchStats, Step
@@ -120,8 +120,9 @@ def plan_assembly(
     cell = load_workcell(workcell)
     _next_stage(bar, "sequence")
     with clock.stage("search"):
+        deadline = CpuDeadline.after(time_limit, start=clock.cpu)  # the parts and the search together
         problem, steps, attempts = _search(
-            name, parts, cell, seed, budget, clock.cpu + time_limit, time_limit, base=base, gravity_pass=gravity_pass
+            name, parts, cell, seed, budget, deadline, base=base, gravity_pass=gravity_pass
         )
     _next_stage(bar, "fixtures")
     root = _root_of(steps, part_names)
@@ -223,8 +224,7 @@ def _search(
     workcell: Workcell,
     seed: int,
     budget: int,
-    deadline: float,
-    time_limit: float,
+    deadline: CpuDeadline,
     *,
     base: str | None,
     gravity_pass: bool,
@@ -244,7 +244,7 @@ def _search(
         problem = AssemblyProblem(parts, workcell, rot, seed, shared, n_spread, allow_upward=upward)
         if base is not None:
             problem.holder_candidates = _base_first(problem.holder_candidates, base)
-        steps = problem.search(budget=budget, time_limit=time_limit, deadline=deadline)
+        steps = problem.search(budget=budget, deadline=deadline)
         attempts.append(
             {
                 "orientation": orient_name,

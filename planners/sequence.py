@@ -34,7 +34,7 @@ from mani_assembly.geometry.collide import (
 )
 from planners.fixtures import Fixture, FixtureError, build_fixture, fixture_depth
 from planners.grasps import Grasp, collision_free_grasps, flipped, gripper_body
-from planners.motion import SafetyLimitError, path_states
+from planners.motion import CpuDeadline, SafetyLimitError, path_states
 from planners.parts import PartGeom
 from planners.robot import PandaArm, seed_list
 from planners.stability import simulate_held, use_pcm
@@ -58,6 +58,8 @@ CHECK_ORDER = ("path", "stability", "dual_arm", "budget")
 MAX_HOLDERS = 4
 GRASP_RETRIES = 3
 """Holding grasps tried per (part, direction, holder) when the subtree below fails (backtracking over grasps)."""
+SEARCH_CPU_SECONDS = 120.0
+"""The search's CPU-time safety net when it is given no deadline (the planner gives it ``--time-limit``'s)."""
 
 
 @dataclass
@@ -503,30 +505,28 @@ class AssemblyProblem:
         friendly = [p for p in pairs if p[1][2] >= -UPWARD_Z]
         return friendly if not self.allow_upward else friendly + [p for p in pairs if p[1][2] < -UPWARD_Z]
 
-    def search(self, budget: int = 400, time_limit: float = 120.0, deadline: float | None = None) -> list[Step] | None:
+    def search(self, budget: int = 400, deadline: CpuDeadline | None = None) -> list[Step] | None:
         """Depth-first search; stops after ``budget`` evaluations (None if no plan was found within them).
 
-        ``time_limit`` CPU seconds of this process from now (or the absolute :func:`time.process_time` ``deadline``,
-        if given) is a safety net only: reaching it raises :class:`SafetyLimitError`, naming the evaluations done and
-        the deepest failure so far, instead of returning a result that would depend on the machine's speed."""
+        ``deadline`` (None: :data:`SEARCH_CPU_SECONDS` from now) is a safety net only: passing it raises
+        :class:`SafetyLimitError`, naming the limit, the evaluations done and the deepest failure so far, instead of
+        returning a result that would depend on the machine's speed."""
         t0 = time.time()
-        self._deadline = time.process_time() + time_limit if deadline is None else deadline
-        self._time_limit = time_limit if deadline is None else None
+        self._deadline = CpuDeadline.after(SEARCH_CPU_SECONDS) if deadline is None else deadline
         self._budget = budget
         result = self._dfs(frozenset(self.names), None, 0)
         self.stats.seconds = time.time() - t0
         return None if result is None else list(reversed(result))
 
     def _check_time(self) -> None:
-        if time.process_time() <= self._deadline:
+        if not self._deadline.passed():
             return
         f = self.stats.deepest_failure
         where = f" (deepest node {f['depth']}: {f['part']!r} failed the {f['check']} check: {f['detail']})" if f else ""
-        limit = f"its {self._time_limit:g} CPU s" if self._time_limit is not None else "the CPU-time limit"
         raise SafetyLimitError(
-            f"the sequence search ran past {limit} (a safety net; --time-limit) after {self.stats.evaluations} of "
-            f"{self._budget} evaluations{where}; the evaluation budget decides the plan, so it stops rather than "
-            "return another"
+            f"the sequence search ran past its {self._deadline.seconds:g} CPU s (a safety net; --time-limit) after "
+            f"{self.stats.evaluations} of {self._budget} evaluations{where}; the evaluation budget decides the plan, "
+            "so it stops rather than return another"
         )
 
     def _fail(self, depth: int, part: str, check: str, detail: str) -> None:

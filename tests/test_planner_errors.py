@@ -11,6 +11,7 @@ import trimesh
 from mani_assembly.cad.assemblies._common import Part, Prism, rect
 from planners.cli import main
 from planners.examples import peg_and_block, write_case
+from planners.motion import SafetyLimitError
 from planners.parts import PlanInputError, load_parts
 from planners.pipeline import PlanningError, plan_assembly
 
@@ -104,6 +105,19 @@ def test_infeasible_assembly_reports_deepest_node_and_check(tmp_path):
         plan_assembly(folder, out, progress=False, budget=40, time_limit=60)
     assert not out.exists()  # nothing half-written
     assert not any(p.name.startswith(".out.") for p in tmp_path.iterdir())
+
+
+def test_the_time_limit_error_names_the_limit(tmp_path):
+    """``time_limit`` counts the parts and the search together (a deadline from the start of planning): loading the
+    parts alone takes more than 1 ms, so the search stops at once, with an error that names the 1 ms."""
+    folder = write_case(tmp_path / "a", peg_and_block())
+    out = tmp_path / "out"
+    with pytest.raises(
+        SafetyLimitError,
+        match=r"the sequence search ran past its 0\.001 CPU s \(a safety net; --time-limit\) after 0 of 40 evaluations",
+    ):
+        plan_assembly(folder, out, progress=False, budget=40, time_limit=0.001, reference=False)
+    assert not out.exists()
 
 
 def test_cli_exits_nonzero_with_the_reason(tmp_path, capsys):
