@@ -85,6 +85,12 @@ class Args:
     """the FMB board's hole axis tilt from vertical, uniform in this range (the env's default 0-90 deg); (0, 0), a
     top-down board whose insertion is the same world direction in every episode, is a diagnostic of the world-frame
     ablation (baselines/README.md, "Why Global does not learn"), not a protocol anything is ranked on"""
+    board_roll_deg: float = 45.0
+    """the board's rotation about its hole axis, uniform in +- this (the env's default 45 deg); 0 with a top-down tilt
+    and a --board-position fixes the board's whole pose: a diagnostic of the world-frame ablation, as above"""
+    board_position: tuple[float, float, float] | None = None
+    """a fixed board position (m, robot base frame) instead of the env's random 15 x 30 x 15 cm box; a diagnostic,
+    as above"""
     reconfiguration_freq: int = 25
     """resets between reconfigurations (a new random peg); 1 is ManiSkill's evaluation protocol, slower"""
     init_log_std: float = -2.0
@@ -188,6 +194,15 @@ def make_env(args: Args, rank: int):
             obs_mode="none",  # the wrappers build the observation
             pre_insertion_sampling=args.pre_insertion_sampling,
             board_tilt_deg=tuple(args.board_tilt_deg),
+            board_roll_deg=args.board_roll_deg,
+            **(
+                {}
+                if args.board_position is None
+                else {
+                    "board_position_low": tuple(args.board_position),
+                    "board_position_high": tuple(args.board_position),
+                }
+            ),
             **(
                 {}
                 if args.pre_insertion_mm is None

@@ -145,3 +145,26 @@ def test_run_stopped_at_a_budget_keeps_its_schedule_and_refuses_to_run_past_it(t
         cmd + ["--resume", "--stop-at-timesteps", "192"], cwd=REPO, capture_output=True, text=True, timeout=600
     )
     assert again.returncode != 0 and "budget already holds 192 env steps (--stop-at-timesteps 192)" in again.stderr
+
+
+def test_board_options_fix_the_whole_board_pose_of_a_training_env():
+    """``--board-tilt-deg 0 0 --board-roll-deg 0 --board-position ...``: the diagnostic board is the same pose in
+    every episode (the env the learner's workers build, reset with different seeds); the default one is not."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("ppo_script", PPO)
+    ppo = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = ppo  # the Args dataclass looks its module up there
+    spec.loader.exec_module(ppo)
+    fixed = {"board_tilt_deg": (0.0, 0.0), "board_roll_deg": 0.0, "board_position": (0.5, 0.05, 0.2)}
+    poses = {}
+    for name, kwargs in (("fixed", fixed), ("default", {})):
+        env = ppo.make_env(ppo.Args(variant="global", peg="round", **kwargs), 0)()
+        poses[name] = []
+        for seed in (0, 1, 2):
+            env.reset(seed=seed)
+            poses[name].append(env.unwrapped.board_pose[0].clone())
+        env.close()
+    for pose in poses["fixed"]:  # the board's model stands turned -90 deg about z at zero roll
+        assert torch.allclose(pose, torch.tensor([0.5, 0.05, 0.2, 0.5**0.5, 0.0, 0.0, -(0.5**0.5)]), atol=1e-6), pose
+    assert not torch.allclose(poses["default"][0], poses["default"][1])
