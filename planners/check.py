@@ -29,8 +29,8 @@ from mani_assembly.geometry.mesh_bvh import penetration_tolerance
 from mani_assembly.plans import Plan, PlanObstacles, PlanSegment, load_plan, pose_to_matrix, resolve_plan_path
 from planners.fixtures import Fixture, verify_fixture
 from planners.motion import path_states
+from planners.problem import PATH_STEP_M
 from planners.robot import PandaArm
-from planners.sequence import PATH_STEP_M
 from planners.stability import simulate_held
 from planners.workcell import load_workcell
 

@@ -17,8 +17,8 @@ from mani_assembly.geometry.collide import collides, group_manager, hulls_body, 
 from mani_assembly.plans import segment_entry
 from planners.fixtures import Fixture
 from planners.motion import RESOLUTION, RRT_CHECKS, path_valid, rrt_connect, segment_valid
+from planners.problem import AssemblyProblem, Step
 from planners.robot import FINGER_MAX, PandaArm
-from planners.sequence import AssemblyProblem, Step
 
 PREGRASP_M = 0.08
 RETREAT_M = 0.06

@@ -22,7 +22,8 @@ from planners.fixtures import Fixture, FixtureError, layout
 from planners.motion import CpuDeadline, seed_ompl
 from planners.motions import MotionPlanner, PlanningError, check_descents, plan_motions
 from planners.parts import PartGeom, load_parts, unit_scale
-from planners.sequence import N_SPREAD, AssemblyProblem, SearchStats, Step
+from planners.problem import N_SPREAD, AssemblyProblem, SearchStats, Step
+from planners.sequence import search_sequence
 from planners.workcell import Workcell, load_workcell
 from planners.writer import PlannedAssembly, write_plan_folder
 
@@ -121,7 +122,7 @@ def plan_assembly(
     _next_stage(bar, "sequence")
     with clock.stage("search"):
         deadline = CpuDeadline.after(time_limit, start=clock.cpu)  # the parts and the search together
-        problem, steps, attempts = _search(
+        problem, steps, attempts = _search_orientations(
             name, parts, cell, seed, budget, deadline, base=base, gravity_pass=gravity_pass
         )
     _next_stage(bar, "fixtures")
@@ -218,7 +219,7 @@ def _next_stage(bar: tqdm, stage: str) -> None:
     bar.set_postfix_str(stage)
 
 
-def _search(
+def _search_orientations(
     name: str,
     parts: list[PartGeom],
     workcell: Workcell,
@@ -230,8 +231,8 @@ def _search(
     gravity_pass: bool,
 ) -> tuple[AssemblyProblem, list[Step], list[dict]]:
     """The sequence search in each orientation in turn until one plans (with ``base`` first, if given): every
-    orientation with :data:`planners.sequence.N_GRASPS` grasps per part, then (if none worked) with
-    :data:`planners.sequence.N_SPREAD` more spread over each part. The first grasps keep their indices, so the
+    orientation with :data:`planners.problem.N_GRASPS` grasps per part, then (if none worked) with
+    :data:`planners.problem.N_SPREAD` more spread over each part. The first grasps keep their indices, so the
     cached fixtures stay valid. With ``gravity_pass``, a first round allows no upward insertion anywhere in the
     sequence; otherwise upward insertions are only tried last at each node. Returns the problem that planned, its
     steps and every attempt; raises :class:`PlanningError` naming the deepest node reached."""
@@ -241,10 +242,8 @@ def _search(
     rounds += [(o, r, 0, True) for o, r in ORIENTATIONS] + [(o, r, N_SPREAD, True) for o, r in ORIENTATIONS]
     attempts: list[dict] = []
     for orient_name, rot, n_spread, upward in rounds:
-        problem = AssemblyProblem(parts, workcell, rot, seed, shared, n_spread, allow_upward=upward)
-        if base is not None:
-            problem.holder_candidates = _base_first(problem.holder_candidates, base)
-        steps = problem.search(budget=budget, deadline=deadline)
+        problem = AssemblyProblem(parts, workcell, rot, seed, shared, n_spread)
+        steps = search_sequence(problem, budget, deadline, allow_upward=upward, base=base)
         attempts.append(
             {
                 "orientation": orient_name,
@@ -402,13 +401,3 @@ def _root_of(steps: list[Step], names: list[str]) -> str:
     placed = {s.part for s in steps}
     (root,) = [n for n in names if n not in placed]
     return root
-
-
-def _base_first(fn, base: str):
-    def candidates(rest, prev_held):
-        order = fn(rest, prev_held)
-        if base in rest:
-            return [base]
-        return order
-
-    return candidates

@@ -16,7 +16,7 @@ from mani_assembly.geometry.collide import translation
 from mani_assembly.plans import fixture_entry, part_entry, plan_document, relpath, step_entry, write_plan
 from planners.fixtures import Fixture
 from planners.parts import DENSITY_KG_M3, PartGeom
-from planners.sequence import Step
+from planners.problem import Step
 from planners.stability import use_pcm
 from planners.workcell import Workcell
 

@@ -17,8 +17,9 @@ from mani_assembly.paths import assets_dir
 from planners.examples import peg_and_block, write_case
 from planners.motion import CpuDeadline, SafetyLimitError, rrt_connect, seed_ompl
 from planners.parts import load_parts
+from planners.problem import AssemblyProblem
 from planners.reproduce import comparable, plan_differences
-from planners.sequence import AssemblyProblem
+from planners.sequence import search_sequence
 from planners.workcell import load_workcell
 
 ASSEMBLY = "plumber_block"  # the smallest shipped assembly with RRT-connect paths (two 3-waypoint transfers)
@@ -78,7 +79,7 @@ def test_the_search_stops_with_an_error_when_its_cpu_safety_net_runs_out(tmp_pat
     parts = load_parts(write_case(tmp_path / "peg", peg_and_block()), "m")
     pb = AssemblyProblem(parts, load_workcell(), np.eye(3), seed=0)
     with pytest.raises(SafetyLimitError, match=r"sequence search ran past its 0 CPU s .* after 0 of 50 evaluations"):
-        pb.search(budget=50, deadline=CpuDeadline.after(0.0))
+        search_sequence(pb, budget=50, deadline=CpuDeadline.after(0.0))
 
 
 def test_rrt_connect_stops_with_an_error_when_its_cpu_safety_net_runs_out():

@@ -7,14 +7,15 @@ import numpy as np
 from planners.examples import peg_and_block, write_case
 from planners.motion import CpuDeadline
 from planners.parts import load_parts
-from planners.sequence import AssemblyProblem
+from planners.problem import AssemblyProblem
+from planners.sequence import search_sequence
 from planners.workcell import load_workcell
 
 
 def test_peg_goes_in_top_down_into_the_held_block(tmp_path):
     parts = load_parts(write_case(tmp_path / "peg", peg_and_block()), "m")
     pb = AssemblyProblem(parts, load_workcell(), np.eye(3), seed=0)
-    steps = pb.search(budget=50, deadline=CpuDeadline.after(60))
+    steps = search_sequence(pb, budget=50, deadline=CpuDeadline.after(60))
     assert steps is not None and len(steps) == 1
     (step,) = steps
     assert step.part == "peg" and step.held == "block"
@@ -36,7 +37,7 @@ def test_upside_down_is_found_when_upright_is_unstable(tmp_path):
 
     parts = load_parts(write_case(tmp_path / "boxes", stacked_boxes()), "m")
     flipped = AssemblyProblem(parts, load_workcell(), np.diag([1.0, -1.0, -1.0]), seed=0)
-    steps = flipped.search(budget=50, deadline=CpuDeadline.after(60))
+    steps = search_sequence(flipped, budget=50, deadline=CpuDeadline.after(60))
     assert steps is not None
     # flipped, "top" is below: it must be the held first part and "bottom" goes on it from above
     assert steps[0].part == "bottom" and steps[0].held == "top"

@@ -1,0 +1,214 @@
+"""The search problem of assembly by disassembly (:mod:`planners.sequence` searches it): the parts posed at the
+assembly area in one orientation, their exact-mesh bodies, grasp sets and fixtures, the candidate removal directions,
+and the two checks that need no arm. The **path check**: an FCL sweep of the part's exact mesh against the others'
+exact meshes, conservative advancement with blind steps of :data:`PATH_STEP_M`; touching and sliding allowed,
+penetration deeper than the two parts' size-scaled tolerances is not (:mod:`mani_assembly.geometry.mesh_bvh`). The
+**stability check**: the remaining parts, held by the holding arm's grasp on one of them, stay put in SAPIEN. The
+dual-arm check is :mod:`planners.dual_arm`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import fcl
+import numpy as np
+
+from mani_assembly.geometry.collide import group_manager, mesh_body, removal_length, shrunk_hulls, sweep_clear
+from planners.fixtures import Fixture, FixtureError, build_fixture, fixture_depth
+from planners.grasps import Grasp, collision_free_grasps
+from planners.parts import PartGeom
+from planners.robot import PandaArm
+from planners.stability import simulate_held, use_pcm
+from planners.workcell import Workcell
+
+PATH_STEP_M = 0.0002
+"""Largest blind step of the path check: below half the 0.5 mm joint clearance."""
+N_GRASPS = 64
+N_SPREAD = 32
+"""Grasps per part added, beyond the first N_GRASPS, spread over the whole part (:func:`collision_free_grasps`),
+when the search with N_GRASPS fails in every orientation."""
+
+
+@dataclass
+class SearchStats:
+    """What a search in one orientation cost, counted where it is spent (the checks here, the dual-arm check, the
+    tree search); the planner's summary records them."""
+
+    evaluations: int = 0  # (part, direction) candidates tried
+    path_checks: int = 0
+    path_queries: int = 0
+    stability_sims: int = 0
+    dual_arm_checks: int = 0
+    deepest: int = 0
+    deepest_failure: dict = field(default_factory=dict)
+    seconds: float = 0.0
+
+
+@dataclass
+class Step:
+    """One assembly step (the inverse of one disassembly action), all poses in the world frame."""
+
+    part: str
+    direction: np.ndarray  # insertion direction (unit, world): the part moves along it onto its assembled pose
+    length: float  # removal length + approach, m
+    into: frozenset  # the parts already assembled when this part goes in
+    held: str
+    grasp_m: Grasp
+    grasp_m_pose: np.ndarray  # TCP pose (world) at the inserted pose
+    q_insert: list[np.ndarray]  # inserter joint path, pre-insertion -> inserted
+    grasp_h: Grasp
+    grasp_h_pose: np.ndarray  # TCP pose (world)
+    q_hold: np.ndarray
+    stability: dict
+
+
+class AssemblyProblem:
+    """Parts posed in the world (at the assembly area, in one orientation), with the workcell and grasp sets."""
+
+    def __init__(
+        self,
+        parts: list[PartGeom],
+        workcell: Workcell,
+        orientation: np.ndarray,
+        seed: int = 0,
+        shared: dict | None = None,
+        n_spread: int = 0,
+    ):
+        """``shared``: a dict kept across the orientations tried for one assembly; what does not depend on the
+        orientation (shrunk collision hulls, grasp sets, CAD-frame bodies, fixtures) is computed once into it.
+        ``n_spread``: grasps per part kept beyond the first :data:`N_GRASPS`, spread over the whole part."""
+        shared = {} if shared is None else shared
+        self.parts = {p.name: p for p in parts}
+        self.names = [p.name for p in parts]
+        self.workcell = workcell
+        self.orientation = np.asarray(orientation, dtype=np.float64)  # 3x3 rotation applied to the CAD frame
+        self.T = workcell.assembly_pose.copy()
+        self.T[:3, :3] = workcell.assembly_pose[:3, :3] @ self.orientation
+        # keep the assembly's lowest point where it would be unrotated, so the table stays out of the way
+        cad_v = np.concatenate([p.vertices for p in parts])
+        centre = 0.5 * (cad_v.min(axis=0) + cad_v.max(axis=0))
+        self.T[:3, 3] = workcell.assembly_pose[:3, 3] - self.T[:3, :3] @ centre
+        self.world_pieces = {n: [p @ self.T[:3, :3].T + self.T[:3, 3] for p in g.pieces] for n, g in self.parts.items()}
+        self.world_verts = {n: np.concatenate(v) for n, v in self.world_pieces.items()}
+        if "hulls" not in shared:
+            shared["hulls"] = {n: shrunk_hulls(self.parts[n].pieces) for n in self.names}
+            shared["tolerance"] = {n: self.parts[n].tolerance() for n in self.names}
+            shared["cad_bodies"] = {
+                n: mesh_body(*self.parts[n].welded(), tolerance=shared["tolerance"][n]) for n in self.names
+            }
+        self.hulls = shared["hulls"]  # convex pieces: fixtures and parts waiting in them
+        self.tolerance = shared["tolerance"]
+        # parts against parts: exact meshes (holes stay holes, touching is not colliding)
+        self.bodies = {
+            n: mesh_body(*self.parts[n].welded(), transform=self.T, tolerance=self.tolerance[n]) for n in self.names
+        }
+        self.cad_bodies = shared["cad_bodies"]
+        self.volume = {n: float(self.parts[n].mesh.volume) for n in self.names}
+        self.com = {n: self.T[:3, :3] @ self.parts[n].mesh.center_mass + self.T[:3, 3] for n in self.names}
+        self.pcm = use_pcm([p.pieces_source for p in parts])
+        self.rng = np.random.default_rng(seed)
+        if shared.get("grasps_spread") != n_spread:
+            shared["grasps_spread"] = n_spread
+            shared["grasps"] = {
+                n: collision_free_grasps(
+                    self.parts[n].mesh,
+                    self.cad_bodies[n],
+                    np.random.default_rng(seed + k),
+                    N_GRASPS,
+                    n_spread=n_spread,
+                    prefer=lambda g, mesh=self.parts[n].mesh: fixture_depth(mesh, g),
+                )
+                for k, n in enumerate(self.names)
+            }
+        self.grasps = shared["grasps"]
+        self.table = workcell.table_body()
+        self.inserter: PandaArm = workcell.arms["inserter"]
+        self.holder: PandaArm = workcell.arms["holder"]
+        self.stats = SearchStats()
+        self._path_cache: dict = {}
+        self._stab_cache: dict = {}
+        self._fixtures: dict = shared.setdefault("fixtures", {})  # CAD frame: the same in every orientation
+        self._fixture_depth: dict = shared.setdefault("fixture_depth", {})
+        self._outlines: dict = shared.setdefault("fixture_outlines", {})  # per part: pocket outlines by orientation
+
+    def fixture(self, part: str, k: int) -> Fixture | None:
+        """The verified fixture for grasp ``k`` on ``part`` (cached), or None if none holds it stably."""
+        key = (part, k)
+        if key not in self._fixtures:
+            g = self.grasps[part][k]
+            try:
+                self._fixtures[key] = build_fixture(
+                    part,
+                    self.parts[part].mesh,
+                    self.parts[part].pieces,
+                    g,
+                    hulls=self.hulls[part],
+                    outlines=self._outlines.setdefault(part, {}),
+                )
+            except FixtureError:
+                self._fixtures[key] = None
+        return self._fixtures[key]
+
+    def depth(self, part: str, k: int) -> float | None:
+        """Fixture pocket depth for grasp ``k`` on ``part`` (cached; None: no fixture can expose this grasp)."""
+        key = (part, k)
+        if key not in self._fixture_depth:
+            self._fixture_depth[key] = fixture_depth(self.parts[part].mesh, self.grasps[part][k])
+        return self._fixture_depth[key]
+
+    def manager(self, names) -> fcl.DynamicAABBTreeCollisionManager:
+        """One broad-phase manager of the parts ``names`` as assembled, and the table."""
+        for n in names:
+            self.bodies[n].set_pose(np.eye(4))
+        return group_manager([self.bodies[n] for n in names] + [self.table])
+
+    def directions(self, part: str, rest: frozenset) -> list[np.ndarray]:
+        """±x, ±y, ±z (world) first, then contact normals of the part against the rest (from FCL nearest points)."""
+        dirs = [np.array(v, dtype=np.float64) for v in ([0, 0, 1], [1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0])]
+        dirs.append(np.array([0.0, 0.0, -1.0]))
+        request = fcl.DistanceRequest(enable_nearest_points=True)
+        body = self.bodies[part].set_pose(np.eye(4))
+        for other in sorted(rest):
+            ob = self.bodies[other].set_pose(np.eye(4))
+            for oa in body.objects:
+                for obb in ob.objects:
+                    res = fcl.DistanceResult()
+                    d = fcl.distance(oa, obb, request, res)
+                    if 0 < d < 2 * (body.tolerance + ob.tolerance) + 1e-4:
+                        n = np.asarray(res.nearest_points[0]) - np.asarray(res.nearest_points[1])
+                        if np.linalg.norm(n) > 1e-9:
+                            n = n / np.linalg.norm(n)
+                            if all(n @ e < 0.996 for e in dirs):
+                                dirs.append(n)
+        return dirs
+
+    def path_clear(self, part: str, rest: frozenset, direction: np.ndarray) -> tuple[bool, float]:
+        """The path check (cached): can ``part`` leave ``rest`` along ``direction``, and how far it travels until it
+        is wholly clear of them (m, 1 mm beyond)."""
+        key = (part, rest, tuple(np.round(direction, 6)))
+        if key not in self._path_cache:
+            self.stats.path_checks += 1
+            length = removal_length(self.world_verts[part], [q for n in rest for q in self.world_pieces[n]], direction)
+            length += 0.001
+            fixed = self.manager(rest)
+            ok, _, queries = sweep_clear(self.bodies[part], fixed, np.eye(4), direction, length, PATH_STEP_M)
+            self.bodies[part].set_pose(np.eye(4))
+            self.stats.path_queries += queries
+            self._path_cache[key] = (ok, length)
+        return self._path_cache[key]
+
+    def stable(self, parts: frozenset, held: str) -> tuple[bool, dict]:
+        """The stability check (cached): do ``parts`` stay put with ``held`` held, and how far they settle."""
+        key = (parts, held)
+        if key not in self._stab_cache:
+            if len(parts) == 1:
+                self._stab_cache[key] = (True, {})
+            else:
+                self.stats.stability_sims += 1
+                res = simulate_held({n: self.world_pieces[n] for n in sorted(parts)}, held, pcm=self.pcm)
+                info = {"held": held, "max_settle_m": round(max(res.displacement_m.values()), 6)}
+                if not res.stable:
+                    info["falls"] = res.worst
+                self._stab_cache[key] = (res.stable, info)
+        return self._stab_cache[key]
