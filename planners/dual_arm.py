@@ -7,6 +7,8 @@ steps whose holding grasps differ, the regrasp clear of the inserting arm.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import fcl
 import numpy as np
 
@@ -22,6 +24,19 @@ WAYPOINT_M = 0.005
 MAX_JOINT_JUMP = 0.25
 HOLDING_GRASPS_TRIED = 24
 """Holding grasps tried per check, the ones that clear the whole assembly first."""
+
+
+@dataclass
+class GraspPair:
+    """What the dual-arm check found for one insertion: the grasp (index) each arm takes, the inserting arm's joint
+    path and inserted TCP pose, the holding arm's joints and TCP pose (world)."""
+
+    k_insert: int  # index into the moving part's grasps
+    q_insert: list[np.ndarray]  # pre-insertion -> inserted
+    insert_pose: np.ndarray
+    k_hold: int  # index into the held part's grasps
+    q_hold: np.ndarray
+    hold_pose: np.ndarray
 
 
 class DualArmCheck:
@@ -51,10 +66,9 @@ class DualArmCheck:
         held: str,
         prefer: tuple[str, int] | None,
         banned: frozenset = frozenset(),
-    ) -> tuple[tuple | None, str]:
+    ) -> tuple[GraspPair | None, str]:
         """A grasp pair and both arms' configurations for inserting ``part`` along ``direction`` into ``rest``, held
-        by the holding arm on ``held``: (inserting grasp, insertion joint path, inserted TCP pose, holding grasp,
-        holding joints, holding TCP pose) and "", or None and why there is none. ``prefer``: (part, grasp) the
+        by the holding arm on ``held``, and ""; or None and why there is none. ``prefer``: (part, grasp) the
         holding arm holds already, tried first; ``banned``: holding grasps not to try."""
         self.problem.stats.dual_arm_checks += 1
         rest_mgr = self.problem.manager(rest)  # includes the table
@@ -228,14 +242,14 @@ class _GraspPairs:
         self.grippers_m = {km: gripper_body(np.eye(4), problem.grasps[part][km].finger_opening()) for km in good_m}
         self.samples: dict = {}
 
-    def first(self, holding: list[int]) -> tuple[tuple | None, str]:
+    def first(self, holding: list[int]) -> tuple[GraspPair | None, str]:
         """The first pair over the holding grasps ``holding``, in order, and ""; or None and why there is none."""
         for kh in holding:
             hold = self.hold(kh)
             if hold is not None:
-                found = self.insertion(kh, *hold)
-                if found is not None:
-                    return found, ""
+                pair = self.insertion(kh, *hold)
+                if pair is not None:
+                    return pair, ""
         return None, self.reason
 
     def hold(self, kh: int) -> tuple[np.ndarray, np.ndarray, fcl.DynamicAABBTreeCollisionManager] | None:
@@ -281,9 +295,9 @@ class _GraspPairs:
 
     def insertion(
         self, kh: int, q_h: np.ndarray, target_h: np.ndarray, holder_mgr: fcl.DynamicAABBTreeCollisionManager
-    ) -> tuple | None:
+    ) -> GraspPair | None:
         """The first inserting grasp and insertion path that clear the subassembly and the holding arm on grasp
-        ``kh`` at ``q_h``, with fixtures for both grasps where they are needed, as the pair :meth:`first` returns."""
+        ``kh`` at ``q_h``, with fixtures for both grasps where they are needed."""
         check, problem, part, part_body = self.check, self.problem, self.part, self.part_body
         gh = problem.grasps[self.held][kh]
         for km in self.good_m:
@@ -317,7 +331,7 @@ class _GraspPairs:
                     if not ok:
                         self.reason = "the inserting arm collides with the subassembly or the holding arm"
                 if ok:
-                    return km, path, target_m, kh, q_h, target_h
+                    return GraspPair(km, path, target_m, kh, q_h, target_h)
         return None
 
     def sampled(self, km: int, j: int, path, waypoints, target_m, opening: float) -> tuple[list, bool]:

@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 
-from planners.dual_arm import DualArmCheck
+from planners.dual_arm import DualArmCheck, GraspPair
 from planners.motion import CpuDeadline, SafetyLimitError
 from planners.problem import AssemblyProblem, Step
 
@@ -142,14 +142,14 @@ class _Search:
                 prefer = (prev.held, self.problem.grasps[prev.held].index(prev.grasp_h)) if prev else None
                 banned: set[int] = set()
                 for _ in range(GRASP_RETRIES):
-                    found, reason = self.dual_arm.grasp_pair(
+                    pair, reason = self.dual_arm.grasp_pair(
                         part, -removal, length, rest, held, prefer, frozenset(banned)
                     )
-                    if found is None:
+                    if pair is None:
                         self._fail(depth, part, "dual_arm", f"held by {held}: {reason}")
                         break
-                    banned.add(found[3])
-                    step = self._step(part, -removal, length, rest, held, found, info)
+                    banned.add(pair.k_hold)
+                    step = self._step(part, -removal, length, rest, held, pair, info)
                     if prev is not None and not self._regrasp_feasible(state, step, prev, depth):
                         continue
                     rest_plan = self._dfs(rest, step, depth + 1)
@@ -162,10 +162,16 @@ class _Search:
         return None
 
     def _step(
-        self, part: str, direction: np.ndarray, length: float, into: frozenset, held: str, found: tuple, stability: dict
+        self,
+        part: str,
+        direction: np.ndarray,
+        length: float,
+        into: frozenset,
+        held: str,
+        pair: GraspPair,
+        stability: dict,
     ) -> Step:
-        """The step that a grasp pair found by :meth:`DualArmCheck.grasp_pair` makes."""
-        km, path, target_m, kh, q_h, target_h = found
+        """The step that a grasp pair makes."""
         grasps = self.problem.grasps
         return Step(
             part=part,
@@ -173,12 +179,12 @@ class _Search:
             length=length,
             into=into,
             held=held,
-            grasp_m=grasps[part][km],
-            grasp_m_pose=target_m,
-            q_insert=path,
-            grasp_h=grasps[held][kh],
-            grasp_h_pose=target_h,
-            q_hold=q_h,
+            grasp_m=grasps[part][pair.k_insert],
+            grasp_m_pose=pair.insert_pose,
+            q_insert=pair.q_insert,
+            grasp_h=grasps[held][pair.k_hold],
+            grasp_h_pose=pair.hold_pose,
+            q_hold=pair.q_hold,
             stability=stability,
         )
 
