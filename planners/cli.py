@@ -1,6 +1,8 @@
 """``mani-assembly plan ...``: plan your own assembly, rebuild the six shipped plans, or check a plan.
 
 mani-assembly plan <mesh-folder> --units mm --out <dir> [--poses poses.json] [--clearance 0.5] [--base PART]
+    ends with the task check (every step as AssemblyStep-v1, one whole Assembly-v1 rollout; <dir>/task_check.json;
+    exit 1 when a step fails); --no-task-check skips it
 mani-assembly plan --all [--jobs 2]          # the six shipped assemblies -> tasks/<assembly>/
 mani-assembly plan check <plan-dir|plan.json|assembly> [...]
 """
@@ -72,6 +74,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--all", action="store_true", help="rebuild the six shipped plans (in parallel)")
     p.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1), help="processes for --all")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument(
+        "--no-task-check",
+        action="store_true",
+        help="skip the task check that ends planning one folder: every step as AssemblyStep-v1 (floating gripper, "
+        "zero error, the motion tracker, 3 seeds) and one whole Assembly-v1 rollout, written to task_check.json",
+    )
     return p
 
 
@@ -206,7 +214,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     print(f"wrote {out / 'plan.json'}")
     print(json.dumps({k: row[k] for k in ("evaluations", "seconds")}))
-    return 0
+    if args.no_task_check:
+        return 0
+    # the check runs the simulator's tasks (torch, ManiSkill): it lives with the evaluator, imported only here
+    from mani_assembly.evaluation.task_check import report_task_check
+
+    return report_task_check(out, progress=not args.quiet)
 
 
 if __name__ == "__main__":

@@ -2,29 +2,43 @@
 a channel and two blind holes, two pins, a slider with two through holes over the pins; manifold3d booleans, mm,
 every hole exactly its pin's size), exported part-local with no collision pieces. Every part gets exact pieces (plane
 splits) with the default clearance made where the parts meet; the plan passes ``plan check``, every step is an
-insertion on the exact solids, and every step inserts in AssemblyStep-v1 with zero-noise motion tracking."""
+insertion on the exact solids, and the task check that ends ``mani-assembly plan`` inserts every step in
+AssemblyStep-v1 with zero-noise motion tracking on every seed; a plan whose part pose is off fails it there."""
 
 from __future__ import annotations
 
+import contextlib
+import io
+import json
+import shutil
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from _tasks import assert_every_step_inserts
 
 from mani_assembly.plans import load_plan
 from planners.check import check_plan
+from planners.cli import main as plan_main
 from planners.examples import export_slider, stacked_boxes, write_case
 from planners.parts import load_parts
-from planners.pipeline import plan_assembly, step_engagement
+from planners.pipeline import step_engagement
 
 
 @pytest.fixture(scope="module")
-def slider_plan(tmp_path_factory):
+def slider_run(tmp_path_factory):
+    """``mani-assembly plan`` on the exported CAD, the task check included: the plan folder, the exit status and
+    what it printed."""
     root = tmp_path_factory.mktemp("slider")
     folder = export_slider(root / "cad", seed=1)
-    summary = plan_assembly(folder, root / "plan", units="mm", name="slider", progress=False, reference=False)
-    return root / "plan", summary
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        rc = plan_main([str(folder), "--units", "mm", "--name", "slider", "--out", str(root / "plan"), "--quiet"])
+    return SimpleNamespace(plan=root / "plan", rc=rc, stdout=out.getvalue(), stderr=err.getvalue())
+
+
+@pytest.fixture(scope="module")
+def slider_plan(slider_run):
+    return slider_run.plan, load_plan(slider_run.plan).raw["summary"]
 
 
 @pytest.mark.slow
@@ -43,8 +57,51 @@ def test_touching_face_cad_plans_with_exact_pieces_and_checks(slider_plan):
 
 
 @pytest.mark.slow
-def test_every_slider_step_inserts_in_assembly_step(slider_plan):
-    assert_every_step_inserts(slider_plan[0])
+def test_plan_ends_with_a_task_check_that_inserts_every_step(slider_run):
+    doc = json.loads((slider_run.plan / "task_check.json").read_text())
+    summary = load_plan(slider_run.plan).raw["summary"]
+    assert doc["assembly"] == "slider" and doc["protocol"]["steps"]["seeds"] == [0, 1, 2]
+    assert doc["protocol"]["steps"]["robot"] == "floating_panda_gripper" and doc["protocol"]["steps"]["noise"] == 0
+    assert [s["moving"] for s in doc["steps"]] == ["pin_right", "pin_left", "base"]
+    for row, planned in zip(doc["steps"], summary["steps"], strict=True):
+        assert (row["inserted"], row["episodes"], row["outcomes"], row["failure"]) == (3, 3, [1, 1, 1], None), row
+        assert row["engaged_mm"] == planned["engaged_mm"] and row["kind"] == "insertion"
+        assert all(e["depth_mm"] >= e["need_depth_mm"] and e["lateral_mm"] <= 2.0 for e in row["ends"])
+    assert doc["cpu_seconds"] > 0 and doc["rollout"]["steps"][0]["moving"] == "pin_right"
+    assert doc["passed"] == bool(doc["rollout"]["whole_success"]) and slider_run.rc == (0 if doc["passed"] else 1)
+    table = slider_run.stdout[slider_run.stdout.index("task check of slider") :]
+    assert "   2  base       3/3            11.86" in table and "whole assembly (Assembly-v1" in table
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True,
+    reason="Assembly-v1 jams pin_right at step 0 (insertion_stuck: 0.9 mm deep, 5.3 mm off the axis): the inserting "
+    "Panda's lateral error alternates and grows from 1 to 4 mm over the approach of this sideways (+x) insertion, "
+    "so the pin meets the slider beside its hole; every step inserts in AssemblyStep-v1",
+)
+def test_the_whole_slider_rollout_completes(slider_run):
+    doc = json.loads((slider_run.plan / "task_check.json").read_text())
+    assert doc["rollout"]["whole_success"], doc["rollout"]["failure"]
+
+
+@pytest.mark.slow
+def test_a_part_posed_off_its_holes_fails_the_task_check_at_its_step(slider_run, tmp_path, capsys):
+    """The base moved 3 mm across its insertion path in a copy of the plan: its holes miss the pins, so step 2 fails
+    with where it stopped, and the check exits 1 naming the step as a bug to report."""
+    from mani_assembly.evaluation.task_check import report_task_check
+
+    broken = tmp_path / "broken"
+    shutil.copytree(slider_run.plan, broken)
+    doc = json.loads((broken / "plan.json").read_text())
+    next(p for p in doc["parts"] if p["name"] == "base")["assembled_pose"][1] += 0.003  # across the +x path
+    (broken / "plan.json").write_text(json.dumps(doc))
+    assert report_task_check(broken, seeds=1, rollout=False, progress=False) == 1
+    result = json.loads((broken / "task_check.json").read_text())
+    assert [s["inserted"] for s in result["steps"]] == [1, 1, 0] and not result["passed"]
+    assert result["steps"][2]["failure"].startswith("not inserted within 100 control steps (seed 0: stopped")
+    err = capsys.readouterr().err
+    assert "task check FAILED for slider: step 2 (base) inserted 0/1" in err and "planner or physics-piece bug" in err
 
 
 def test_a_box_set_on_another_is_a_placement(tmp_path):

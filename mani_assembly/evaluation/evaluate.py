@@ -37,6 +37,8 @@ from concurrent.futures import ProcessPoolExecutor
 from datetime import datetime, timezone
 from pathlib import Path
 
+import numpy as np
+
 from mani_assembly import protocol
 from mani_assembly.evaluation.stats import paired_bootstrap_mean, wilson_interval
 from mani_assembly.hashing import file_sha256
@@ -132,12 +134,14 @@ class Controller:
         return self._act(env, obs)
 
 
-def task_env(task: str, preset: str | None = None) -> tuple[str, dict]:
+def task_env(task: str, preset: str | None = None, plan: str | Path | None = None) -> tuple[str, dict]:
     """The env id and keyword arguments of one task: a peg name or ``<assembly>/<step>``, with its ``preset``
-    (default :func:`default_preset`)."""
+    (default :func:`default_preset`). With ``plan`` (a plan folder or plan.json: bring your own CAD) the step of
+    ``<name>/<step>`` is that plan's, whatever the name."""
     if "/" in task:
         assembly, _, step = task.partition("/")
-        return "AssemblyStep-v1", {"assembly": assembly, "step": int(step), "preset": preset or ASSEMBLY_PRESET}
+        where = {"plan": str(plan)} if plan is not None else {"assembly": assembly}
+        return "AssemblyStep-v1", {**where, "step": int(step), "preset": preset or ASSEMBLY_PRESET}
     return "FMBPegInsert-v1", {"peg": task, "preset": preset or FMB_PRESET}
 
 
@@ -176,9 +180,12 @@ def evaluate_task(
     preset: str = FMB_PRESET,
     noise_mode: str = DEFAULT_NOISE_MODE,
     seed_start: int = SEED_START,
+    plan: str | Path | None = None,
+    progress: bool = True,
 ) -> dict:
-    """Run ``episodes`` episodes of one task, seeds ``seed_start..``; returns counts, the outcome of every episode
-    and the horizon (picklable, for worker processes).
+    """Run ``episodes`` episodes of one task, seeds ``seed_start..``; returns counts, the outcome of every episode,
+    where each ended (``ends``: depth, lateral offset and angle against the success thresholds) and the horizon
+    (picklable, for worker processes). ``plan``: the plan folder of an ``<name>/<step>`` task (see :func:`task_env`).
 
     ``until_success`` ends an episode at its first success (``success_once`` is then known; ``success_at_end`` is
     not measured): the same rate we rank by, for a fraction of the CPU when most episodes succeed early.
@@ -191,7 +198,7 @@ def evaluate_task(
 
     torch.set_num_threads(1)  # one env per process: tiny tensors, extra threads would only spin against the others
     controller = Controller(policy)
-    env_id, task_kwargs = task_env(task, preset)
+    env_id, task_kwargs = task_env(task, preset, plan)
     env = controller.wrap(
         gym.make(
             env_id,
@@ -208,9 +215,11 @@ def evaluate_task(
     horizon = int(max_steps or limit)
     once = at_end = 0
     outcomes: list[int] = []
+    ends: list[dict] = []
     start = time.perf_counter()
     seeds = range(seed_start, seed_start + episodes)
-    for seed in tqdm(seeds, desc=f"{policy.split(':')[0]} {task}", unit="episode", leave=False):
+    bar = tqdm(seeds, desc=f"{policy.split(':')[0]} {task}", unit="episode", leave=False, disable=not progress)
+    for seed in bar:
         obs, _ = env.reset(seed=seed)
         controller.reset(seed)
         hit = False
@@ -222,6 +231,7 @@ def evaluate_task(
         once += int(hit)
         outcomes.append(int(hit))
         at_end += int(bool(info["success"][0]))
+        ends.append(_episode_end(env.unwrapped, info))
     env.close()
     return {
         "task": task,
@@ -229,9 +239,23 @@ def evaluate_task(
         "at_end": at_end,
         "episodes": episodes,
         "outcomes": outcomes,
+        "ends": ends,
         "horizon": horizon,
         "env_horizon_limit": limit,
         "wall_s": time.perf_counter() - start,
+    }
+
+
+def _episode_end(base, info: dict) -> dict:
+    """Where an episode ended, in mm and deg, beside the success thresholds it was held to."""
+    core = base.insertion
+    return {
+        "depth_mm": 1e3 * float(info["depth"][0]),
+        "lateral_mm": 1e3 * float(info["lateral"][0]),
+        "angle_deg": float(np.rad2deg(float(info["angle"][0]))),
+        "need_depth_mm": 1e3 * float(core.success_depth[0]),
+        "max_lateral_mm": 1e3 * float(core.success_lateral[0]),
+        "max_angle_deg": float(np.rad2deg(float(core.success_angle[0]))),
     }
 
 
