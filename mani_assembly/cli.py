@@ -87,6 +87,18 @@ def _cmd_demo_peg(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_demo_steps(args: argparse.Namespace) -> int:
+    from mani_assembly.demo import run_step_pictures
+
+    summary = run_step_pictures(args.plan, Path(args.out), seed=args.seed, width=args.width, height=args.height)
+    for s in summary["steps"]:
+        print(
+            f"step {s['step']} {s['moving']}: {'inserted' if s['inserted'] else 'NOT inserted'}, {s['depth_mm']:.1f} mm"
+        )
+    print(f"wrote {summary['picture']}")
+    return 0 if all(s["inserted"] for s in summary["steps"]) else 1
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     if args.ppo:
         from mani_assembly.bench.ppo_throughput import format_result, run_ppo_throughput
@@ -189,6 +201,16 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--robot", default="panda", help="panda, floating_panda_gripper or xarm7 (default: panda)")
     _add_demo_options(demo)
     demo.set_defaults(func=_cmd_demo_peg)
+
+    steps = sub.add_parser(
+        "demo-steps", help="every step of a plan as AssemblyStep-v1 with the tracker, drawn as one PNG (start, end)"
+    )
+    steps.add_argument("plan", help="a plan folder or plan.json")
+    steps.add_argument("--out", required=True, help="the PNG to write")
+    steps.add_argument("--seed", type=int, default=0)
+    steps.add_argument("--width", type=int, default=320, help="pixels per frame (default 320 x 240)")
+    steps.add_argument("--height", type=int, default=240)
+    steps.set_defaults(func=_cmd_demo_steps)
 
     bench = sub.add_parser("bench", help="control steps/s of FMBPegInsert-v1 vs ManiSkill's PegInsertionSide-v1")
     bench.add_argument("--json", action="store_true", help="print the result as JSON")

@@ -153,6 +153,64 @@ def run_demo(
     return summary
 
 
+def run_step_pictures(
+    plan: str | Path, out: str | Path, seed: int = 0, width: int = 320, height: int = 240, max_steps: int = 100
+) -> dict:
+    """Every step of a plan folder as ``AssemblyStep-v1`` (floating gripper, zero error, the motion tracker from
+    ``seed``), drawn as one PNG: a column per step, its first frame above and its last below (the first success or
+    ``max_steps``). Returns, per step, whether it inserted and its depth; writes ``out``."""
+    import imageio.v2 as imageio
+
+    from mani_assembly.control.motion_tracking import track_until_success
+    from mani_assembly.plans import load_plan
+
+    columns, steps = [], []
+    for step in load_plan(plan).steps:
+        env = gym.make(
+            "AssemblyStep-v1",
+            plan=str(plan),
+            step=step.index,
+            robot_uids="floating_panda_gripper",
+            **env_pose_noise(0.0),
+            render_mode="rgb_array",
+            human_render_camera_configs=dict(width=width, height=height),
+        )
+        env.reset(seed=seed)
+        _look_across(env.unwrapped)
+        first = _frame(env)
+        info = track_until_success(env, max_steps)
+        columns.append(np.concatenate([first, _frame(env)], axis=0))
+        steps.append(
+            {
+                "step": step.index,
+                "moving": step.moving,
+                "inserted": bool(info["success"][0]),
+                "depth_mm": 1e3 * float(info["depth"][0]),
+            }
+        )
+        env.close()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    imageio.imwrite(out, np.concatenate(columns, axis=1))
+    return {"plan": str(plan), "seed": seed, "picture": str(out), "steps": steps}
+
+
+def _look_across(base, distance: float = 0.2) -> None:
+    """Aim the render camera at the step's joint from the side, across its insertion axis and a little above: the
+    step is drawn anywhere in the workspace at each reset, so the env's fixed camera sees it small or edge-on.
+    (ManiSkill keeps its render cameras in ``_human_render_cameras``; nothing public moves one after a reset.)"""
+    from mani_skill.utils import sapien_utils
+
+    goal = base.goal_pose[0, :3].cpu().numpy().astype(np.float64)
+    axis = base.insertion_axis[0].cpu().numpy().astype(np.float64)
+    side = np.cross(axis, [0.0, 0.0, 1.0])
+    side = side / np.linalg.norm(side) if np.linalg.norm(side) > 0.3 else np.array([0.0, -1.0, 0.0])
+    eye = goal + distance * (0.95 * side + 0.25 * np.array([0.0, 0.0, 1.0]) - 0.2 * axis)
+    pose = sapien_utils.look_at(eye=eye.tolist(), target=goal.tolist())
+    for camera in base._human_render_cameras.values():
+        camera.camera.set_local_pose(pose.sp)
+
+
 def _frame(env) -> np.ndarray:
     image = env.render()
     image = image.cpu().numpy() if hasattr(image, "cpu") else np.asarray(image)

@@ -76,9 +76,10 @@ def test_plan_ends_with_a_task_check_that_inserts_every_step(slider_run):
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=True,
-    reason="Assembly-v1 jams pin_right at step 0 (insertion_stuck: 0.9 mm deep, 5.3 mm off the axis): the inserting "
-    "Panda's lateral error alternates and grows from 1 to 4 mm over the approach of this sideways (+x) insertion, "
-    "so the pin meets the slider beside its hole; every step inserts in AssemblyStep-v1",
+    reason="a planner bug: step 0's insertion configuration has panda_joint6 at its upper limit (0.000 rad to "
+    "spare), so Assembly-v1's per-step IK clamps every correction there; the inserter's lateral error alternates "
+    "and grows from 1 to 4 mm over the approach and pin_right meets the slider beside its hole (insertion_stuck, "
+    "0.9 mm deep, 5.3 mm off the axis). Every step inserts in AssemblyStep-v1 (floating gripper, no arm)",
 )
 def test_the_whole_slider_rollout_completes(slider_run):
     doc = json.loads((slider_run.plan / "task_check.json").read_text())
