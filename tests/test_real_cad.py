@@ -76,10 +76,10 @@ def test_plan_ends_with_a_task_check_that_inserts_every_step(slider_run):
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=True,
-    reason="a planner bug: step 0's insertion configuration has panda_joint6 at its upper limit (0.000 rad to "
-    "spare), so Assembly-v1's per-step IK clamps every correction there; the inserter's lateral error alternates "
-    "and grows from 1 to 4 mm over the approach and pin_right meets the slider beside its hole (insertion_stuck, "
-    "0.9 mm deep, 5.3 mm off the axis). Every step inserts in AssemblyStep-v1 (floating gripper, no arm)",
+    reason="Assembly-v1 jams pin_right at step 0 (insertion_stuck, 0.9 mm deep, 5.3 mm off the axis): the pin "
+    "starts 1.5 mm / 4 deg off in the hand, the inserting Panda's admittance loop oscillates (the offset alternates "
+    "and grows to 4 mm before contact; gone with admittance=None) and joint 6 is on its limit; docs/planning.md, "
+    "'The task check'. Every step inserts in AssemblyStep-v1 (floating gripper, rigid grasp)",
 )
 def test_the_whole_slider_rollout_completes(slider_run):
     doc = json.loads((slider_run.plan / "task_check.json").read_text())
