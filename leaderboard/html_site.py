@@ -66,8 +66,8 @@ BADGE_TEXT = {
 }
 BADGE_MEANING = {
     "verified": "re-run here on seeds from the canonical weights (or the policy and protocol) and a random salt "
-    "drawn at verification; the claimed mean lies inside the re-measured interval",
-    "flagged": "re-run here, and the claimed mean lies outside the re-measured interval",
+    "drawn at verification; the claim and the re-measurement agree within their noise",
+    "flagged": "re-run here, and the claim and the re-measurement differ beyond their noise",
     "unverified": "can be re-run (shipped weights-only checkpoint or scripted policy), not re-run yet",
     "self-reported": "nothing this leaderboard can re-run (checkpoint not shipped, or a policy it cannot load): the "
     "numbers are the submitter's, listed apart and never ranked",

@@ -208,7 +208,7 @@ def _md(text: str) -> str:
 def _badge_md(entry: Entry) -> str:
     status = entry.status
     if status == FLAGGED:
-        return "**flagged**: claim outside the re-measured interval"
+        return "**flagged**: claim and re-measurement differ beyond their noise"
     return "not re-run" if status == UNVERIFIED else status
 
 

@@ -65,8 +65,9 @@ def claimed_seeds(doc: dict) -> range:
 
 
 def measured_interval(result: dict) -> tuple[float, float, float]:
-    """``(mean, low, high)`` of a re-measured result: the wider of the paired bootstrap interval and the pooled
-    Wilson interval (the bootstrap collapses to a point on a few episodes; Wilson ignores the pairing)."""
+    """``(mean, low, high)`` of a results document (a claim or its re-measurement): the wider of the paired bootstrap
+    interval and the pooled Wilson interval (the bootstrap collapses to a point on a few episodes or a perfect score;
+    Wilson ignores the pairing)."""
     tasks = result["tasks"]
     mean, low, high = stats.paired_bootstrap_mean([t["outcomes"] for t in tasks.values()])
     wins, n = sum(t["successes"] for t in tasks.values()), sum(t["episodes"] for t in tasks.values())
@@ -74,11 +75,23 @@ def measured_interval(result: dict) -> tuple[float, float, float]:
     return mean, min(low, w_low), max(high, w_high)
 
 
+def difference_interval(claim: dict, result: dict) -> tuple[float, float]:
+    """95 % interval of the claimed mean minus the re-measured one, from the two documents' own intervals
+    (:func:`measured_interval`) as Newcombe's hybrid score interval combines two Wilson intervals: the claim is a
+    sample too, so its noise counts as much as the re-run's. Testing the claimed mean against the re-run's interval
+    alone flags about 1 honest entry in 6 for equal episode counts (1.96 / sqrt 2 standard errors of the
+    difference), and every perfect claim whose re-run misses one episode."""
+    c, c_low, c_high = measured_interval(claim)
+    m, m_low, m_high = measured_interval(result)
+    return c - m - math.hypot(c - c_low, m_high - m), c - m + math.hypot(c_high - c, m - m_low)
+
+
 def compare(claim: dict, result: dict) -> dict:
-    """The claimed numbers against a re-measurement: the row is consistent when the claimed mean lies inside the
-    re-measured interval (:func:`measured_interval`); per column, whether the claimed rate lies in its Wilson
+    """The claimed numbers against a re-measurement: the row is consistent when the interval of their difference
+    (:func:`difference_interval`) holds 0; per column, whether the claimed rate lies in its re-measured Wilson
     interval (informative only: with 8 columns one falls outside by chance a third of the time)."""
     mean, low, high = measured_interval(result)
+    diff_low, diff_high = difference_interval(claim, result)
     measured = columns(result)
     per_column = {}
     for name, (rate, _, _) in columns(claim).items():
@@ -90,7 +103,8 @@ def compare(claim: dict, result: dict) -> dict:
         "claimed_mean": claim["mean_success"],
         "measured_mean": mean,
         "measured_ci95": [low, high],
-        "consistent": low - 1e-9 <= claim["mean_success"] <= high + 1e-9,
+        "difference_ci95": [diff_low, diff_high],
+        "consistent": diff_low - 1e-9 <= 0.0 <= diff_high + 1e-9,
         "episodes": episodes[0] if len(episodes) == 1 else episodes,
         "columns": per_column,
     }

@@ -8,6 +8,7 @@ from __future__ import annotations
 import hashlib
 import json
 import pathlib
+import random
 
 import pytest
 import torch
@@ -253,11 +254,38 @@ def test_verification_seeds_that_overlap_the_claims_are_refused(tmp_path):
         trust.verify(path, tmp_path / "verified", tmp_path, salt=SALT, evaluate_fn=pytest.fail)
 
 
-def test_a_claim_outside_the_re_measured_interval_is_flagged(tmp_path):
+def test_a_claim_beyond_the_re_measurement_s_noise_is_flagged(tmp_path):
     record, _, entry, _, _ = _verified_board(tmp_path, claim=95, measured=40)
     assert not record["comparison"]["consistent"] and entry.status == checks.FLAGGED
+    assert record["comparison"]["difference_ci95"][0] > 0.4
     assert tables.tables([entry])[0].rows[0].cell_flags == [False] * 8
-    assert "**flagged**: claim outside the re-measured interval" in tables.render_markdown(tables.tables([entry]))
+    rendered = tables.render_markdown(tables.tables([entry]))
+    assert "**flagged**: claim and re-measurement differ beyond their noise" in rendered
+
+
+def _doc(failures_per_task: list[int], seed: int) -> dict:
+    """A results document of 100 episodes per task with these failures each, at episodes drawn from ``seed``."""
+    rng = random.Random(seed)
+    tasks = {}
+    for k, failures in enumerate(failures_per_task):
+        failed = set(rng.sample(range(100), failures))
+        outcomes = [int(e not in failed) for e in range(100)]
+        tasks[f"t{k}"] = {"outcomes": outcomes, "successes": sum(outcomes), "episodes": 100}
+    return {"tasks": tasks, "mean_success": sum(t["successes"] for t in tasks.values()) / (100 * len(tasks))}
+
+
+def test_a_claim_is_compared_as_a_sample_not_as_an_exact_number():
+    """A perfect claim (800 of 800) against a re-run that misses 5 of 800 lies outside the re-run's interval, yet the
+    two are one policy's samples (Fisher's exact test: p = 0.06); the difference's interval holds 0. A claim of 0.90
+    against a re-run at 0.80 does not; 0.80 against 0.78 does."""
+    perfect, rerun = _doc([0] * 8, seed=0), _doc([1] * 5 + [0] * 3, seed=1)
+    assert trust.measured_interval(rerun)[2] < perfect["mean_success"]  # alone, outside the re-run's interval
+    low, high = trust.difference_interval(perfect, rerun)
+    assert low < 0 < high
+    honest = _doc([20] * 8, seed=2)
+    assert trust.difference_interval(_doc([10] * 8, seed=3), honest)[0] > 0
+    low, high = trust.difference_interval(honest, _doc([22] * 8, seed=4))
+    assert low < 0 < high
 
 
 def test_editing_a_verified_submission_makes_its_verification_stale(tmp_path):
