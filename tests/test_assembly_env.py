@@ -1,5 +1,6 @@
-"""Assembly-v1: the script compiled from a plan, a real first step of beams (pick, transit, insert, release), a forced
-grasp miss reported as such, and clear errors for bad names and a plan without its fixtures."""
+"""Assembly-v1: the script compiled from a plan, a real first step of beams (pick, transit, insert, release), whole
+zero-error rollouts of the drone and the toy car, a forced grasp miss reported as such, and clear errors for bad names
+and a plan without its fixtures."""
 
 from __future__ import annotations
 
@@ -91,6 +92,21 @@ def test_beams_first_step_picks_inserts_and_releases(preset):
     assert base.grips[0] is None and base.carried[0] is None and moving in base.welds
     held = base.parts[base.plan.steps[0].held]
     assert base.carried[1] == base.plan.steps[0].held and float(held.pose.p[0, 2]) > 0.1  # lifted, in the air
+    env.close()
+
+
+@pytest.mark.parametrize("assembly, seed", [("drone", 0), ("toy_car", 1)])
+def test_a_whole_assembly_completes_at_zero_error(assembly, seed):
+    """Zero in-hand error, the assembly tracker: every part seated, all within 1 mm of its assembled pose. Both
+    jammed at the entry 5-7 mm off the axis while the tracker's contact mode turned on before any contact (the drone
+    at step 4, the toy car at step 1: tests/test_tracker_stall.py)."""
+    env = gym.make("Assembly-v1", assembly=assembly, **ZERO_NOISE)
+    base = env.unwrapped
+    env.reset(seed=seed)
+    _run(env, lambda b: False)
+    report = base.report()
+    assert report["whole_success"], report["failure"]
+    assert max(e["position_mm"] for e in report["final_errors"].values()) < 1.0, report["final_errors"]
     env.close()
 
 

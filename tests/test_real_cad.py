@@ -74,14 +74,11 @@ def test_plan_ends_with_a_task_check_that_inserts_every_step(slider_run):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="Assembly-v1 jams pin_right at step 0 (insertion_stuck, 0.9 mm deep, 5.3 mm off the axis): the pin "
-    "starts 1.5 mm / 4 deg off in the hand, the inserting Panda's admittance loop oscillates (the offset alternates "
-    "and grows to 4 mm before contact; gone with admittance=None) and joint 6 is on its limit; docs/planning.md, "
-    "'The task check'. Every step inserts in AssemblyStep-v1 (floating gripper, rigid grasp)",
-)
 def test_the_whole_slider_rollout_completes(slider_run):
+    """It jammed pin_right at step 0 (insertion_stuck, 0.9 mm deep, 5.3 mm off the axis), held here as a strict
+    expected failure: the motion tracker's contact mode had turned on in free space and its rotation command swung
+    from one control step to the next (tests/test_tracker_stall.py); with that fixed it completes, joint 6 still on
+    its limit (docs/planning.md, 'The task check')."""
     doc = json.loads((slider_run.plan / "task_check.json").read_text())
     assert doc["rollout"]["whole_success"], doc["rollout"]["failure"]
 

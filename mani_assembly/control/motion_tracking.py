@@ -65,7 +65,9 @@ class MotionTrackerConfig:
     ``K_t L^2`` = 500 N/m x (45 mm)^2 = 1.0 N m/rad in contact, the stiffness at which a push on the tip meets the
     same give through the part's turn as through its slide (docs/physics.md, "A compliance that complies")."""
     stall_progress: float = 0.0005
-    """A control step whose believed progress is below this (m) while the target leads counts towards a stall."""
+    """A control step whose believed progress is below this (m) while the target leads counts towards a stall; the
+    target must be one the last command pushed ahead: not the first call's (no command has moved the part yet: it
+    may start behind the path) nor one held by ``align_zone`` (the part slows as it closes on it, in free space)."""
     stall_steps: int = 2
     """Consecutive such steps that make a stall."""
 
@@ -102,8 +104,12 @@ class MotionTracker:
             self._last_progress = progress.clone()
             self._slow_steps = torch.zeros_like(progress, dtype=torch.long)
             self._complying = torch.zeros_like(progress, dtype=torch.bool)
+            self._pushed = torch.zeros_like(progress, dtype=torch.bool)  # no target commanded yet
         if cfg.comply_after_stall:
-            leading = self._target_s > progress + cfg.stall_progress
+            # only a target the last command pushed ahead makes a part that lags it stalled: the first call's target
+            # (the part may start behind the path) and one held for the alignment (the part slows as it closes on
+            # it, in free space) were never pushed
+            leading = self._pushed & (self._target_s > progress + cfg.stall_progress)
             slow = leading & (progress - self._last_progress < cfg.stall_progress)
             self._slow_steps = torch.where(slow, self._slow_steps + 1, torch.zeros_like(self._slow_steps))
             self._complying = self._complying | (self._slow_steps >= cfg.stall_steps)
@@ -120,6 +126,9 @@ class MotionTracker:
             self._waited = torch.where(waiting, self._waited + 1, self._waited)
             waiting = waiting & (self._waited <= cfg.align_patience)
             advance = torch.where(waiting, (cfg.align_zone - self._target_s).clamp(min=0.0), advance)
+            self._pushed = ~waiting
+        else:
+            self._pushed = torch.ones_like(self._pushed)
         self._target_s = torch.minimum(self._target_s + advance, progress + cfg.max_lead)
         self._target_s = torch.minimum(self._target_s, length + cfg.overshoot)
         target_p = start + direction * self._target_s[:, None]
