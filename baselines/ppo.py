@@ -84,7 +84,7 @@ class Args:
     board_tilt_deg: tuple[float, float] = (0.0, 90.0)
     """the FMB board's hole axis tilt from vertical, uniform in this range (the env's default 0-90 deg); (0, 0), a
     top-down board whose insertion is the same world direction in every episode, is a diagnostic of the world-frame
-    ablation (baselines/README.md, "Why Global does not learn"), not a protocol anything is ranked on"""
+    ablation (baselines/README.md, Table 1, "Global does not learn"), not a protocol anything is ranked on"""
     board_roll_deg: float = 45.0
     """the board's rotation about its hole axis, uniform in +- this (the env's default 45 deg); 0 with a top-down tilt
     and a --board-position fixes the board's whole pose: a diagnostic of the world-frame ablation, as above"""
