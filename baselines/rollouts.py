@@ -5,9 +5,10 @@
         --out baselines/rollouts
 
 Each rollout results file (``mani-assembly rollout --out``) gives one row: whole-assembly success with its Wilson
-interval, and per step the success among the rollouts that reached it. ``--steps KEY=FILE`` names step results
-(``mani-assembly evaluate --out``) whose per-assembly product of step rates is printed beside the rows of the same
-controller kind and noise (``mt0``: motion tracking at zero noise, ``mt1`` / ``eg1`` / ``bp1`` / ``rnd1``: motion
+interval, and per step the success among the rollouts that reached it. The JSON names the ``best_controller`` under
+the default protocol (most whole assemblies, then most parts seated; floors excluded). ``--steps KEY=FILE`` names step
+results (``mani-assembly evaluate --out``) whose per-assembly product of step rates is printed beside the rows of the
+same controller kind and noise (``mt0``: motion tracking at zero noise, ``mt1`` / ``eg1`` / ``bp1`` / ``rnd1``: motion
 tracking / the Equiv+Guided policy / the blind push / random actions at the default noise; ``-paper`` appended for
 rollouts on the bevelled joints), with their robot, since the step tasks' protocol is not the rollout's. The two
 floors (``blind_push``, ``random``) are marked as such.
@@ -19,7 +20,7 @@ import argparse
 import json
 from pathlib import Path
 
-from mani_assembly.protocol import FLOOR_POLICIES
+from mani_assembly.protocol import DEFAULT_NOISE_MODE, FLOOR_POLICIES
 
 KEY_OF_CONTROLLER = {"motion_tracking": "mt", "blind_push": "bp", "random": "rnd"}
 
@@ -101,6 +102,19 @@ def build(rollouts: list[dict], steps: dict[str, dict]) -> tuple[list[dict], str
     return rows, "\n".join(lines) + "\n"
 
 
+def best_controller(rows: list[dict]) -> str | None:
+    """The controller (as ``rollout --controller`` takes it) with the most whole assemblies under the default protocol
+    (full error, ``in_hand``, the plans' joints), ties broken by the parts it seated; floors never. None without such
+    rows."""
+    totals: dict[str, tuple[int, int]] = {}
+    for r in rows:
+        default = r["noise_fraction"] == 1 and r["noise_mode"] == DEFAULT_NOISE_MODE and r["preset"] == "plan"
+        if default and r["controller"] not in FLOOR_POLICIES:
+            whole, seated = totals.get(r["controller"], (0, 0))
+            totals[r["controller"]] = (whole + r["whole_success"], seated + sum(st["success"] for st in r["steps"]))
+    return max(totals, key=totals.get) if totals else None
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("rollouts", nargs="+", help="rollout results JSON files")
@@ -115,7 +129,8 @@ def main(argv: list[str] | None = None) -> int:
     docs = [json.loads(Path(p).read_text()) for p in args.rollouts]
     steps = {k: json.loads(Path(v).read_text()) for k, v in (s.split("=", 1) for s in args.steps)}
     rows, table = build(docs, steps)
-    Path(f"{args.out}.json").write_text(json.dumps({"rows": rows, "sources": args.rollouts}, indent=1) + "\n")
+    doc = {"best_controller": best_controller(rows), "rows": rows, "sources": args.rollouts}
+    Path(f"{args.out}.json").write_text(json.dumps(doc, indent=1) + "\n")
     Path(f"{args.out}.md").write_text(table)
     print(table)
     return 0

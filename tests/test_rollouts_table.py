@@ -47,3 +47,18 @@ def test_rows_carry_their_joints_and_get_the_product_of_the_same_joints():
     assert "| beams | motion_tracking | 1 | observation | paper | 3/5 = 0.60 [0.00, 1.00] | 3/5 | 0.5 (" in table
     rows, _ = rollouts.build([_rollout("paper", 3)], {"mt1": _steps(0.25)})
     assert rows[0]["assembly_step_product"] is None  # no bevelled-joint step results given: no product shown
+
+
+def test_the_best_controller_is_the_one_with_most_whole_assemblies_then_parts_seated_never_a_floor():
+    def row(controller: str, whole: int, seated: int, noise_mode: str = "in_hand") -> dict:
+        r = _rollout("plan", whole)
+        r["protocol"]["noise_mode"], r["controller"] = noise_mode, controller
+        r["summary"]["steps"][0]["success"] = seated
+        return r
+
+    docs = [row("motion_tracking", 0, 3), row("hybrid:eg.pt", 0, 4), row("blind_push", 0, 5)]
+    assert rollouts.best_controller(rollouts.build(docs, {})[0]) == "hybrid:eg.pt"
+    docs.append(row("ppo:eg.pt", 1, 1))
+    assert rollouts.best_controller(rollouts.build(docs, {})[0]) == "ppo:eg.pt"
+    # rows of another noise reading do not count
+    assert rollouts.best_controller(rollouts.build([row("ppo:x.pt", 5, 5, "observation")], {})[0]) is None
