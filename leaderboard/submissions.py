@@ -18,7 +18,7 @@ from leaderboard.checks import (
     read_json,
 )
 from leaderboard.trust import check_record, compare
-from mani_assembly.evaluation.evaluate import file_sha256
+from mani_assembly.hashing import file_sha256
 from mani_assembly.protocol import (
     FLOOR_POLICIES,
 )

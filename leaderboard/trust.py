@@ -23,6 +23,7 @@ from leaderboard.checks import (
 )
 from mani_assembly.evaluation import evaluate as ev
 from mani_assembly.evaluation import stats
+from mani_assembly.hashing import file_sha256
 from mani_assembly.protocol import (
     CHECKPOINT_KINDS,
     protocol_episodes,
@@ -277,7 +278,7 @@ def verify(
     record = {
         "verification_schema": VERIFICATION_SCHEMA_VERSION,
         "submission": path.name,
-        "submission_sha256": ev.file_sha256(path),
+        "submission_sha256": file_sha256(path),
         "policy": doc["policy"],
         "checkpoint_sha256": doc["checkpoint_sha256"],
         "weights_sha256": trust.weights_sha256,
