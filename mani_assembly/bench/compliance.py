@@ -6,13 +6,13 @@
 A gain cell is ``K_t:K_r:centre``: translational stiffness (N/m), rotational stiffness (N m/rad), and the compliance
 centre (``tcp``: the tool centre point; ``tip``: the held part's leading point, a remote centre of compliance).
 The virtual masses stay the package's (5 kg, 0.1 kg m^2); the damping is critical for each stiffness
-(``D = 2 sqrt(K M)``). Each cell: the floating Panda gripper, the physical error (``noise_mode="in_hand"``) scaled
-by ``--errors`` (1 = the paper's 4 mm / 4 deg), every peg on a 0.5 mm-per-side board with the given chamfer,
-seeds ``seed_start..seed_start+episodes-1`` (by default 500,000 on: tuning seeds, disjoint from the tables' 0-99 and
-the leaderboard's salted seeds; ``--seed-stride 100`` gives each peg its own, so 8 pegs meet 8 different errors), first
-success within 100 control steps (the protocol's ``success_once``). The tracker runs once per ``--rotation-gains``
-value (its contact mode's ``comply_rotation_gain``). Prints one JSON line per cell and controller; ``--out`` also
-writes them all to a JSON file.
+(``D = 2 sqrt(K M)``). Each cell: the floating Panda gripper (``--robot panda`` or ``xarm7``: an arm), the physical
+error (``noise_mode="in_hand"``) scaled by ``--errors`` (1 = the paper's 4 mm / 4 deg), every peg on a 0.5 mm-per-side
+board with the given chamfer, seeds ``seed_start..seed_start+episodes-1`` (by default 500,000 on: tuning seeds,
+disjoint from the tables' 0-99 and the leaderboard's salted seeds; ``--seed-stride 100`` gives each peg its own, so 8
+pegs meet 8 different errors), first success within 100 control steps (the protocol's ``success_once``). The tracker
+runs once per ``--rotation-gains`` value (its contact mode's ``comply_rotation_gain``). Prints one JSON line per cell
+and controller; ``--out`` also writes them all to a JSON file.
 
     python -m mani_assembly.bench.compliance --gains 500:10:tcp --rotation-gains 1 3 10 --seed-stride 100 \
         --episodes 10 --controllers motion_tracking           # the contact mode's gain (docs/physics.md)
@@ -67,6 +67,7 @@ def episode_outcomes(
     horizon: int = 100,
     seed_stride: int = 0,
     rotation_gain: float | None = None,
+    robot: str = "floating_panda_gripper",
     **env_kwargs,
 ) -> list[dict]:
     """One record per episode of ``controller`` over ``pegs`` x ``seeds`` (the i-th peg's seeds shifted by
@@ -78,7 +79,7 @@ def episode_outcomes(
         env = gym.make(
             "FMBPegInsert-v1",
             peg=peg,
-            robot_uids="floating_panda_gripper",
+            robot_uids=robot,
             noise_mode="in_hand",
             reconfiguration_freq=0,
             obs_mode="none",
@@ -135,6 +136,9 @@ def main(argv: list[str] | None = None) -> int:
         "--seed-stride", type=int, default=0, help="shift the i-th peg's seeds by i x this (100: 8 pegs, 8 errors)"
     )
     parser.add_argument("--pegs", nargs="+", default=list(PEG_NAMES))
+    parser.add_argument(
+        "--robot", default="floating_panda_gripper", help="floating_panda_gripper (default), panda or xarm7"
+    )
     parser.add_argument("--episodes", type=int, default=4, help="seeds per peg")
     parser.add_argument("--seed-start", type=int, default=TUNING_SEED_START)
     parser.add_argument("--out", type=Path, default=None)
@@ -159,12 +163,13 @@ def main(argv: list[str] | None = None) -> int:
                         seeds,
                         seed_stride=args.seed_stride,
                         rotation_gain=rotation_gain,
+                        robot=args.robot,
                         admittance=admittance,
                         clearance=0.0005,
                         chamfer=chamfer * 1e-3,
                         **env_pose_noise(error),
                     )
-                    row = dict(gains=gains, chamfer_mm=chamfer, error=error, controller=controller)
+                    row = dict(robot=args.robot, gains=gains, chamfer_mm=chamfer, error=error, controller=controller)
                     if rotation_gain is not None:
                         row["rotation_gain"] = rotation_gain
                     wins = sum(o["success"] for o in outcomes)
