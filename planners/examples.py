@@ -241,3 +241,34 @@ def export_slider(folder: Path, seed: int = 0, segments: int = 32) -> Path:
     """:func:`slider_assembly` as a CAD export: part-local STLs in mm and ``poses.json``, no collision pieces
     (``mani-assembly plan <folder> --units mm`` decomposes every part itself)."""
     return write_part_local(folder, slider_assembly(segments), seed)
+
+
+def rounded_assembly(segments: int = 96) -> dict:
+    """A high-resolution 3-part assembly with rounded edges (manifold3d booleans, mm, **touching faces**), as a CAD
+    export with fillets comes: an 80 x 50 x 20 base with 2 mm rounded edges (the hull of ``segments``-gon spheres,
+    about 9,000 faces) and two blind holes (r 4, 12 deep; 64-gons), two pins (r 4, 32 long, the holes' own 64-gons)
+    standing in them, and a 60 x 40 x 10 cover with 2 mm rounded edges set on the base's top face, with two through
+    holes over the pins (the pins stand 10 mm proud of it). Returns part -> manifold3d solid (mm, assembled)."""
+    from manifold3d import CrossSection, Manifold
+
+    def rounded_box(x0, y0, z0, x1, y1, z1, r=2.0):
+        corners = [(x, y, z) for x in (x0 + r, x1 - r) for y in (y0 + r, y1 - r) for z in (z0 + r, z1 - r)]
+        return Manifold.batch_hull([Manifold.sphere(r, segments).translate(c) for c in corners])
+
+    def cylinder(r, z0, z1, x=0.0):
+        return Manifold.extrude(CrossSection.circle(r, 64).translate([x, 0.0]), z1 - z0).translate([0, 0, z0])
+
+    holes = (-20.0, 20.0)
+    base = rounded_box(-40, -25, 0, 40, 25, 20)
+    cover = rounded_box(-30, -20, 20, 30, 20, 30)
+    solids = {}
+    for side, x in zip(("left", "right"), holes, strict=True):
+        base = base - cylinder(4.0, 8.0, 20.0, x)
+        cover = cover - cylinder(4.0, 10.0, 40.0, x)
+        solids[f"pin_{side}"] = cylinder(4.0, 8.0, 40.0, x)
+    return {"base": base, "cover": cover, **solids}
+
+
+def export_rounded(folder: Path, seed: int = 0, segments: int = 96) -> Path:
+    """:func:`rounded_assembly` as a CAD export: part-local STLs in mm and ``poses.json``, no collision pieces."""
+    return write_part_local(folder, rounded_assembly(segments), seed)

@@ -31,6 +31,10 @@ WALL_HELD_MIN_DEPTH_M = 0.02
 """A part whose centre of mass is not over its own base (a disc on its edge) is accepted only in a pocket at least
 this deep, where the walls hold it upright; the drop test then decides."""
 MAX_DROP_SETTLE_M = 0.004
+MAX_DROP_TURN_DEG = 2.5
+"""Half of what ``Assembly-v1`` allows a waiting part (5 deg, then ``part_dropped``): a round leg picked across two
+facets of its 32-gon lay 5.6 deg off its square block's face, settled 2.3 mm (under the 4 mm limit) by rolling onto
+it, and failed the zero-error rollout at its first step (the stool exported with zero clearance)."""
 PICK_TCP_ROTATION = np.diag([1.0, -1.0, -1.0])
 """TCP orientation at every pick (world): approach straight down, fingers closing along world y."""
 
@@ -176,6 +180,11 @@ def verify_fixture(fixture: Fixture, part_pieces: list[np.ndarray], hulls: list 
         raise FixtureError(
             f"{fixture.part}: part moves {fixture.drop_settle_m * 1e3:.1f} mm in its fixture (drop test, limit "
             f"{MAX_DROP_SETTLE_M * 1e3:.1f} mm)"
+        )
+    if result.turned_deg["part"] > MAX_DROP_TURN_DEG:
+        raise FixtureError(
+            f"{fixture.part}: part turns {result.turned_deg['part']:.1f} deg in its fixture (drop test, limit "
+            f"{MAX_DROP_TURN_DEG:g} deg)"
         )
     height = float(np.concatenate(placed)[:, 2].max() - np.concatenate(placed)[:, 2].min())
     block = Body([fcl_convex(p) for p in fixture.pieces])  # exact; the part's pieces carry the touch tolerance

@@ -9,7 +9,7 @@ that is not held by geometry and friction falls. "Stays put" means: every vertex
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -33,6 +33,7 @@ class StabilityResult:
     stable: bool
     displacement_m: dict[str, float]  # largest vertex displacement per free part over the whole simulation
     late_motion_m: dict[str, float]  # and over the last LATE_SECONDS
+    turned_deg: dict[str, float] = field(default_factory=dict)  # how far each free part turned, start to end
 
     @property
     def worst(self) -> str | None:
@@ -111,12 +112,13 @@ def simulate_held(
         scene.step()
         if k == max(0, late - 1):
             mid_pose = {n: entities[n].pose.to_transformation_matrix() for n in corners}
-    disp, late_motion = {}, {}
+    disp, late_motion, turned = {}, {}, {}
     for name, verts in corners.items():
         end = entities[name].pose.to_transformation_matrix()
+        turned[name] = float(np.degrees(np.arccos(np.clip(0.5 * (np.trace(end[:3, :3]) - 1.0), -1.0, 1.0))))
         moved = verts @ end[:3, :3].T + end[:3, 3]
         mid = verts @ mid_pose[name][:3, :3].T + mid_pose[name][:3, 3]
         disp[name] = float(np.linalg.norm(moved - verts, axis=1).max())
         late_motion[name] = float(np.linalg.norm(moved - mid, axis=1).max())
     result = StabilityResult(True, disp, late_motion)
-    return StabilityResult(result.worst is None, disp, late_motion)
+    return StabilityResult(result.worst is None, disp, late_motion, turned)

@@ -153,3 +153,36 @@ def test_at_zero_clearance_the_pieces_are_the_solids_and_may_touch(tmp_path):
     assert all(g.min_gap > 0 for g in report)  # shrunk by the touching tolerance, nothing meets a neighbour
     for p in parts:
         assert abs(pieces_to_manifold(p.pieces).volume() - p.mesh.volume) / p.mesh.volume < 1e-4, p.name
+
+
+def test_the_zero_clearance_gamepad_gets_exact_pieces_for_every_part(tmp_path):
+    """Two geometry fixes found planning the project's assemblies exported with touching faces: Qhull failed on a
+    button flange's halfspaces far from the origin (the flange, 35 % of the button, was dropped), and a top-shell
+    wedge at a stick's bore was cut by the plane of the stick's end rather than its side (90 % of it cut away)."""
+    from planners.examples import export_zero_clearance
+
+    report: list = []
+    parts = load_parts(export_zero_clearance("gamepad", tmp_path / "cad", seed=1), "mm", report=report)
+    assert [g.method for g in report] == ["exact"] * 6
+    for p in parts:
+        lowest = p.mesh.volume - 0.5 * CLEARANCE_M * p.mesh.area
+        assert lowest * 0.98 <= pieces_to_manifold(p.pieces).volume() <= p.mesh.volume, p.name
+
+
+@pytest.mark.slow
+def test_the_rounded_assembly_gets_exact_pieces_that_pass_the_plan_check_volume(tmp_path):
+    """:func:`planners.examples.rounded_assembly` (5.7k-face parts, 2 mm rounded edges, blind and through holes,
+    touching faces): every part gets exact pieces, and their union, as written to collision.json (rounded to 10 nm),
+    fills the part. manifold3d's own hull of one of the cover's pieces (1,053 points) was not convex, 2.2 x its
+    volume, and ``plan check`` failed the plan; the union is now of Qhull's hulls."""
+    from mani_assembly.geometry import load_pieces, save_pieces
+    from planners.examples import export_rounded
+
+    report: list = []
+    parts = load_parts(export_rounded(tmp_path / "cad", seed=1), "mm", report=report)
+    assert [g.method for g in report] == ["exact"] * 4 and min(len(p.mesh.faces) for p in parts[:2]) > 5000
+    save_pieces(tmp_path / "collision.json", {p.name: p.pieces for p in parts}, {})
+    groups, _ = load_pieces(tmp_path / "collision.json")
+    for p in parts:
+        lowest = p.mesh.volume - 0.5 * CLEARANCE_M * p.mesh.area
+        check_pieces(p.name, groups[p.name], p.mesh.volume, volume_tolerance=0.01, lowest_volume=lowest)

@@ -61,6 +61,13 @@ def _polytope(halfspaces: np.ndarray) -> np.ndarray | None:
     try:
         return np.asarray(HalfspaceIntersection(halfspaces, point).intersections)
     except (ValueError, RuntimeError):  # scipy's QhullError is a RuntimeError
+        pass
+    # Qhull can fail on near-duplicate halfspaces far from the origin (a 32-gon flange of a float32 STL, 124 rows,
+    # metres: "large increase in qh.max_outside"); the same halfspaces moved to the interior point do not
+    shifted = np.column_stack([halfspaces[:, :3], halfspaces[:, 3] + halfspaces[:, :3] @ point])
+    try:
+        return np.asarray(HalfspaceIntersection(shifted, np.zeros(3)).intersections) + point
+    except (ValueError, RuntimeError):
         return None
 
 
@@ -124,6 +131,33 @@ def _front_hits(
         return False
     obj = _obj(region)
     return any(fcl.collide(obj, o, fcl.CollisionRequest(), fcl.CollisionResult()) > 0 for o in others)
+
+
+def _volume(points: np.ndarray | None) -> float:
+    if points is None:
+        return 0.0
+    try:
+        return float(ConvexHull(points).volume)
+    except (ValueError, RuntimeError):
+        return 0.0
+
+
+def _incident_faces(mesh: trimesh.Trimesh, point: np.ndarray, tri: int) -> list[int]:
+    """``tri`` first, then the other faces of ``mesh`` that pass through ``point`` (within 1e-9 of the mesh's size),
+    with a different normal: the faces that meet at an edge or a corner there."""
+    tol = 1e-9 * float(np.ptp(mesh.vertices, axis=0).max())
+    tris = np.asarray(mesh.triangles)
+    near = np.flatnonzero(np.all((tris.min(axis=1) - tol <= point) & (point <= tris.max(axis=1) + tol), axis=1))
+    normals = np.asarray(mesh.face_normals)
+    out = [tri]
+    if len(near):
+        d = np.linalg.norm(
+            trimesh.triangles.closest_point(tris[near], np.repeat([point], len(near), 0)) - point, axis=1
+        )
+        for k in near[d <= tol]:
+            if all(normals[k] @ normals[j] < 1 - 1e-6 for j in out):
+                out.append(int(k))
+    return out
 
 
 def _near(points: np.ndarray, bounds: Mapping[str, np.ndarray], margin: float) -> list[str]:
@@ -190,9 +224,17 @@ def contact_clearance(
                 break
             mesh = others[gap.neighbour]
             closest, _, tri = trimesh.proximity.closest_point(mesh, np.asarray([gap.point]))
-            m = np.asarray(mesh.face_normals)[int(tri[0])]
-            hs = np.vstack([hs, [*(-m), float(m @ closest[0]) + offset]])  # keep m . (x - q) >= offset
-            result = _polytope(hs)
+            q = closest[0]
+            cuts = []
+            for k in _incident_faces(mesh, q, int(tri[0])):  # keep m . (x - q) >= offset
+                m = np.asarray(mesh.face_normals)[k]
+                cut = np.vstack([hs, [*(-m), float(m @ q) + offset]])
+                kept = _polytope(cut)
+                cuts.append((_volume(kept), -len(cuts), cut, kept))
+            # where the closest place is an edge or a corner of the other part, the face whose plane cuts the least
+            # off the piece (the shaft's side, not its end, for a wedge of a top shell at a stick's bore: the end's
+            # plane cut 90 % of the piece away)
+            _, _, hs, result = max(cuts, key=lambda c: c[:2])
             report.clips += 1
         if result is not None and piece_width(result) >= min_width:
             out.append(result)

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 import trimesh
-from manifold3d import Manifold, OpType
+from manifold3d import Manifold, Mesh64, OpType
 
 PIECES_SCHEMA_VERSION = 1
 
@@ -27,9 +27,31 @@ def pieces_to_trimesh(pieces: list[np.ndarray]) -> list[trimesh.Trimesh]:
 
 
 def pieces_to_manifold(pieces: list[np.ndarray]) -> Manifold:
-    """The union of the convex hulls of the pieces as one manifold (for volume and boolean checks)."""
-    hulls = [Manifold.hull_points(np.asarray(p, dtype=np.float64)) for p in pieces]
-    return Manifold.batch_boolean(hulls, OpType.Add)
+    """The union of the convex hulls of the pieces as one manifold (for volume and boolean checks).
+
+    Each hull is Qhull's (what trimesh and the collision checks use), not ``Manifold.hull_points``: on a piece of a
+    finely tessellated rounded part (1,053 points, a 60 x 33 x 10 mm slab of a filleted plate, rounded to 10 nm by
+    :func:`save_pieces`) manifold3d's hull was not convex, with 657 faces that had points of the piece outside them
+    by up to 19 mm, and 2.2 times the piece's volume."""
+    return Manifold.batch_boolean([_hull(np.asarray(p, dtype=np.float64)) for p in pieces], OpType.Add)
+
+
+def _hull(points: np.ndarray) -> Manifold:
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        hull = ConvexHull(points, qhull_options="Qt")
+    except (QhullError, ValueError):  # flat or too few points: manifold3d's hull of them (empty or degenerate)
+        return Manifold.hull_points(points)
+    faces = hull.simplices.copy()
+    a, b, c = (points[faces[:, k]] for k in range(3))
+    flip = np.einsum("ij,ij->i", np.cross(b - a, c - a), hull.equations[:, :3]) < 0
+    faces[flip] = faces[flip][:, ::-1]  # outward, as Qhull's facet normals
+    used, faces = np.unique(faces, return_inverse=True)
+    try:
+        return Manifold(Mesh64(np.ascontiguousarray(points[used]), faces.reshape(-1, 3).astype(np.uint32)))
+    except Exception:  # Qhull's triangulation not a closed 2-manifold: manifold3d's hull of the extreme points
+        return Manifold.hull_points(np.ascontiguousarray(points[hull.vertices]))
 
 
 def save_pieces(path: str | Path, groups: dict[str, list[np.ndarray]], meta: dict[str, Any]) -> None:
