@@ -11,7 +11,8 @@ import torch
 
 import mani_assembly.envs  # noqa: F401  (registers the tasks)
 from mani_assembly import protocol
-from mani_assembly.evaluation.evaluate import Controller, evaluate
+from mani_assembly.evaluation.controllers import Controller
+from mani_assembly.evaluation.evaluate import evaluate
 from mani_assembly.protocol import BLIND_PUSH_CEILING, DEFAULT_NOISE_MODE, suites
 
 SHIPPED = "baselines/checkpoints/equiv_guided.pt"

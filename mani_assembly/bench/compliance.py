@@ -34,7 +34,7 @@ from mani_assembly.cad.fmb import PEG_NAMES
 from mani_assembly.control.admittance import AdmittanceConfig
 from mani_assembly.control.motion_tracking import MotionTrackerConfig
 from mani_assembly.envs.insertion.env import DEFAULT_ADMITTANCE
-from mani_assembly.evaluation.evaluate import Controller
+from mani_assembly.evaluation.controllers import Controller
 from mani_assembly.protocol import env_pose_noise
 
 CONTROLLERS = ("motion_tracking", "blind_push")

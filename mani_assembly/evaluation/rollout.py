@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from mani_assembly.cad.assemblies import ASSEMBLY_PRESETS
-from mani_assembly.evaluation.evaluate import Controller
+from mani_assembly.evaluation.controllers import Controller
 from mani_assembly.evaluation.stats import wilson_interval
 from mani_assembly.hashing import file_sha256
 from mani_assembly.protocol import (
