@@ -26,7 +26,15 @@ from mani_assembly.geometry.collide import (
     sweep_clear,
 )
 from mani_assembly.geometry.mesh_bvh import penetration_tolerance
-from mani_assembly.plans import Plan, PlanObstacles, PlanSegment, load_plan, pose_to_matrix, resolve_plan_path
+from mani_assembly.plans import (
+    Plan,
+    PlanObstacles,
+    PlanSegment,
+    load_plan,
+    pose_to_matrix,
+    resolve_plan_path,
+    rotation_angle,
+)
 from planners.fixtures import Fixture, verify_fixture
 from planners.motion import path_states
 from planners.problem import PATH_STEP_M
@@ -60,8 +68,7 @@ class CheckReport:
 
 def _pose_error(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
     rel = np.linalg.inv(a) @ b
-    angle = float(np.arccos(np.clip((np.trace(rel[:3, :3]) - 1) / 2, -1, 1)))
-    return float(np.linalg.norm(rel[:3, 3])), angle
+    return float(np.linalg.norm(rel[:3, 3])), rotation_angle(rel)
 
 
 @dataclass

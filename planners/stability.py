@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from mani_assembly.plans import rotation_angle
 from mani_assembly.sim.settings import CONTACT_OFFSET, FRICTION
 
 if TYPE_CHECKING:
@@ -115,7 +116,7 @@ def simulate_held(
     disp, late_motion, turned = {}, {}, {}
     for name, verts in corners.items():
         end = entities[name].pose.to_transformation_matrix()
-        turned[name] = float(np.degrees(np.arccos(np.clip(0.5 * (np.trace(end[:3, :3]) - 1.0), -1.0, 1.0))))
+        turned[name] = float(np.degrees(rotation_angle(end)))
         moved = verts @ end[:3, :3].T + end[:3, 3]
         mid = verts @ mid_pose[name][:3, :3].T + mid_pose[name][:3, 3]
         disp[name] = float(np.linalg.norm(moved - verts, axis=1).max())

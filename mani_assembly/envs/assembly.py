@@ -47,7 +47,7 @@ from mani_assembly.envs.transit_contacts import (
 )
 from mani_assembly.frames import pose_matrices
 from mani_assembly.geometry import transform_points
-from mani_assembly.plans import load_workcell_spec
+from mani_assembly.plans import load_workcell_spec, rotation_angle
 from mani_assembly.plans.steps import resolve_step_plan, step_scene
 from mani_assembly.protocol import ASSEMBLY_PRESET, DEFAULT_NOISE_MODE, POSE_NOISE, check_noise_mode
 from mani_assembly.sim.actors import PiecesActorBuilder
@@ -694,7 +694,7 @@ class AssemblyEnv(CoreViews, BaseEnv):
             now = pose_matrices(actor.pose.raw_pose.double())[0].numpy()
             want = ref_now @ np.linalg.inv(assembled[first]) @ assembled[name]
             rel = np.linalg.inv(want) @ now
-            angle = np.degrees(np.arccos(np.clip((np.trace(rel[:3, :3]) - 1) / 2, -1, 1)))
+            angle = np.degrees(rotation_angle(rel))
             self.final_errors[name] = {
                 "position_mm": float(np.linalg.norm(rel[:3, 3]) * 1e3),
                 "angle_deg": float(angle),

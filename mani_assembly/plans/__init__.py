@@ -31,7 +31,7 @@ from mani_assembly.plans.model import (
     PlanSegment,
     PlanStep,
 )
-from mani_assembly.plans.poses import matrix_to_pose, pose_to_matrix, rounded
+from mani_assembly.plans.poses import matrix_to_pose, pose_to_matrix, rotation_angle, rounded
 from mani_assembly.plans.read import load_plan, parse_plan, resolve_plan_path, shipped_plans, validate_plan
 from mani_assembly.plans.workcell import WORKCELL_SCHEMA_VERSION, ArmSpec, WorkcellSpec, load_workcell_spec
 from mani_assembly.plans.write import (
@@ -71,6 +71,7 @@ __all__ = [
     "part_entry",
     "plan_document",
     "pose_to_matrix",
+    "rotation_angle",
     "relpath",
     "resolve_plan_path",
     "rounded",

@@ -49,6 +49,12 @@ def matrix_to_pose(m: np.ndarray) -> list[float]:
     return [round(float(v), 9) + 0.0 for v in [*np.asarray(m)[:3, 3], *q]]
 
 
+def rotation_angle(m: np.ndarray) -> float:
+    """The angle (rad, 0..pi) of the rotation in ``m`` (3x3, or the rotation block of a 4x4)."""
+    r = np.asarray(m)[:3, :3]
+    return float(np.arccos(np.clip((np.trace(r) - 1) / 2, -1, 1)))
+
+
 def rounded(a: Any, digits: int = 9) -> list:
     """An array as nested lists rounded to ``digits`` (no ``-0.0``): how every array is written."""
     return (np.round(np.asarray(a, dtype=np.float64), digits) + 0.0).tolist()
