@@ -43,6 +43,7 @@ def _assembly_names() -> list[str]:
 
 def _cmd_demo(args: argparse.Namespace) -> int:
     from mani_assembly.demo import run_assembly_demo
+    from mani_assembly.evaluation.rollout import failure_text
 
     summary = run_assembly_demo(
         assembly=args.assembly,
@@ -59,8 +60,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     if summary["whole_success"]:
         outcome = f"SUCCESS: the whole {summary['assembly']} assembly ({done} insertions)"
     else:
-        f = summary["failure"] or {}
-        outcome = f"FAILURE at step {f.get('step')}: {f.get('reason')} ({f.get('detail')}); {done} insertions done"
+        outcome = f"FAILURE at {failure_text(summary['failure'])}; {done} insertions done"
     print(
         f"{outcome} with {summary['controller']} in {summary['sim_time_s']:.1f} s simulated, "
         f"{summary['wall_time_s']:.0f} s wall; video {summary.get('video')}, summary {summary['summary']}"

@@ -66,6 +66,12 @@ def _recorder(env, out_dir: Path, frame_every: int):
     )
 
 
+def failure_text(failure: dict | None) -> str:
+    """A rollout's first failure (``summary["failure"]``) in words: ``step k: reason (detail)``."""
+    f = failure or {}
+    return f"step {f.get('step')}: {f.get('reason')} ({f.get('detail')})"
+
+
 def run_rollouts(
     assembly: str | None = None,
     plan: str | None = None,

@@ -28,6 +28,7 @@ import sys
 import time
 from pathlib import Path
 
+from mani_assembly.evaluation.rollout import failure_text
 from mani_assembly.protocol import ASSEMBLY_PRESET, SEED_START
 
 TASK_CHECK_SCHEMA_VERSION = 1
@@ -169,8 +170,7 @@ def format_task_check(doc: dict) -> str:
         if whole["whole_success"]:
             outcome = f"assembled, {done} insertions"
         else:
-            f = whole["failure"] or {}
-            outcome = f"FAILED at step {f.get('step')}: {f.get('reason')} ({f.get('detail')}); {done} insertions done"
+            outcome = f"FAILED at {failure_text(whole['failure'])}; {done} insertions done"
         lines.append(
             f"whole assembly (Assembly-v1, two Pandas, zero error, seed {seed}): {outcome}, "
             f"{whole['sim_time_s']:.1f} s simulated"
@@ -189,10 +189,7 @@ def failure_message(doc: dict, where: str | Path) -> str | None:
     ]
     whole = doc["rollout"]
     if whole is not None and not whole["whole_success"]:
-        f = whole["failure"] or {}
-        failed.append(
-            f"the whole Assembly-v1 rollout failed at step {f.get('step')}: {f.get('reason')} ({f.get('detail')})"
-        )
+        failed.append(f"the whole Assembly-v1 rollout failed at {failure_text(whole['failure'])}")
     if not failed:
         return None
     return (
