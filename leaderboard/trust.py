@@ -82,8 +82,11 @@ def difference_interval(claim: dict, result: dict) -> tuple[float, float]:
     sample too, so its noise counts as much as the re-run's. Testing the claimed mean against the re-run's interval
     alone flags about 1 honest entry in 6 for equal episode counts (1.96 / sqrt 2 standard errors of the
     difference), and every perfect claim whose re-run misses one episode."""
-    c, c_low, c_high = measured_interval(claim)
-    m, m_low, m_high = measured_interval(result)
+    return _difference(measured_interval(claim), measured_interval(result))
+
+
+def _difference(claimed: tuple[float, float, float], measured: tuple[float, float, float]) -> tuple[float, float]:
+    (c, c_low, c_high), (m, m_low, m_high) = claimed, measured
     return c - m - math.hypot(c - c_low, m_high - m), c - m + math.hypot(c_high - c, m - m_low)
 
 
@@ -91,8 +94,8 @@ def compare(claim: dict, result: dict) -> dict:
     """The claimed numbers against a re-measurement: the row is consistent when the interval of their difference
     (:func:`difference_interval`) holds 0; per column, whether the claimed rate lies in its re-measured Wilson
     interval (informative only: with 8 columns one falls outside by chance a third of the time)."""
-    mean, low, high = measured_interval(result)
-    diff_low, diff_high = difference_interval(claim, result)
+    mean, low, high = remeasured = measured_interval(result)  # a bootstrap each: computed once
+    diff_low, diff_high = _difference(measured_interval(claim), remeasured)
     measured = columns(result)
     per_column = {}
     for name, (rate, _, _) in columns(claim).items():
