@@ -15,6 +15,12 @@ On the CPU each env runs in its own process (``--num-envs`` processes); TensorBo
 checkpoints (tensors only, written atomically) to ``runs/<run-name>/checkpoints``. A resumed run logs
 ``charts/resumed_at`` at the step it resumed from and keeps the list of those steps in its checkpoint (``resumed_at``).
 
+Fine-tuning on the assemblies (issue 25, the paper's "a little amount of data from the test scenario"):
+``--task assembly_steps --assemblies beams stool ... --success seat --init-from <checkpoint>`` trains one policy on
+every step of the listed assemblies (``AssemblyStep-v1``, a uniformly drawn step per episode), to the full seat,
+starting from a peg generalist's weights and observation statistics (a fresh optimizer and curriculum). The
+assemblies left out are the held-out ones.
+
 Throughput: ``--measure-env-sps-steps N`` first steps the same vector env N times with random actions (env-only
 steps/s), then logs ``charts/sps_ratio`` = training steps/s (rollout and update) / env-only steps/s next to
 ``charts/SPS`` and writes both, with where the time went, to ``runs/<run-name>/throughput.json``.
@@ -27,7 +33,7 @@ import os
 import random
 import shutil
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import gymnasium as gym
@@ -40,7 +46,17 @@ from tqdm import tqdm
 
 from mani_assembly.curriculum import SuccessCurriculum
 from mani_assembly.policies import MLPActorCritic
-from mani_assembly.protocol import DEFAULT_NOISE_MODE, FMB_PRESET, check_noise_mode
+from mani_assembly.protocol import (
+    ASSEMBLY_NAMES,
+    ASSEMBLY_PRESET,
+    DEFAULT_NOISE_MODE,
+    FMB_PRESET,
+    STEP_SUCCESS_MODES,
+    check_noise_mode,
+)
+
+TASKS = ("fmb", "assembly_steps")
+STEP_SAMPLINGS = ("uniform", "failures")
 
 
 @dataclass
@@ -49,12 +65,26 @@ class Args:
     """one of: global, equiv, equiv_guided"""
     robot: str = "floating_panda_gripper"
     """embodiment used for training (the policy acts in object space, so it transfers to other arms)"""
+    task: str = "fmb"
+    """what to train on: fmb (FMBPegInsert-v1, the pegs) or assembly_steps (AssemblyStep-v1, every step of
+    --assemblies, one drawn per episode: fine-tuning on the assemblies)"""
     peg: str = "all"
-    """an FMB peg name, or all for the generalist"""
+    """fmb: an FMB peg name, or all for the generalist"""
+    assemblies: tuple[str, ...] = ASSEMBLY_NAMES
+    """assembly_steps: the assemblies whose steps are trained on (the rest are held out)"""
+    success: str = "1cm"
+    """assembly_steps: the step's success, 1cm (Table 2's) or seat (the full depth, as a whole rollout asks)"""
+    step_sampling: str = "uniform"
+    """assembly_steps: how each episode's step is drawn, uniform or failures (in proportion to the step's failure
+    rate over its last 20 episodes in that env worker, at least 0.1: the steps that fail get the practice)"""
+    init_from: str | None = None
+    """start from this checkpoint's weights and observation statistics (a policy of baselines/checkpoints, or a
+    run's checkpoint), with a fresh optimizer and curriculum: fine-tuning. Its obs and action sizes must match"""
     reward_mode: str = "sparse"
     """sparse (the paper's success-only reward) or normalized_dense (success plus potential-based shaping)"""
-    preset: str = FMB_PRESET
-    """peg geometry: paper (a lead-in chamfer and a clearance) or hard (0.5 mm clearance, no chamfer)"""
+    preset: str | None = None
+    """the joints: fmb, paper (the default: a lead-in chamfer and a clearance) or hard (0.5 mm clearance, no
+    chamfer); assembly_steps, plan (the default: the plan's joints) or paper (a 2 mm lead-in at every joint)"""
     noise_mode: str = DEFAULT_NOISE_MODE
     """where the 4 mm / 4 deg pose error goes (mani_assembly.protocol): in_hand (the grasp itself, the
     true pose observed; the benchmark's), hidden (the grasp, only the believed pose observed) or observation (only
@@ -174,6 +204,61 @@ class NumpyEnv(gym.Wrapper):
         return obs[0].cpu().numpy(), float(reward[0]), bool(terminated[0]), truncated, {"success": success}
 
 
+class AssemblyStepMix(gym.Env):
+    """Every step of several assemblies as one env (in one worker process): each episode runs a step drawn uniformly,
+    or (``sampling="failures"``) in proportion to how often the step failed over its last ``window`` episodes here
+    (at least ``floor``; 1 before its first), so the steps that fail get the practice. Seeded from the first seeded
+    reset. Each step's ``AssemblyStep-v1`` is built on first use and kept (one scene per step, never reconfigured:
+    about 0.3 s and 2 MB each)."""
+
+    def __init__(self, make_step, steps: list[tuple[str, int]], sampling: str = "uniform", window: int = 20):
+        self.make_step, self.steps, self.sampling, self.window, self.floor = make_step, steps, sampling, window, 0.1
+        self.envs: dict = {}
+        self.outcomes: dict[tuple[str, int], list[bool]] = {step: [] for step in steps}
+        first = self._env(steps[0])
+        self.single_observation_space = self.observation_space = first.single_observation_space
+        self.single_action_space = self.action_space = first.single_action_space
+        self.rng, self.current, self.ran, self.succeeded = np.random.default_rng(0), steps[0], False, False
+
+    def _env(self, step: tuple[str, int]) -> gym.Env:
+        if step not in self.envs:
+            self.envs[step] = self.make_step(*step)
+        return self.envs[step]
+
+    def weights(self) -> np.ndarray:
+        """The draw's probability of each step."""
+        if self.sampling == "uniform":
+            return np.full(len(self.steps), 1.0 / len(self.steps))
+        fail = [1.0 - float(np.mean(o)) if o else 1.0 for o in (self.outcomes[s] for s in self.steps)]
+        w = np.maximum(np.asarray(fail), self.floor)
+        return w / w.sum()
+
+    def reset(self, *, seed=None, options=None):
+        if self.ran:  # the episode that ends here: its outcome, for the failure-weighted draw
+            self.outcomes[self.current] = (self.outcomes[self.current] + [self.succeeded])[-self.window :]
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+        self.current = self.steps[int(self.rng.choice(len(self.steps), p=self.weights()))]
+        self.ran, self.succeeded = False, False
+        return self._env(self.current).reset(seed=int(self.rng.integers(2**31)), options=options)
+
+    def step(self, action):
+        out = self._env(self.current).step(action)
+        self.ran, self.succeeded = True, self.succeeded or bool(out[-1]["success"][0])
+        return out
+
+    def close(self):
+        for env in self.envs.values():
+            env.close()
+
+
+def assembly_steps(assemblies: tuple[str, ...]) -> list[tuple[str, int]]:
+    """Every (assembly, step index) of the shipped ``assemblies``, in plan order."""
+    from mani_assembly.plans.steps import resolve_step_plan
+
+    return [(name, k) for name in assemblies for k in range(len(resolve_step_plan(name, None).steps))]
+
+
 def make_env(args: Args, rank: int):
     def thunk():
         import mani_assembly.envs  # noqa: F401  (registers the tasks, as `import mani_skill.envs` does)
@@ -182,16 +267,30 @@ def make_env(args: Args, rank: int):
         torch.set_num_threads(args.torch_threads)
 
         guided = args.variant == "equiv_guided"
+        wrapper = GlobalWrapper if args.variant == "global" else EquivariantWrapper
+        common = dict(
+            robot_uids=args.robot,
+            reset_mode="guided" if guided else "nominal",
+            reward_mode=args.reward_mode,
+            preset=args.preset or (FMB_PRESET if args.task == "fmb" else ASSEMBLY_PRESET),
+            noise_mode=args.noise_mode,
+            obs_mode="none",  # the wrappers build the observation
+        )
+        if args.task == "assembly_steps":
+
+            def make_step(assembly: str, step: int) -> gym.Env:
+                kwargs = dict(assembly=assembly, step=step, success=args.success, reconfiguration_freq=0)
+                return wrapper(gym.make("AssemblyStep-v1", **kwargs, **common))
+
+            mix = AssemblyStepMix(make_step, assembly_steps(args.assemblies), args.step_sampling)
+            env = NumpyEnv(mix, guided, args.max_episode_steps)
+            env.action_space.seed(args.seed + rank)
+            return env
         env = gym.make(
             "FMBPegInsert-v1",
             peg=args.peg,
-            robot_uids=args.robot,
             reconfiguration_freq=args.reconfiguration_freq,
-            reset_mode="guided" if guided else "nominal",
-            reward_mode=args.reward_mode,
-            preset=args.preset,
-            noise_mode=args.noise_mode,
-            obs_mode="none",  # the wrappers build the observation
+            **common,
             pre_insertion_sampling=args.pre_insertion_sampling,
             board_tilt_deg=tuple(args.board_tilt_deg),
             board_roll_deg=args.board_roll_deg,
@@ -209,8 +308,7 @@ def make_env(args: Args, rank: int):
                 else {"pre_insertion_range": tuple(x * 1e-3 for x in args.pre_insertion_mm)}
             ),
         )
-        env = (GlobalWrapper if args.variant == "global" else EquivariantWrapper)(env)
-        env = NumpyEnv(env, guided, args.max_episode_steps)
+        env = NumpyEnv(wrapper(env), guided, args.max_episode_steps)
         env.action_space.seed(args.seed + rank)
         return env
 
@@ -251,15 +349,30 @@ def main(args: Args) -> Path:
     if args.variant not in ("global", "equiv", "equiv_guided"):
         raise ValueError(f"--variant {args.variant!r} is not one of: global, equiv, equiv_guided")
     check_noise_mode(args.noise_mode)
+    if args.task not in TASKS:
+        raise ValueError(f"--task {args.task!r} is not one of: {', '.join(TASKS)}")
+    from mani_assembly.cad.assemblies import ASSEMBLY_PRESETS
     from mani_assembly.cad.fmb import PRESETS
 
-    if args.preset not in PRESETS:
-        raise ValueError(f"--preset {args.preset!r} is not one of: {', '.join(PRESETS)}")
+    fmb = args.task == "fmb"
+    args = replace(args, preset=args.preset or (FMB_PRESET if fmb else ASSEMBLY_PRESET))
+    presets = PRESETS if fmb else ASSEMBLY_PRESETS
+    if args.preset not in presets:
+        raise ValueError(f"--preset {args.preset!r} is not one of: {', '.join(presets)}")
+    if not fmb:
+        unknown = [name for name in args.assemblies if name not in ASSEMBLY_NAMES]
+        if unknown or not args.assemblies:
+            raise ValueError(f"--assemblies {' '.join(unknown)!r}: each one of {', '.join(ASSEMBLY_NAMES)}")
+        if args.step_sampling not in STEP_SAMPLINGS:
+            raise ValueError(f"--step-sampling {args.step_sampling!r} is not one of: {', '.join(STEP_SAMPLINGS)}")
+        if args.success not in STEP_SUCCESS_MODES:
+            raise ValueError(f"--success {args.success!r} is not one of: {', '.join(STEP_SUCCESS_MODES)}")
     if args.resume and args.run_name is None:
         raise ValueError("--resume needs --run-name of the run to continue")
     torch.set_num_threads(args.torch_threads)
     torch.distributions.Distribution.set_default_validate_args(False)  # per-step argument checks: learner time
-    run_name = args.run_name or f"FMBPegInsert-v1__{args.variant}__{args.seed}__{int(time.time())}"
+    env_id = "FMBPegInsert-v1" if fmb else "AssemblyStep-v1"
+    run_name = args.run_name or f"{env_id}__{args.variant}__{args.seed}__{int(time.time())}"
     run_dir = Path(args.runs_dir) / run_name
     ckpt_path = run_dir / "checkpoints" / "last.pt"
     batch_size = args.num_envs * args.num_steps
@@ -286,6 +399,13 @@ def main(args: Args) -> Path:
     optimizer = optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5, fused=True)
     curriculum = SuccessCurriculum(step=args.curriculum_step, threshold=args.curriculum_threshold)
     start_update, global_step, resumed_at = 1, 0, []
+    if args.init_from is not None and checkpoint is None:  # fine-tuning: the weights and observation statistics
+        # (not the schedule); a resumed fine-tuning run takes the same options, and its checkpoint holds the weights
+        start = torch.load(args.init_from, map_location="cpu", weights_only=True)
+        sizes = (int(start["config"]["obs_dim"]), int(start["config"]["act_dim"]))
+        if sizes != (obs_dim, act_dim):
+            raise ValueError(f"--init-from {args.init_from}: obs/act sizes {sizes}, this env's {(obs_dim, act_dim)}")
+        agent.load_state_dict(start["model"])
     if checkpoint is not None:
         agent.load_state_dict(checkpoint["model"])
         optimizer.load_state_dict(checkpoint["optimizer"])

@@ -25,6 +25,7 @@ from mani_assembly.protocol import (
     RESET_MODE,
     ROBOTS,
     SCRIPTED_POLICIES,
+    STEP_SUCCESS,
     check_noise_mode,
     protocol_episodes,
     suite_presets,
@@ -295,6 +296,8 @@ def _check_protocol(doc: dict, suite: str) -> list[str]:
         errors.append(
             f"protocol.until_success is {protocol['until_success']!r}: the protocol runs every episode to the horizon"
         )
+    if protocol.get("step_success", STEP_SUCCESS) != STEP_SUCCESS:
+        errors.append(f"protocol.step_success {protocol['step_success']!r} is not the protocol's {STEP_SUCCESS!r}")
     if doc.get("zero_shot", False) not in (True, False):
         errors.append(f"zero_shot {doc['zero_shot']!r} must be true or false")
     return errors

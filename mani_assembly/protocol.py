@@ -66,6 +66,15 @@ FMB_PRESET = "paper"
 ASSEMBLY_PRESET = "plan"
 """An assembly step's default geometry: its plan's joints (``paper`` adds the 2 mm lead-in at every joint)."""
 ROBOTS = ("panda", "floating_panda_gripper", "xarm7")
+STEP_SUCCESS_MODES = ("1cm", "seat")
+"""What an assembly step's success asks: ``1cm``, the paper's 1 cm of insertion (Table 2's protocol, the
+``AssemblyStep-v1`` default), or ``seat``, the part within :data:`SEAT_TOLERANCE_M` of its full depth (what a
+whole-assembly rollout's insertions ask, and what fine-tuning on the assemblies trains to)."""
+STEP_SUCCESS = "1cm"
+"""The protocol's step success (Table 2, the leaderboard's assembly suites)."""
+SEAT_TOLERANCE_M = 0.0003
+"""A seated part is within this of its full depth: a part left 0.9 mm proud jams the next one (measured on the
+stool's seat), so the seat is stricter than the 0.5 mm a seat could be taken to mean."""
 
 
 @lru_cache(maxsize=1)

@@ -110,6 +110,27 @@ def test_a_whole_assembly_completes_at_zero_error(assembly, seed):
     env.close()
 
 
+def test_a_seed_gives_the_same_rollout_whatever_ran_before_it():
+    """The drone's seed 2 run alone and run after seed 0 in the same env: the same rollout to the last digit. Before
+    every reset rebuilt the scene, PhysX's contact state carried over, the parts settled in their fixtures a few
+    micrometres differently, and every seat depth differed (one insertion took 20 control steps against 29)."""
+
+    def rollout(env, seed: int) -> dict:
+        env.reset(seed=seed)
+        _run(env, lambda b: False)
+        return env.unwrapped.report()
+
+    alone = gym.make("Assembly-v1", assembly="drone", **ZERO_NOISE)
+    first = rollout(alone, 2)
+    alone.close()
+    after = gym.make("Assembly-v1", assembly="drone", **ZERO_NOISE)
+    rollout(after, 0)
+    second = rollout(after, 2)
+    after.close()
+    assert first["whole_success"] and first["steps"] == second["steps"], (first["steps"], second["steps"])
+    assert first["control_steps"] == second["control_steps"] and first["final_errors"] == second["final_errors"]
+
+
 def _at_first_insertion(noise_mode: str) -> dict:
     """Beams with the default 4 mm / 4 deg error, run to the start of its first insertion: the grasps and poses."""
     env = gym.make("Assembly-v1", assembly="beams", noise_mode=noise_mode)

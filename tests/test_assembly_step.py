@@ -16,7 +16,7 @@ from mani_assembly.envs.insertion.core import axis_of
 from mani_assembly.envs.insertion.interface import InsertionTask
 from mani_assembly.paths import tasks_dir
 from mani_assembly.plans import load_plan
-from mani_assembly.protocol import ASSEMBLY_NAMES
+from mani_assembly.protocol import ASSEMBLY_NAMES, SEAT_TOLERANCE_M
 
 ZERO_NOISE = dict(pose_noise_pos=0.0, pose_noise_rot_deg=0.0)
 
@@ -89,6 +89,26 @@ def test_success_is_reached_at_the_goal_and_not_beside_the_joint():
     shallow[:, :3] -= back * u.insertion_axis
     assert not bool(u.insertion.evaluate(shallow)["success"][0])
     env.close()
+
+
+def test_the_seat_success_asks_the_full_depth_and_tracking_reaches_it():
+    """success="seat": within 0.3 mm of the engaged length (what Assembly-v1's insertions ask), not the 1 cm of
+    Table 2; zero-noise tracking seats the stool's 62 mm leg, deeper than the 1 cm success ever looks."""
+    entry, seat = (_make(assembly="stool", step=1, success=mode, **ZERO_NOISE) for mode in ("1cm", "seat"))
+    depths = []
+    for env in (entry, seat):
+        env.reset(seed=1)
+        info = track_until_success(env)
+        assert bool(info["success"][0])
+        depths.append(float(info["depth"][0]))
+    engaged = seat.unwrapped.step_spec.engaged_m
+    assert float(entry.unwrapped.insertion.success_depth[0]) == pytest.approx(0.01)
+    assert float(seat.unwrapped.insertion.success_depth[0]) == pytest.approx(engaged - SEAT_TOLERANCE_M)
+    assert depths[0] < 0.02 and depths[1] >= engaged - SEAT_TOLERANCE_M > 0.06
+    with pytest.raises(ValueError, match="success 'deep' is not one of: 1cm, seat"):
+        _make(assembly="stool", success="deep")
+    entry.close()
+    seat.close()
 
 
 def test_assembly_pose_option_places_the_plan_frame():

@@ -10,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
@@ -147,15 +148,20 @@ def test_run_stopped_at_a_budget_keeps_its_schedule_and_refuses_to_run_past_it(t
     assert again.returncode != 0 and "budget already holds 192 env steps (--stop-at-timesteps 192)" in again.stderr
 
 
-def test_board_options_fix_the_whole_board_pose_of_a_training_env():
-    """``--board-tilt-deg 0 0 --board-roll-deg 0 --board-position ...``: the diagnostic board is the same pose in
-    every episode (the env the learner's workers build, reset with different seeds); the default one is not."""
+def _ppo_module():
     import importlib.util
 
     spec = importlib.util.spec_from_file_location("ppo_script", PPO)
     ppo = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = ppo  # the Args dataclass looks its module up there
     spec.loader.exec_module(ppo)
+    return ppo
+
+
+def test_board_options_fix_the_whole_board_pose_of_a_training_env():
+    """``--board-tilt-deg 0 0 --board-roll-deg 0 --board-position ...``: the diagnostic board is the same pose in
+    every episode (the env the learner's workers build, reset with different seeds); the default one is not."""
+    ppo = _ppo_module()
     fixed = {"board_tilt_deg": (0.0, 0.0), "board_roll_deg": 0.0, "board_position": (0.5, 0.05, 0.2)}
     poses = {}
     for name, kwargs in (("fixed", fixed), ("default", {})):
@@ -168,3 +174,60 @@ def test_board_options_fix_the_whole_board_pose_of_a_training_env():
     for pose in poses["fixed"]:  # the board's model stands turned -90 deg about z at zero roll
         assert torch.allclose(pose, torch.tensor([0.5, 0.05, 0.2, 0.5**0.5, 0.0, 0.0, -(0.5**0.5)]), atol=1e-6), pose
     assert not torch.allclose(poses["default"][0], poses["default"][1])
+
+
+def test_fine_tuning_on_assembly_steps_starts_from_a_peg_policy_and_trains_to_the_seat(tmp_path):
+    """--task assembly_steps: AssemblyStep-v1 steps of the listed assemblies, the full-seat success, the weights and
+    observation statistics of --init-from carried over (issue 25's fine-tuning row)."""
+    start = REPO / "baselines" / "checkpoints" / "common_start" / "equiv_guided_seed3.pt"
+    cmd = [sys.executable, str(PPO), "--task", "assembly_steps", "--assemblies", "beams", "--success", "seat"]
+    cmd += ["--init-from", str(start), "--total-timesteps", "64", "--checkpoint-every", "1"]
+    done = subprocess.run(
+        cmd + TINY + ["--runs-dir", str(tmp_path), "--run-name", "ft"], cwd=REPO, capture_output=True, text=True
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    checkpoint = torch.load(tmp_path / "ft" / "checkpoints" / "last.pt", map_location="cpu", weights_only=True)
+    config = checkpoint["config"]
+    assert (config["task"], config["success"], config["preset"]) == ("assembly_steps", "seat", "plan")
+    assert list(config["assemblies"]) == ["beams"] and config["init_from"] == str(start)
+    initial = torch.load(start, map_location="cpu", weights_only=True)["model"]
+    # the peg policy's 204,800 observations counted on, plus this run's 64
+    assert float(checkpoint["model"]["obs_norm.count"]) == float(initial["obs_norm.count"]) + 64
+    # a checkpoint of another observation size is refused before any training
+    wrong = REPO / "baselines" / "checkpoints" / "common_start" / "global_seed3.pt"
+    cmd = [sys.executable, str(PPO), "--task", "assembly_steps", "--assemblies", "beams", "--init-from", str(wrong)]
+    done = subprocess.run(
+        cmd + TINY + ["--total-timesteps", "64", "--runs-dir", str(tmp_path), "--run-name", "wrong"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+    )
+    assert done.returncode != 0 and "obs/act sizes (24, 6), this env's (15, 6)" in done.stderr
+    done = subprocess.run(
+        [sys.executable, str(PPO), "--task", "assembly_steps", "--assemblies", "chair"], capture_output=True, text=True
+    )
+    assert done.returncode != 0 and "each one of beams, stool" in done.stderr
+
+
+def test_failure_weighted_step_sampling_practises_the_steps_that_fail():
+    """--step-sampling failures: a step that failed its last 20 episodes is drawn ten times as often as one that
+    succeeded in all of them (the floor of 0.1), and the worker's real episodes feed those counts."""
+    ppo = _ppo_module()
+    env = ppo.make_env(ppo.Args(task="assembly_steps", assemblies=("beams",), step_sampling="failures"), 0)()
+    mix = env.env
+    assert mix.steps == [("beams", k) for k in range(4)] and np.allclose(mix.weights(), 0.25)
+    env.reset(seed=0)
+    first = mix.current
+    for _ in range(3):  # a random policy's three steps from 10-20 mm before the joint: no success
+        env.step(env.action_space.sample())
+    env.reset()
+    assert mix.outcomes[first] == [False]
+    mix.outcomes = {step: [True] * 20 for step in mix.steps}
+    mix.outcomes[("beams", 2)] = [False] * 20
+    assert np.allclose(mix.weights(), np.array([0.1, 0.1, 1.0, 0.1]) / 1.3)
+    drawn = []
+    for seed in range(40):
+        env.reset(seed=seed)
+        drawn.append(mix.current[1])
+    assert 20 <= drawn.count(2) <= 40, drawn  # 77 % expected
+    env.close()

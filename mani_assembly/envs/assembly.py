@@ -49,7 +49,13 @@ from mani_assembly.frames import pose_matrices
 from mani_assembly.geometry import transform_points
 from mani_assembly.plans import load_workcell_spec, rotation_angle
 from mani_assembly.plans.steps import resolve_step_plan, step_scene
-from mani_assembly.protocol import ASSEMBLY_PRESET, DEFAULT_NOISE_MODE, POSE_NOISE, check_noise_mode
+from mani_assembly.protocol import (
+    ASSEMBLY_PRESET,
+    DEFAULT_NOISE_MODE,
+    POSE_NOISE,
+    SEAT_TOLERANCE_M,
+    check_noise_mode,
+)
 from mani_assembly.sim.actors import PiecesActorBuilder
 from mani_assembly.sim.attach import detach, rigid_attach
 from mani_assembly.sim.config import CONTROL_FREQ, SIM_FREQ, contact_sim_config
@@ -72,9 +78,6 @@ BLOCKED_RAD = 0.05  # joint error after settling that means the arm was stopped 
 GRASP_STEPS = (6, 25)  # fewest and most control steps the fingers close for (from wide open: 25)
 RELEASE_STEPS = 8
 FINGER_EASE_M = 0.003  # each finger backs off this much once the grasp is locked
-# an insertion succeeds when the part is seated: within this of its full depth (AssemblyStep-v1 asks 1 mm less, and a
-# part left 0.9 mm proud jams the next one: measured on the stool's seat)
-SEAT_TOLERANCE_M = 0.0003
 DISTURBED_M = 0.005  # a part waiting in its fixture that moved this far was knocked out of it
 DISTURBED_DEG = 5.0  # or turned this far
 TRANSIT_CHECK_EVERY = 2  # control steps between the contact checks of a transit (moves and the retreat)
@@ -222,7 +225,10 @@ class AssemblyEnv(CoreViews, BaseEnv):
         self.admittance = admittance if admittance is None or admittance.enabled else None
         self._actions = ActionConfig(self.action_pos_scale, self.action_rot_scale, self.admittance, float(command_lead))
         kwargs.setdefault("enhanced_determinism", True)
-        super().__init__(*args, robot_uids=tuple(robot_uids), reconfiguration_freq=0, **kwargs)
+        # every reset rebuilds the scene: PhysX keeps contact and solver state across teleports, so a seed run after
+        # other episodes settled the parts in their fixtures micrometres differently, and the rollout drifted apart
+        # (the drone's seed 2: every seat depth, one insertion 20 control steps against 29); 0.3-0.4 CPU s a reset
+        super().__init__(*args, robot_uids=tuple(robot_uids), reconfiguration_freq=1, **kwargs)
         self.single_action_space = spaces.Box(-1.0, 1.0, shape=(6,), dtype=np.float32)
         self.action_space = self.single_action_space
 

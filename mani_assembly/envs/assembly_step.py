@@ -36,7 +36,7 @@ from mani_assembly.geometry import load_pieces
 from mani_assembly.geometry.joints import convex_manager, pieces_collide
 from mani_assembly.geometry.verify import _fcl_convex
 from mani_assembly.plans.steps import collision_path, resolve_step_plan, step_scene
-from mani_assembly.protocol import ASSEMBLY_PRESET, ENV_HORIZON_LIMITS
+from mani_assembly.protocol import ASSEMBLY_PRESET, ENV_HORIZON_LIMITS, SEAT_TOLERANCE_M, STEP_SUCCESS_MODES
 from mani_assembly.sim.actors import build_pieces_actor
 from mani_assembly.sim.config import contact_sim_config
 from mani_assembly.sim.fixtures import assembly_sim_config_kwargs
@@ -125,6 +125,8 @@ class AssemblyStepEnv(InsertionEnv):
     - ``depth >= min(10 mm, engaged - 1 mm)``: the joint frame's origin has travelled that far past the joint's entry
       along the insertion axis, where ``engaged`` is how far the part travels inside its joint (measured on the
       pieces: backing out, the distance at which the part first stands 1 mm clear of every assembled part);
+      with ``success="seat"``, ``depth >= engaged - 0.3 mm`` instead (:data:`mani_assembly.protocol.SEAT_TOLERANCE_M`:
+      the part seated, as ``Assembly-v1``'s insertions ask);
     - ``lateral <= 2 mm`` off the insertion axis (inside the joint, not beside it);
     - the part's orientation within 10 deg of its assembled orientation.
     The part is rigid, so a multi-peg step (the gamepad's shell) succeeds only with every peg in its hole.
@@ -142,6 +144,7 @@ class AssemblyStepEnv(InsertionEnv):
         step: int | str = 0,
         preset: str = ASSEMBLY_PRESET,
         robot_uids: str = "floating_panda_gripper",
+        success: str = "1cm",
         pre_insertion_range: tuple[float, float] = (0.01, 0.02),
         position_low: tuple[float, float, float] = (0.45, -0.15, 0.15),
         position_high: tuple[float, float, float] = (0.60, 0.15, 0.30),
@@ -154,8 +157,12 @@ class AssemblyStepEnv(InsertionEnv):
     ):
         """``assembly``: a shipped assembly (beams, stool, plumber_block, gamepad, toy_car, drone), or ``plan``: a
         plan folder or plan.json (bring-your-own CAD); ``step``: a step index or ``"all"``; ``preset``: the joint
-        geometry, one of :data:`mani_assembly.cad.assemblies.ASSEMBLY_PRESETS`. The insertion knobs are those of
+        geometry, one of :data:`mani_assembly.cad.assemblies.ASSEMBLY_PRESETS`; ``success``: ``"1cm"`` (Table 2's
+        protocol) or ``"seat"`` (the full depth, as a whole-assembly rollout asks). The insertion knobs are those of
         :class:`InsertionEnv`."""
+        if success not in STEP_SUCCESS_MODES:
+            raise ValueError(f"success {success!r} is not one of: {', '.join(STEP_SUCCESS_MODES)}")
+        self.success_mode = success
         self.plan = resolve_step_plan(assembly, plan)
         n_steps = len(self.plan.steps)
         if step != "all" and (
@@ -243,7 +250,10 @@ class AssemblyStepEnv(InsertionEnv):
         self._attach_held_part()
         self._set_collision_filters([self.held_part])
         engaged = self.step_spec.engaged_m
-        self.insertion.success_depth[:] = max(1e-4, min(SUCCESS_DEPTH, engaged - SUCCESS_DEPTH_MARGIN))
+        if self.success_mode == "seat":
+            self.insertion.success_depth[:] = max(1e-4, engaged - SEAT_TOLERANCE_M)
+        else:
+            self.insertion.success_depth[:] = max(1e-4, min(SUCCESS_DEPTH, engaged - SUCCESS_DEPTH_MARGIN))
         self.insertion.success_lateral[:] = SUCCESS_LATERAL
         self.insertion.success_angle[:] = np.deg2rad(SUCCESS_ANGLE_DEG)
         self._finger_half = torch.full((self.num_envs,), 0.5 * self.step_spec.finger_opening_m, device=self.device)

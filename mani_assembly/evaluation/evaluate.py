@@ -35,6 +35,7 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from datetime import datetime, timezone
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -49,7 +50,10 @@ from mani_assembly.protocol import (
     FMB_PRESET,
     POSE_NOISE,
     RESET_MODE,
+    SEAT_TOLERANCE_M,
     SEED_START,
+    STEP_SUCCESS,
+    STEP_SUCCESS_MODES,
     check_protocol,
     default_robot,
     env_pose_noise,
@@ -80,14 +84,20 @@ PAPER_MOTION_TRACKING = {  # Table 1 of the paper, for the printed comparison
 }
 
 
-def task_env(task: str, preset: str | None = None, plan: str | Path | None = None) -> tuple[str, dict]:
+def task_env(
+    task: str, preset: str | None = None, plan: str | Path | None = None, step_success: str = STEP_SUCCESS
+) -> tuple[str, dict]:
     """The env id and keyword arguments of one task: a peg name or ``<assembly>/<step>``, with its ``preset``
     (default :func:`default_preset`). With ``plan`` (a plan folder or plan.json: bring your own CAD) the step of
-    ``<name>/<step>`` is that plan's, whatever the name."""
+    ``<name>/<step>`` is that plan's, whatever the name; ``step_success`` is an assembly step's success (``1cm``, the
+    protocol's, or ``seat``)."""
     if "/" in task:
         assembly, _, step = task.partition("/")
         where = {"plan": str(plan)} if plan is not None else {"assembly": assembly}
-        return "AssemblyStep-v1", {**where, "step": int(step), "preset": preset or ASSEMBLY_PRESET}
+        kwargs = {**where, "step": int(step), "preset": preset or ASSEMBLY_PRESET}
+        if step_success != STEP_SUCCESS:
+            kwargs["success"] = step_success
+        return "AssemblyStep-v1", kwargs
     return "FMBPegInsert-v1", {"peg": task, "preset": preset or FMB_PRESET}
 
 
@@ -128,6 +138,7 @@ def evaluate_task(
     seed_start: int = SEED_START,
     plan: str | Path | None = None,
     progress: bool = True,
+    step_success: str = STEP_SUCCESS,
 ) -> dict:
     """Run ``episodes`` episodes of one task, seeds ``seed_start..``; returns counts, the outcome of every episode,
     where each ended (``ends``: depth, lateral offset and angle against the success thresholds) and the horizon
@@ -144,7 +155,7 @@ def evaluate_task(
 
     torch.set_num_threads(1)  # one env per process: tiny tensors, extra threads would only spin against the others
     controller = Controller(policy)
-    env_id, task_kwargs = task_env(task, preset, plan)
+    env_id, task_kwargs = task_env(task, preset, plan, step_success)
     env = controller.wrap(
         gym.make(
             env_id,
@@ -218,13 +229,19 @@ def evaluate(
     preset: str | None = None,
     noise_mode: str = DEFAULT_NOISE_MODE,
     seed_start: int = SEED_START,
+    step_success: str = STEP_SUCCESS,
 ) -> dict:
     """Evaluate ``policy`` on every task of ``suite`` (or the listed ``tasks`` of it); returns the results document.
 
     ``robot`` defaults to the Panda for ``fmb`` and to the floating Panda gripper for the assembly suites.
     ``preset`` is the geometry (default :func:`default_preset`: ``paper`` pegs, ``plan`` joints), ``noise_mode``
     where the pose error goes, and the episodes use seeds ``seed_start .. seed_start + episodes - 1``.
+    ``step_success`` is an assembly step's success: ``1cm`` (Table 2's protocol) or ``seat`` (the full depth).
     """
+    if step_success not in STEP_SUCCESS_MODES:
+        raise ValueError(f"step_success {step_success!r} is not one of: {', '.join(STEP_SUCCESS_MODES)}")
+    if step_success != STEP_SUCCESS and suite == "fmb":
+        raise ValueError(f"step_success {step_success!r} is an assembly step's; the fmb suite has none")
     known = suites()
     protocol.check_suite(suite)
     recorded_preset = check_protocol(suite, preset, noise_mode)
@@ -252,9 +269,9 @@ def evaluate(
             initializer=exit_with_parent,
             initargs=(os.getpid(),),
         ) as pool:
-            rows = list(pool.map(evaluate_task, *zip(*args)))
+            rows = list(pool.map(partial(evaluate_task, step_success=step_success), *zip(*args)))
     else:
-        rows = [evaluate_task(*a) for a in args]
+        rows = [evaluate_task(*a, step_success=step_success) for a in args]
     results = {}
     for row in rows:
         rate = row["once"] / row["episodes"]
@@ -287,6 +304,7 @@ def evaluate(
             "episodes": episodes,
             "seed_start": seed_start,
             "until_success": bool(until_success),
+            **({} if suite == "fmb" else {"step_success": step_success}),
         },
         "pose_noise": pose_noise,
         "package_version": _package_version(),
@@ -386,6 +404,12 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="end each episode at its first success (success_once as usual; success_at_end not measured)",
     )
+    parser.add_argument(
+        "--step-success",
+        default=STEP_SUCCESS,
+        help=f"an assembly step's success: 1cm (Table 2's protocol, default) or seat (the full depth, within "
+        f"{SEAT_TOLERANCE_M * 1e3:g} mm, as a whole-assembly rollout asks)",
+    )
     parser.add_argument("--out", default=None, help="write the results JSON here")
     args = parser.parse_args(argv)
     tasks = [t for t in args.tasks.split(",") if t] if args.tasks else None
@@ -403,6 +427,7 @@ def main(argv: list[str] | None = None) -> int:
             preset=args.preset,
             noise_mode=args.noise_mode,
             seed_start=args.seed_start,
+            step_success=args.step_success,
         )
     except ValueError as error:
         print(f"mani-assembly evaluate: {error}", file=sys.stderr)
