@@ -7,11 +7,12 @@
 Each rollout results file (``mani-assembly rollout --out``) gives one row: whole-assembly success with its Wilson
 interval, and per step the success among the rollouts that reached it. The JSON names the ``best_controller`` under
 the default protocol (most whole assemblies, then most parts seated; floors excluded). ``--steps KEY=FILE`` names step
-results (``mani-assembly evaluate --out``) whose per-assembly product of step rates is printed beside the rows of the
-same controller kind and noise (``mt0``: motion tracking at zero noise, ``mt1`` / ``eg1`` / ``bp1`` / ``rnd1``: motion
-tracking / the Equiv+Guided policy / the blind push / random actions at the default noise; ``-paper`` appended for
-rollouts on the bevelled joints), with their robot, since the step tasks' protocol is not the rollout's. The two
-floors (``blind_push``, ``random``) are marked as such.
+results (``mani-assembly evaluate --out``, ``--step-success seat`` for the rollout's own success) whose per-assembly
+product of step rates is printed beside the rows of the same checkpoint (its file stem, noise and joints:
+``equiv_guided_seat1``) or else controller kind and noise (``mt0``: motion tracking at zero noise, ``mt1`` / ``eg1``
+/ ``bp1`` / ``rnd1``: motion tracking / the Equiv+Guided policy / the blind push / random actions at the default noise;
+``-paper`` appended for rollouts on the bevelled joints), with their robot, since the step tasks' protocol is not the
+rollout's. The two floors (``blind_push``, ``random``) are marked as such.
 """
 
 from __future__ import annotations
@@ -32,6 +33,16 @@ def _key(doc: dict) -> str:
     return f"{kind}{doc['protocol']['noise_fraction']:g}{joints}"
 
 
+def _checkpoint_key(doc: dict) -> str | None:
+    """A checkpoint rollout's own ``--steps`` key: the checkpoint's file stem, noise and joints
+    (``equiv_guided_seat1``), looked up before the kind's (``eg1``), so two policies of one kind get their own."""
+    _, _, path = doc["controller"].partition(":")
+    if not path:
+        return None
+    joints = "" if _preset(doc) == "plan" else f"-{_preset(doc)}"
+    return f"{Path(path).stem}{doc['protocol']['noise_fraction']:g}{joints}"
+
+
 def _preset(doc: dict) -> str:
     """The rollout's joint geometry; results written before ``Assembly-v1`` had ``preset`` are the plan's."""
     return doc["protocol"].get("preset", "plan")
@@ -47,7 +58,8 @@ def _steps_product(doc: dict, assembly: str) -> tuple[float | None, str]:
     if summary is None:
         return None, ""
     n = min(t["episodes"] for name, t in doc["tasks"].items() if name.startswith(f"{assembly}/"))
-    return summary["product_of_steps"], f"{doc['robot']}, {n} ep/step"
+    seat = ", to the seat" if doc.get("protocol", {}).get("step_success") == "seat" else ""
+    return summary["product_of_steps"], f"{doc['robot']}, {n} ep/step{seat}"
 
 
 def build(rollouts: list[dict], steps: dict[str, dict]) -> tuple[list[dict], str]:
@@ -57,7 +69,8 @@ def build(rollouts: list[dict], steps: dict[str, dict]) -> tuple[list[dict], str
         key=lambda d: (d["assembly"], d["controller"], d["protocol"]["noise_fraction"], _noise_mode(d), _preset(d)),
     ):
         s = doc["summary"]
-        product, source = _steps_product(steps[_key(doc)], doc["assembly"]) if _key(doc) in steps else (None, "")
+        key = _checkpoint_key(doc) if _checkpoint_key(doc) in steps else _key(doc)
+        product, source = _steps_product(steps[key], doc["assembly"]) if key in steps else (None, "")
         rows.append(
             {
                 "assembly": doc["assembly"],

@@ -62,3 +62,18 @@ def test_the_best_controller_is_the_one_with_most_whole_assemblies_then_parts_se
     assert rollouts.best_controller(rollouts.build(docs, {})[0]) == "ppo:eg.pt"
     # rows of another noise reading do not count
     assert rollouts.best_controller(rollouts.build([row("ppo:x.pt", 5, 5, "observation")], {})[0]) is None
+
+
+def test_a_checkpoint_gets_its_own_step_product_before_its_kinds():
+    """Two Equiv+Guided checkpoints (the zero-shot one and the fine-tuned one) are both ``eg``: each takes the step
+    results named by its file stem when given (``equiv_guided_seat1``), and the seat's are marked as such."""
+    fine, zero = _rollout("plan", 2), _rollout("plan", 0)
+    fine["controller"] = "ppo:baselines/checkpoints/assembly_finetune/equiv_guided_seat.pt"
+    zero["controller"] = "ppo:baselines/checkpoints/common_start/equiv_guided_seed3.pt"
+    seat = _steps(0.75)
+    seat["protocol"] = {"step_success": "seat"}
+    rows, _ = rollouts.build([fine, zero], {"equiv_guided_seat1": seat, "eg1": _steps(0.25)})
+    by = {r["controller"].split("/")[-1]: r for r in rows}
+    assert by["equiv_guided_seat.pt"]["assembly_step_product"] == 0.75
+    assert by["equiv_guided_seat.pt"]["assembly_step_source"].endswith("20 ep/step, to the seat")
+    assert by["equiv_guided_seed3.pt"]["assembly_step_product"] == 0.25
