@@ -214,6 +214,16 @@ class AssemblyEnv(CoreViews, BaseEnv):
         self.preset = preset
         self.part_pieces, self.collision_meta = load_part_pieces(self.plan, preset)
         self.assembled_pose = {p.name: _matrix(p.assembled_pose) for p in self.plan.parts}  # CAD frames, assembled
+        # what every scene build needs of the parts, computed once (each reset rebuilds the scene, below): the actor
+        # frames, the pieces in them and the density that gives each part the plan's mass (289 hulls for the drone)
+        self.frame_in_cad = self._part_frames(self.part_pieces)
+        self._actor_pieces, self._density = {}, {}
+        for part in self.plan.parts:
+            pieces = self.part_pieces[part.name]
+            to_actor = np.linalg.inv(self.frame_in_cad[part.name])
+            self._actor_pieces[part.name] = [transform_points(p, to_actor) for p in pieces]
+            volume = sum(trimesh.convex.convex_hull(p).volume for p in pieces)
+            self._density[part.name] = part.mass_kg / max(volume, 1e-12)
         self.script = compile_script(self.plan)
         self.pose_noise_pos = float(pose_noise_pos)
         self.pose_noise_rot = np.deg2rad(pose_noise_rot_deg)
@@ -225,12 +235,19 @@ class AssemblyEnv(CoreViews, BaseEnv):
         self.admittance = admittance if admittance is None or admittance.enabled else None
         self._actions = ActionConfig(self.action_pos_scale, self.action_rot_scale, self.admittance, float(command_lead))
         kwargs.setdefault("enhanced_determinism", True)
-        # every reset rebuilds the scene: PhysX keeps contact and solver state across teleports, so a seed run after
-        # other episodes settled the parts in their fixtures micrometres differently, and the rollout drifted apart
-        # (the drone's seed 2: every seat depth, one insertion 20 control steps against 29); 0.3-0.4 CPU s a reset
-        super().__init__(*args, robot_uids=tuple(robot_uids), reconfiguration_freq=1, **kwargs)
+        super().__init__(*args, robot_uids=tuple(robot_uids), reconfiguration_freq=0, **kwargs)
         self.single_action_space = spaces.Box(-1.0, 1.0, shape=(6,), dtype=np.float32)
         self.action_space = self.single_action_space
+
+    def reset(self, seed=None, options=None):
+        """A seeded reset rebuilds the scene, so that a seed gives the same rollout whatever ran before it: PhysX
+        keeps contact and solver state across teleports, the parts settled in their fixtures micrometres differently
+        after other episodes, and the rollout drifted apart (the drone's seed 2: every seat depth, one insertion 20
+        control steps against 29). About 0.3 CPU s (ManiSkill's garbage collection 0.2 s of it); an unseeded reset,
+        the next instance of the same run, keeps the scene."""
+        if seed is not None:
+            options = {**(options or {}), "reconfigure": True}
+        return super().reset(seed=seed, options=options)
 
     # ------------------------------------------------------------------ configuration
     @property
@@ -277,15 +294,12 @@ class AssemblyEnv(CoreViews, BaseEnv):
                 fixture.pose,
                 FIXTURE_COLOR,
             )
-        groups = self.part_pieces
-        self.frame_in_cad = self._part_frames(groups)
         self.parts = {}
         far = sapien.Pose(p=[0.0, 0.0, -2.0])
         for k, part in enumerate(self.plan.parts):
             to_actor = np.linalg.inv(self.frame_in_cad[part.name])
             builder = PiecesActorBuilder().set_scene(self.scene)
-            density = part.mass_kg / max(sum(trimesh.convex.convex_hull(p).volume for p in groups[part.name]), 1e-12)
-            builder.add_convex_pieces([transform_points(p, to_actor) for p in groups[part.name]], density=density)
+            builder.add_convex_pieces(self._actor_pieces[part.name], density=self._density[part.name])
             if self.scene.can_render():
                 mesh = trimesh.load(part.mesh, force="mesh")
                 mesh.apply_scale(part.mesh_scale)
