@@ -83,26 +83,15 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _plan_one(args: tuple) -> dict:
+def _plan_one(job: dict) -> dict:
+    """One ``plan_assembly`` call (its keyword arguments), for the ``--all`` pool as for one folder: a usage error
+    becomes the row's ``error``, so one failed assembly does not stop the others."""
     from planners.pipeline import plan_assembly
 
-    folder, out, units, name, base, seed, budget, time_limit, progress, *extra = args
-    options = extra[0] if extra else {}
     try:
-        return plan_assembly(
-            folder,
-            out,
-            units=units,
-            name=name,
-            base=base,
-            seed=seed,
-            budget=budget,
-            time_limit=time_limit,
-            progress=progress,
-            **options,
-        )
+        return plan_assembly(**job)
     except USAGE_ERRORS as exc:
-        return {"assembly": name, "error": str(exc)}
+        return {"assembly": job["name"], "error": str(exc)}
 
 
 def _print_summary(rows: list[dict]) -> None:
@@ -175,8 +164,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.all:
         from mani_assembly.cad.assemblies import ASSEMBLY_NAMES
 
+        common = dict(units="m", base=None, seed=args.seed, budget=args.budget, time_limit=args.time_limit)
         jobs = [
-            (assets_dir() / n / "parts", tasks_dir() / n, "m", n, None, args.seed, args.budget, args.time_limit, False)
+            dict(folder=assets_dir() / n / "parts", out=tasks_dir() / n, name=n, progress=False, **common)
             for n in ASSEMBLY_NAMES
         ]
         t0 = time.time()
@@ -207,7 +197,18 @@ def main(argv: list[str] | None = None) -> int:
         "max_pieces": args.max_pieces,
     }
     row = _plan_one(
-        (folder, out, args.units, name, args.base, args.seed, args.budget, args.time_limit, not args.quiet, options)
+        dict(
+            folder=folder,
+            out=out,
+            units=args.units,
+            name=name,
+            base=args.base,
+            seed=args.seed,
+            budget=args.budget,
+            time_limit=args.time_limit,
+            progress=not args.quiet,
+            **options,
+        )
     )
     _print_summary([row])
     if "error" in row:
