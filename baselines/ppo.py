@@ -48,11 +48,11 @@ from mani_assembly.curriculum import SuccessCurriculum
 from mani_assembly.policies import MLPActorCritic
 from mani_assembly.protocol import (
     ASSEMBLY_NAMES,
-    ASSEMBLY_PRESET,
     DEFAULT_NOISE_MODE,
-    FMB_PRESET,
     STEP_SUCCESS_MODES,
     check_noise_mode,
+    default_preset,
+    suite_presets,
 )
 
 TASKS = ("fmb", "assembly_steps")
@@ -259,6 +259,16 @@ def assembly_steps(assemblies: tuple[str, ...]) -> list[tuple[str, int]]:
     return [(name, k) for name in assemblies for k in range(len(resolve_step_plan(name, None).steps))]
 
 
+def training_suite(args: Args) -> str:
+    """The evaluation suite whose geometry a run trains on: ``fmb`` (the pegs) or ``assemblies`` (their steps)."""
+    return "fmb" if args.task == "fmb" else "assemblies"
+
+
+def training_preset(args: Args) -> str:
+    """``--preset``, or the suite's default geometry (``paper`` pegs, the plans' joints)."""
+    return args.preset or default_preset(training_suite(args))
+
+
 def make_env(args: Args, rank: int):
     def thunk():
         import mani_assembly.envs  # noqa: F401  (registers the tasks, as `import mani_skill.envs` does)
@@ -272,7 +282,7 @@ def make_env(args: Args, rank: int):
             robot_uids=args.robot,
             reset_mode="guided" if guided else "nominal",
             reward_mode=args.reward_mode,
-            preset=args.preset or (FMB_PRESET if args.task == "fmb" else ASSEMBLY_PRESET),
+            preset=training_preset(args),
             noise_mode=args.noise_mode,
             obs_mode="none",  # the wrappers build the observation
         )
@@ -351,12 +361,9 @@ def main(args: Args) -> Path:
     check_noise_mode(args.noise_mode)
     if args.task not in TASKS:
         raise ValueError(f"--task {args.task!r} is not one of: {', '.join(TASKS)}")
-    from mani_assembly.cad.assemblies import ASSEMBLY_PRESETS
-    from mani_assembly.cad.fmb import PRESETS
-
     fmb = args.task == "fmb"
-    args = replace(args, preset=args.preset or (FMB_PRESET if fmb else ASSEMBLY_PRESET))
-    presets = PRESETS if fmb else ASSEMBLY_PRESETS
+    args = replace(args, preset=training_preset(args))
+    presets = suite_presets(training_suite(args))
     if args.preset not in presets:
         raise ValueError(f"--preset {args.preset!r} is not one of: {', '.join(presets)}")
     if not fmb:

@@ -69,8 +69,8 @@ def build(rollouts: list[dict], steps: dict[str, dict]) -> tuple[list[dict], str
         key=lambda d: (d["assembly"], d["controller"], d["protocol"]["noise_fraction"], _noise_mode(d), _preset(d)),
     ):
         s = doc["summary"]
-        key = _checkpoint_key(doc) if _checkpoint_key(doc) in steps else _key(doc)
-        product, source = _steps_product(steps[key], doc["assembly"]) if key in steps else (None, "")
+        key = next((k for k in (_checkpoint_key(doc), _key(doc)) if k in steps), None)
+        product, source = _steps_product(steps[key], doc["assembly"]) if key is not None else (None, "")
         rows.append(
             {
                 "assembly": doc["assembly"],

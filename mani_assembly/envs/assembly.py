@@ -214,8 +214,10 @@ class AssemblyEnv(CoreViews, BaseEnv):
         self.preset = preset
         self.part_pieces, self.collision_meta = load_part_pieces(self.plan, preset)
         self.assembled_pose = {p.name: _matrix(p.assembled_pose) for p in self.plan.parts}  # CAD frames, assembled
-        # what every scene build needs of the parts, computed once (each reset rebuilds the scene, below): the actor
-        # frames, the pieces in them and the density that gives each part the plan's mass (289 hulls for the drone)
+        # what every scene build needs of the parts, computed once (each seeded reset rebuilds the scene, below): the
+        # actor frames, the pieces in them and the density that gives each part the plan's mass (289 hulls for the
+        # drone); the visual meshes, read from disk, on the first build that renders
+        self._visual_meshes: dict[str, trimesh.Trimesh] = {}
         self.frame_in_cad = self._part_frames(self.part_pieces)
         self._actor_pieces, self._density = {}, {}
         for part in self.plan.parts:
@@ -297,14 +299,15 @@ class AssemblyEnv(CoreViews, BaseEnv):
         self.parts = {}
         far = sapien.Pose(p=[0.0, 0.0, -2.0])
         for k, part in enumerate(self.plan.parts):
-            to_actor = np.linalg.inv(self.frame_in_cad[part.name])
             builder = PiecesActorBuilder().set_scene(self.scene)
             builder.add_convex_pieces(self._actor_pieces[part.name], density=self._density[part.name])
             if self.scene.can_render():
-                mesh = trimesh.load(part.mesh, force="mesh")
-                mesh.apply_scale(part.mesh_scale)
-                mesh.apply_transform(to_actor)
-                builder.add_mesh_visual(mesh, PART_COLORS[k % len(PART_COLORS)])
+                if part.name not in self._visual_meshes:
+                    mesh = trimesh.load(part.mesh, force="mesh")
+                    mesh.apply_scale(part.mesh_scale)
+                    mesh.apply_transform(np.linalg.inv(self.frame_in_cad[part.name]))
+                    self._visual_meshes[part.name] = mesh
+                builder.add_mesh_visual(self._visual_meshes[part.name], PART_COLORS[k % len(PART_COLORS)])
             builder.initial_pose = far
             self.parts[part.name] = builder.build(f"part_{part.name}")
         self.finger_links = [[link for link in arm.robot.get_links() if "finger" in link.name] for arm in self.arms]
