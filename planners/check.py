@@ -19,6 +19,7 @@ from mani_assembly.geometry import check_pieces, load_pieces
 from mani_assembly.geometry.collide import (
     Body,
     collides,
+    distance,
     fcl_convex,
     group_manager,
     mesh_body,
@@ -36,13 +37,18 @@ from mani_assembly.plans import (
     rotation_angle,
 )
 from planners.fixtures import Fixture, verify_fixture
-from planners.motion import path_states
+from planners.motion import path_states, required_clearance
 from planners.problem import PATH_STEP_M
 from planners.robot import PandaArm
 from planners.stability import simulate_held
 from planners.workcell import load_workcell
 
 POSE_TOL_M = 1e-4
+RRT_TRANSITS = ("to_pick", "transfer")
+"""Segments that are one RRT-connect transit from their first to their last configuration, which keep the plan's
+``transit_clearance_m`` where it states one (:func:`planners.motion.required_clearance`); a regrasp's segment starts
+with a straight retreat."""
+CLEARANCE_SLACK_M = 1e-3  # physics pieces here, planning pieces there: a user plan's differ by up to its clearance
 ROT_TOL_RAD = 1e-3
 PIECE_VOLUME_TOLERANCE = 0.05
 """Collision pieces must fill their mesh's volume within this fraction (exact pieces: 1e-12; gated CoACD: 0.05)."""
@@ -172,6 +178,12 @@ def check_plan(name_or_path: str | Path, stability: bool = True, fixtures: bool 
         raise PlanCheckError(f"fixtures {sorted(fixture_poses)} do not cover the parts {sorted(parts)}")
     waiting_bodies = {n: pieces_body(cad_pieces[n]).set_pose(pick_poses[n]) for n in parts}
 
+    # the transit clearance is measured to the physics pieces, as the planner measures it
+    piece_bodies = {n: pieces_body(cad_pieces[n]) for n in parts}
+
+    def assembled_pieces(names) -> object:
+        return group_manager([piece_bodies[n].set_pose(T) for n in names])
+
     def env(obst: PlanObstacles) -> list:
         managers = [group_manager([table]), group_manager(list(fixture_bodies.values()))]
         if obst.assembled:
@@ -189,6 +201,18 @@ def check_plan(name_or_path: str | Path, stability: bool = True, fixtures: bool 
         other.set_config(obst.other_arm_q, obst.other_arm_finger_opening_m)
         carried = cad_bodies[seg.carrying] if seg.carrying else None
         g_inv = np.linalg.inv(grasp) if carried is not None else None
+        held = [other.manager] + ([assembled_pieces(obst.assembled)] if obst.assembled else [])
+
+        def transit_gap(q: np.ndarray) -> float:  # the arm (and what it carries) to the other arm and assembled parts
+            arm.set_config(q, seg.finger_opening_m)
+            movers = [arm.manager]
+            if carried is not None:
+                movers.append(piece_bodies[seg.carrying].set_pose(arm.fk(q) @ g_inv).manager)
+            return min(distance(a, b) for a in movers for b in held)
+
+        ends = (np.asarray(seg.q[0], dtype=np.float64), np.asarray(seg.q[-1], dtype=np.float64))
+        keeps_clearance = bool(plan.transit_clearance_m) and seg.kind in RRT_TRANSITS
+        at_ends = (transit_gap(ends[0]), transit_gap(ends[1])) if keeps_clearance else (0.0, 0.0)
         for q in path_states(list(seg.q)):
             if not arm.within_limits(q):
                 raise PlanCheckError(f"{where}: {seg.kind} leaves the joint limits at {np.round(q, 3).tolist()}")
@@ -199,6 +223,14 @@ def check_plan(name_or_path: str | Path, stability: bool = True, fixtures: bool 
                 hits += [collides(carried.manager, m) for m in managers] + [collides(carried.manager, other.manager)]
             if any(hits):
                 raise PlanCheckError(f"{where}: {seg.arm} {seg.kind} path collides at {np.round(q, 3).tolist()}")
+            if keeps_clearance:
+                need = required_clearance(q, ends[0], ends[1], *at_ends, clearance=plan.transit_clearance_m)
+                gap = transit_gap(q)
+                if gap < need - CLEARANCE_SLACK_M:
+                    raise PlanCheckError(
+                        f"{where}: {seg.arm} {seg.kind} passes {gap * 1e3:.1f} mm from the other arm or the assembled "
+                        f"parts at {np.round(q, 3).tolist()} (a transit keeps {need * 1e3:.1f} mm there)"
+                    )
         report.add("joint paths")
 
     for seg in plan.setup:

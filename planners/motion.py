@@ -29,6 +29,41 @@ RESOLUTION = 0.02
 ``mani-assembly plan check`` alike: both check the same configurations (:func:`path_states`)."""
 
 
+TRANSIT_CLEARANCE_M = 0.01
+"""The distance an RRT-connect transit keeps from what the other arm holds (that arm, and the assembled parts in its
+hand), away from its two ends: in the simulator those stand a few mm from where the plan puts them (the holding arm's
+grasp settles, the inserting arm stops where the compliant insertion left it). Without it the shortcut pulled the toy
+car's first transfer to 0.9 mm of the chassis, and the simulated finger hit it with 83 N."""
+NEAR_END_RAD = 0.2
+"""Within this largest joint change of a transit's start or goal (a pre-grasp, a pre-insertion, a release, all a few
+mm from what they reach for), a state keeps only :data:`END_CLEARANCE_FRACTION` of the distance that end has."""
+END_CLEARANCE_FRACTION = 0.5
+"""Near an end, the fraction of that end's own distance a transit keeps: the gamepad's second transfer, with nothing
+asked of it there, cut to 0.8 mm of the bottom shell on its way to a pre-insertion 10.6 mm off it, and the simulated
+finger hit the shell with 39 N."""
+CLEARANCE_SLOPE_M_PER_RAD = 0.05
+"""Beyond :data:`NEAR_END_RAD` the kept distance grows by this much per radian to :data:`TRANSIT_CLEARANCE_M`."""
+
+
+def required_clearance(
+    q: np.ndarray,
+    start: np.ndarray,
+    goal: np.ndarray,
+    at_start: float,
+    at_goal: float,
+    clearance: float = TRANSIT_CLEARANCE_M,
+) -> float:
+    """The distance (m) a transit state ``q`` from ``start`` to ``goal`` must keep from what the other arm holds
+    (``at_start``, ``at_goal``: the distances the ends have): ``clearance`` away from both ends, a ramp down to
+    :data:`END_CLEARANCE_FRACTION` of an end's own distance near it."""
+
+    def near(end: np.ndarray, at_end: float) -> float:
+        ramp = CLEARANCE_SLOPE_M_PER_RAD * (float(np.abs(q - end).max()) - NEAR_END_RAD)
+        return max(END_CLEARANCE_FRACTION * min(at_end, clearance), ramp)
+
+    return min(clearance, near(start, at_start), near(goal, at_goal))
+
+
 class SafetyLimitError(RuntimeError):
     """A CPU-time safety net ran out before the counted budget it guards (state checks, evaluations): the planner
     stops with this error instead of returning a result that would depend on the machine's speed or load."""

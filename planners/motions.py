@@ -13,10 +13,18 @@ from __future__ import annotations
 import numpy as np
 from tqdm import tqdm
 
-from mani_assembly.geometry.collide import collides, group_manager, hulls_body, pieces_body, rigid_inverse, translation
+from mani_assembly.geometry.collide import (
+    collides,
+    distance,
+    group_manager,
+    hulls_body,
+    pieces_body,
+    rigid_inverse,
+    translation,
+)
 from mani_assembly.plans import segment_entry
 from planners.fixtures import Fixture
-from planners.motion import RESOLUTION, RRT_CHECKS, path_valid, rrt_connect, segment_valid
+from planners.motion import RESOLUTION, RRT_CHECKS, path_valid, required_clearance, rrt_connect, segment_valid
 from planners.problem import AssemblyProblem, Step
 from planners.robot import FINGER_MAX, PandaArm
 
@@ -32,6 +40,67 @@ class PlanningError(RuntimeError):
     """The assembly could not be planned; the message names the deepest node and the check that failed there."""
 
 
+class StateCheck:
+    """Is a configuration of ``arm`` valid against a scene (``env``: named groups of bodies, ``other``: the other
+    arm, its joints and finger opening; ``carried``: the part in the hand and the grasp), and how far is it from what
+    the other arm holds. Built by :meth:`MotionPlanner.validity`."""
+
+    def __init__(self, planner: MotionPlanner, arm: PandaArm, opening: float, env, other, carried):
+        self.planner, self.arm, self.opening, self.env, self.other = planner, arm, opening, env, other
+        self.merged = group_manager([b for _, bodies in env for b in bodies])
+        # the distances are to the physics pieces (a sixth of the cost of the exact meshes' on the drone)
+        held = [b for name, bodies in env if name == "assembled parts" for b in bodies]
+        names = [n for n, body in planner.problem.bodies.items() if any(body is b for b in held)]
+        self.assembled = group_manager([planner.assembled_hulls[n] for n in names]) if names else None
+        self.carried_body = planner.problem.cad_bodies[carried[0]] if carried else None
+        self.carried_hulls = planner.part_hulls[carried[0]] if carried else None
+        self.carried_name = carried[0] if carried else None
+        self.g_inv = rigid_inverse(carried[1]) if carried else None
+
+    def _other_manager(self):
+        return None if self.other is None else self.other[0].set_config(self.other[1], self.other[2]).manager
+
+    def _name_hit(self, manager, who: str) -> None:
+        for what, bodies in self.env:
+            if collides(manager, group_manager(bodies)):
+                self.planner.last_collision = f"{who} vs {what}"
+                return
+        self.planner.last_collision = f"{who} vs the other arm"
+
+    def __call__(self, q: np.ndarray, diagnose: bool = True) -> bool:
+        arm = self.arm
+        if not arm.within_limits(q):
+            if diagnose:
+                self.planner.last_collision = f"{arm.name} outside its joint limits"
+            return False
+        other_mgr = self._other_manager()
+        arm.set_config(q, self.opening)
+        if collides(arm.manager, self.merged) or (other_mgr is not None and collides(arm.manager, other_mgr)):
+            if diagnose:
+                self._name_hit(arm.manager, arm.name)
+            return False
+        if self.carried_body is not None:
+            self.carried_body.set_pose(arm.fk(q) @ self.g_inv)
+            hit = collides(self.carried_body.manager, self.merged) or (
+                other_mgr is not None and collides(self.carried_body.manager, other_mgr)
+            )
+            if hit:
+                if diagnose:
+                    self._name_hit(self.carried_body.manager, f"carried {self.carried_name}")
+                return False
+        return True
+
+    def clearance(self, q: np.ndarray) -> float:
+        """The distance (m) from the arm at ``q``, and the part it carries, to the other arm and the assembled parts
+        (inf when there are neither)."""
+        targets = [m for m in (self._other_manager(), self.assembled) if m is not None]
+        self.arm.set_config(q, self.opening)
+        movers = [self.arm.manager]
+        if self.carried_hulls is not None:
+            movers.append(self.carried_hulls.set_pose(self.arm.fk(q) @ self.g_inv).manager)
+        return min((distance(a, b) for a in movers for b in targets), default=float("inf"))
+
+
 class MotionPlanner:
     """Environment bookkeeping for the RRT-connect motions between steps."""
 
@@ -41,6 +110,8 @@ class MotionPlanner:
         # part pose (CAD frame -> world) in its fixture
         self.pick_pose = {n: fixture_poses[n] @ f.part_in_fixture for n, f in fixtures.items()}
         self.waiting_bodies = {n: hulls_body(problem.hulls[n]).set_pose(self.pick_pose[n]) for n in fixtures}
+        self.part_hulls = {n: hulls_body(problem.hulls[n]) for n in problem.names}  # CAD frame
+        self.assembled_hulls = {n: hulls_body(problem.hulls[n], problem.T) for n in problem.names}  # as assembled
         self.rng = np.random.default_rng(0)
         self.last_collision = ""
 
@@ -70,45 +141,13 @@ class MotionPlanner:
         env,
         other: tuple[PandaArm, np.ndarray, float] | None,
         carried: tuple[str, np.ndarray] | None,
-    ):
+    ) -> StateCheck:
         """A state validity test ``valid(q, diagnose=True)`` for ``arm`` with fingers opened ``opening``: joint
         limits, then the arm (and what it carries) against all obstacles in one broadphase query and against the
-        other arm. With ``diagnose``, a collision is named in :attr:`last_collision` (one query per obstacle)."""
-        merged = group_manager([b for _, bodies in env for b in bodies])
-        carried_body = self.problem.cad_bodies[carried[0]] if carried else None
-        g_inv = rigid_inverse(carried[1]) if carried else None
-
-        def name_hit(manager, who: str) -> None:
-            for what, bodies in env:
-                if collides(manager, group_manager(bodies)):
-                    self.last_collision = f"{who} vs {what}"
-                    return
-            self.last_collision = f"{who} vs the other arm"
-
-        def valid(q: np.ndarray, diagnose: bool = True) -> bool:
-            if not arm.within_limits(q):
-                if diagnose:
-                    self.last_collision = f"{arm.name} outside its joint limits"
-                return False
-            other_mgr = None
-            if other is not None:
-                other_mgr = other[0].set_config(other[1], other[2]).manager
-            arm.set_config(q, opening)
-            if collides(arm.manager, merged) or (other_mgr is not None and collides(arm.manager, other_mgr)):
-                if diagnose:
-                    name_hit(arm.manager, arm.name)
-                return False
-            if carried_body is not None:
-                carried_body.set_pose(arm.fk(q) @ g_inv)
-                if collides(carried_body.manager, merged) or (
-                    other_mgr is not None and collides(carried_body.manager, other_mgr)
-                ):
-                    if diagnose:
-                        name_hit(carried_body.manager, f"carried {carried[0]}")
-                    return False
-            return True
-
-        return valid
+        other arm. With ``diagnose``, a collision is named in :attr:`last_collision` (one query per obstacle). Its
+        :meth:`StateCheck.clearance` is the distance to what the other arm holds, which RRT-connect transits keep
+        (:func:`planners.motion.required_clearance`)."""
+        return StateCheck(self, arm, opening, env, other, carried)
 
     def cartesian(self, arm: PandaArm, q0: np.ndarray, offset: np.ndarray, valid) -> list[np.ndarray] | None:
         """Joint path moving the TCP by ``offset`` (world) in a straight line, IK seeded along the way."""
@@ -190,11 +229,22 @@ class MotionPlanner:
         if not valid(goal):
             self.last_collision = f"goal configuration invalid: {self.last_collision}"
             return None
+        at_start, at_goal = valid.clearance(start), valid.clearance(goal)
+
+        def clear(q: np.ndarray) -> bool:  # valid, and clear of what the other arm holds
+            return valid(q, False) and valid.clearance(q) >= required_clearance(q, start, goal, at_start, at_goal)
+
+        # a distance costs 25 collision tests: search with the collision test first, and with the clearance only
+        # when that path comes too close (the toy car's first transfer: 0.9 mm from the chassis)
         path = None
-        for _ in range(RRT_TRIES):
-            path = rrt_connect(arm, start, goal, lambda q: valid(q, False), self.rng, max_checks=RRT_CHECKS)
-            if path is not None:
+        for check in (lambda q: valid(q, False), clear):
+            for _ in range(RRT_TRIES):
+                path = rrt_connect(arm, start, goal, check, self.rng, max_checks=RRT_CHECKS)
+                if path is not None:
+                    break
+            if path is None or path_valid(clear, path):
                 break
+            path = None
         if path is None:
             self.last_collision = f"RRT-connect found no path in {RRT_TRIES} x {RRT_CHECKS} state checks"
         return path

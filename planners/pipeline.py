@@ -19,7 +19,7 @@ from tqdm import tqdm
 from mani_assembly.geometry.engagement import PLACEMENT_M, engaged_length_exact
 from mani_assembly.plans import relpath
 from planners.fixtures import Fixture, FixtureError, layout
-from planners.motion import CpuDeadline, seed_ompl
+from planners.motion import TRANSIT_CLEARANCE_M, CpuDeadline, seed_ompl
 from planners.motions import MotionPlanner, PlanningError, check_descents, plan_motions
 from planners.parts import PartGeom, load_parts, unit_scale
 from planners.problem import N_SPREAD, AssemblyProblem, SearchStats, Step
@@ -171,6 +171,7 @@ def plan_assembly(
                 "clearance_m": clearance_m(parts, clearance),
                 "poses_file": None if poses is None else relpath(poses, out),
                 "units_in": units,
+                "transit_clearance_m": TRANSIT_CLEARANCE_M,
             },
         )
     )

@@ -10,6 +10,7 @@ import shutil
 import gymnasium as gym
 import numpy as np
 import pytest
+import sapien
 import torch
 from mani_skill.utils.structs.pose import Pose
 
@@ -97,16 +98,26 @@ def test_beams_first_step_picks_inserts_and_releases(preset):
 
 @pytest.mark.parametrize("assembly, seed", [("drone", 0), ("toy_car", 1)])
 def test_a_whole_assembly_completes_at_zero_error(assembly, seed):
-    """Zero in-hand error, the assembly tracker: every part seated, all within 1 mm of its assembled pose. Both
-    jammed at the entry 5-7 mm off the axis while the tracker's contact mode turned on before any contact (the drone
-    at step 4, the toy car at step 1: tests/test_tracker_stall.py)."""
-    env = gym.make("Assembly-v1", assembly=assembly, **ZERO_NOISE)
+    """Zero in-hand error, the assembly tracker, gravity on every carried part, and any transit contact the plan
+    does not expect fails the run: every part seated, all within 1 mm of its assembled pose. The drone and the toy car
+    jammed at the entry 5-7 mm off the axis while the tracker's contact mode turned on before any contact
+    (tests/test_tracker_stall.py); under gravity the drone's fifth insertion stalled 4.2 mm off while its welded arms
+    hung a degree off their seats; the toy car's transfer drove a finger into the chassis (83 N) until the planner kept
+    a transit clearance. (The stool's fully opened holding finger still touches the inserting hand at a regrasp,
+    13-16 N: docs/assembly.md.)"""
+    env = gym.make("Assembly-v1", assembly=assembly, transit_contacts="fail", **ZERO_NOISE)
     base = env.unwrapped
     env.reset(seed=seed)
     _run(env, lambda b: False)
     report = base.report()
     assert report["whole_success"], report["failure"]
     assert max(e["position_mm"] for e in report["final_errors"].values()) < 1.0, report["final_errors"]
+    weightless = [
+        name
+        for name, part in base.parts.items()
+        if part._objs[0].find_component_by_type(sapien.physx.PhysxRigidDynamicComponent).disable_gravity
+    ]
+    assert weightless == []
     env.close()
 
 

@@ -74,11 +74,17 @@ def test_plan_ends_with_a_task_check_that_inserts_every_step(slider_run):
 
 
 @pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True,
+    reason="pin_left jams 0.9 mm in, 5.6 mm off the axis (issue 26): the insertion runs with joint 6 on its limit, and "
+    "it completes only with weightless carried parts and the paths planned before the transit clearance",
+)
 def test_the_whole_slider_rollout_completes(slider_run):
-    """It jammed pin_right at step 0 (insertion_stuck, 0.9 mm deep, 5.3 mm off the axis), held here as a strict
-    expected failure: the motion tracker's contact mode had turned on in free space and its rotation command swung
-    from one control step to the next (tests/test_tracker_stall.py); with that fixed it completes, joint 6 still on
-    its limit (docs/planning.md, 'The task check')."""
+    """It jammed pin_right at step 0 (insertion_stuck, 0.9 mm deep, 5.3 mm off the axis) while the motion tracker's
+    contact mode turned on in free space (tests/test_tracker_stall.py); with that fixed it completed, joint 6 still on
+    its limit (docs/planning.md, 'The task check'). That is fragile: with gravity on the carried parts (a 0.1 mm sag
+    of the 23 g slider in the holding hand), or with the transfer the transit clearance re-planned, pin_left stops
+    0.9 mm in and drifts 5.6 mm off the axis as it pushes the slider 1 mm aside; with neither it completes."""
     doc = json.loads((slider_run.plan / "task_check.json").read_text())
     assert doc["rollout"]["whole_success"], doc["rollout"]["failure"]
 

@@ -77,6 +77,11 @@ ARRIVED_RAD = 0.01  # joint error at which a motion has arrived
 BLOCKED_RAD = 0.05  # joint error after settling that means the arm was stopped by a collision
 GRASP_STEPS = (6, 25)  # fewest and most control steps the fingers close for (from wide open: 25)
 RELEASE_STEPS = 8
+LOCK_ROT_STIFFNESS = 1e6  # N m / rad
+"""The rotation stiffness of the grasps' and the welds' locks, 100 times the step tasks' (``sim/attach.py``):
+under gravity, with 1e4, PhysX let the chain hand - part - sub-assembly turn: the drone's arms hung 0.9-1.0 deg off
+their seats by step 3, its hub hung from the inserting hand while the holding arm regrasped, and the next insertion
+stalled 4-6 mm off the axis (0/20 at zero error); with 1e6 the welds stay within 0.01 deg."""
 FINGER_EASE_M = 0.003  # each finger backs off this much once the grasp is locked
 DISTURBED_M = 0.005  # a part waiting in its fixture that moved this far was knocked out of it
 DISTURBED_DEG = 5.0  # or turned this far
@@ -94,9 +99,6 @@ def _pose(m: np.ndarray) -> Pose:
 
 
 def _set_gravity(actor, on: bool) -> None:
-    """A grasped part is weightless, as the held part of the step tasks (the paper assumes light parts in stable
-    grasps): PhysX's chain of locks (hand, part, sub-assembly) otherwise sags by degrees under the sub-assembly's
-    weight (6.4 deg measured on the drone's hub while the holding arm regrasps)."""
     for obj in actor._objs:
         obj.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent).disable_gravity = not on
 
@@ -127,10 +129,11 @@ class AssemblyEnv(CoreViews, BaseEnv):
       (0.375 rad/s for approaches and lifts), under joint position control; an arm that cannot reach its target
       (blocked by a collision) fails the episode with ``collision_in_transit``;
     - **grasps**: the fingers close on the part in its fixture; when both fingers touch it the grasp becomes rigid
-      where the part really is in the hand (a locked D6 joint, as in the peg task; the fingers then ease off 3 mm and
-      the part is weightless while held, as the step tasks' held part). Fingers that close without touching both
-      sides fail the episode with ``grasp_missed``. The holding arm takes the first
-      part and holds the growing sub-assembly; a part that is inserted is welded to the sub-assembly where it stands;
+      where the part really is in the hand (a locked D6 joint, as in the peg task; the fingers then ease off 3 mm, and
+      gravity acts on the part and on the sub-assembly it joins unless ``carried_gravity=False``). Fingers that close
+      without touching both sides fail the episode with ``grasp_missed``. The holding arm takes the first part and
+      holds the growing sub-assembly; a part that is inserted is welded to the sub-assembly where it stands (grasps
+      and welds: locks 100 times stiffer in rotation than the step tasks', :data:`LOCK_ROT_STIFFNESS`);
     - **pose error**, drawn per step (up to ``pose_noise_pos`` 4 mm and ``pose_noise_rot_deg`` 4 deg, in the tool
       frame, as in the step task), where ``noise_mode`` puts it: ``"in_hand"`` (default, the benchmark's), once the
       part has been lifted out of its fixture its grasp is shifted by the error, and the controller knows the grasp as
@@ -181,19 +184,24 @@ class AssemblyEnv(CoreViews, BaseEnv):
         follow_held: bool = True,
         wide_regrasp: bool = True,
         transit_contacts: str = "record",
+        carried_gravity: bool = True,
         **kwargs,
     ):
         """``assembly``: a shipped assembly, or ``plan``: a plan folder or plan.json; the insertion knobs are those
         of ``AssemblyStep-v1``; ``insertion_horizon``: control steps per insertion; ``follow_held``: the insertion's
         joint moves with the held part at every control step (False: it stays where it was at the start);
-        ``wide_regrasp``: the holding arm opens its fingers fully when it regrasps (False: the plan's opening);
+        ``wide_regrasp``: the holding arm opens its fingers fully when it regrasps (False: the plan's opening, 4 mm a
+        side, which the sub-assembly's offset in the inserting hand closes; at zero error the stool then has no transit
+        contact, the drone's regrasp knocks its arm_north);
         ``noise_mode``: ``"in_hand"``, ``"hidden"`` or ``"observation"``, where the pose error goes (see the class
         docstring);
         ``preset``: the joint geometry, ``"plan"`` (sharp holes) or ``"paper"`` (2 mm lead-ins), as in
         ``AssemblyStep-v1``;
         ``transit_contacts``: what a transit's contact the plan does not expect does, ``"fail"`` the episode
         (``collision_in_transit``) or ``"record"`` it in :meth:`report` and go on (the default while two shipped
-        plans still touch: the toy car's inserter finger on the chassis, the stool's regrasp: ``docs/assembly.md``)."""
+        plans still touch: the toy car's inserter finger on the chassis, the stool's regrasp: ``docs/assembly.md``);
+        ``carried_gravity``: gravity acts on the parts the arms carry and on the sub-assembly (False: a part is
+        weightless from its grasp on, as in the tables measured before 2026-12-24)."""
         if transit_contacts not in TRANSIT_CONTACT_MODES:
             raise ValueError(f"transit_contacts {transit_contacts!r} is not one of: {', '.join(TRANSIT_CONTACT_MODES)}")
         self.transit_contacts = transit_contacts
@@ -232,6 +240,7 @@ class AssemblyEnv(CoreViews, BaseEnv):
         self.insertion_horizon = int(insertion_horizon)
         self.follow_held = bool(follow_held)
         self.wide_regrasp = bool(wide_regrasp)
+        self.carried_gravity = bool(carried_gravity)
         self.time_limit = script_time_limit(self.script, self.insertion_horizon)
         self.action_pos_scale, self.action_rot_scale = float(action_pos_scale), float(action_rot_scale)
         self.admittance = admittance if admittance is None or admittance.enabled else None
@@ -420,9 +429,9 @@ class AssemblyEnv(CoreViews, BaseEnv):
         if op.kind == "move":
             max_step = CONTACT_STEP if op.segment in SLOW_SEGMENTS else TRANSIT_STEP
             self.targets = interpolate_joints(op.q, max_step, start=self.q_target[arm])
-            if self.carried[arm] is None:  # a regrasp: the holding arm opens wide (the plan's opening leaves 4 mm a
-                regrasp = self.wide_regrasp and op.step >= 0 and op.arm == "holder"  # side, which the sub-assembly's
-                self.finger_target[arm] = OPEN_FINGER_M if regrasp else op.finger_opening_m  # offset closes)
+            if self.carried[arm] is None:  # empty-handed: the plan's opening, fully open to regrasp (wide_regrasp)
+                regrasp = self.wide_regrasp and op.step >= 0 and op.arm == "holder"
+                self.finger_target[arm] = OPEN_FINGER_M if regrasp else op.finger_opening_m
         elif op.kind == "release":
             if self.grips[arm] is not None:
                 detach(self.grips[arm])
@@ -581,8 +590,11 @@ class AssemblyEnv(CoreViews, BaseEnv):
                 f"{len(touched)} finger(s) touching",
             )
         tcp = self.arms[arm].tcp
-        _set_gravity(part, False)
-        self.grips[arm] = rigid_attach(self.scene, tcp, part, (tcp.pose.inv() * part.pose).sp)
+        if not self.carried_gravity:
+            _set_gravity(part, False)
+        self.grips[arm] = rigid_attach(
+            self.scene, tcp, part, (tcp.pose.inv() * part.pose).sp, rotation_stiffness=LOCK_ROT_STIFFNESS
+        )
         if arm == INSERTER:  # what the controller will believe: the grasp as it closed on the located part
             self.closed_grasp = (part.pose.inv() * tcp.pose).raw_pose.clone()
         self.carried[arm] = op.part
@@ -608,7 +620,9 @@ class AssemblyEnv(CoreViews, BaseEnv):
     def _weld(self, step) -> None:
         """The seated part joins the sub-assembly where it stands: locked to the part the holding arm holds."""
         held, moving = self.parts[step.held], self.parts[step.moving]
-        self.welds[step.moving] = rigid_attach(self.scene, held, moving, (held.pose.inv() * moving.pose).sp)
+        self.welds[step.moving] = rigid_attach(
+            self.scene, held, moving, (held.pose.inv() * moving.pose).sp, rotation_stiffness=LOCK_ROT_STIFFNESS
+        )
 
     def _check_waiting_parts(self) -> None:
         """Fail with ``part_dropped`` when a part not yet grasped moved or turned in its fixture (read from the

@@ -104,6 +104,7 @@ class Plan:
     seed: int = 0
     orientation: str = "as_modelled"
     clearance_m: float | None = None  # optional: the per-side gap the physics pieces keep at mating pairs
+    transit_clearance_m: float | None = None  # optional: what the RRT transits keep from what the other arm holds
 
     @property
     def sequence(self) -> list[str]:

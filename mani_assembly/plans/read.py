@@ -300,6 +300,7 @@ def parse_plan(doc: Any, path: str | Path) -> Plan:
     collision = r.str_(doc, "collision", "", None)
     planning = r.str_(doc, "planning_collision", "", None)
     clearance = r.num(doc, "clearance_m", "", None)
+    transit_clearance = r.num(doc, "transit_clearance_m", "", None)
     seed = r.get(doc, "seed", "", 0)
     if isinstance(seed, bool) or not isinstance(seed, int):
         raise r.fail("seed", f"expected an integer, got {seed!r}")
@@ -321,6 +322,7 @@ def parse_plan(doc: Any, path: str | Path) -> Plan:
         seed=seed,
         orientation=r.str_(doc, "assembly_orientation", "", "as_modelled"),
         clearance_m=clearance,
+        transit_clearance_m=transit_clearance,
     )
 
 

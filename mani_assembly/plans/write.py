@@ -146,7 +146,8 @@ def plan_document(
     **optional: Any,
 ) -> dict:
     """The whole plan document (paths relative to the plan's folder); ``optional`` adds the optional top-level
-    fields of docs/plan_schema.md (``planning_collision``, ``clearance_m``, ``poses_file``, ``units_in``)."""
+    fields of docs/plan_schema.md (``planning_collision``, ``clearance_m``, ``poses_file``, ``units_in``,
+    ``transit_clearance_m``)."""
     unknown = set(optional) - OPTIONAL_TOP_LEVEL
     if unknown:
         known = sorted(OPTIONAL_TOP_LEVEL)
@@ -172,7 +173,7 @@ def plan_document(
     return doc
 
 
-OPTIONAL_TOP_LEVEL = {"planning_collision", "clearance_m", "poses_file", "units_in"}
+OPTIONAL_TOP_LEVEL = {"planning_collision", "clearance_m", "poses_file", "units_in", "transit_clearance_m"}
 
 
 def dumps_plan(doc: Mapping[str, Any]) -> str:

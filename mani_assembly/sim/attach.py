@@ -15,9 +15,16 @@ RIGID_ROT_STIFFNESS = 1e4  # N m / rad
 RIGID_ROT_DAMPING = 10.0  # N m s / rad
 
 
-def rigid_attach(scene, parent, child, pose_in_parent: sapien.Pose | Pose | None = None):
+def rigid_attach(
+    scene,
+    parent,
+    child,
+    pose_in_parent: sapien.Pose | Pose | None = None,
+    rotation_stiffness: float = RIGID_ROT_STIFFNESS,
+):
     """Lock ``child`` (a ManiSkill Actor) to ``parent`` (Actor or Link) with the child's frame at ``pose_in_parent``
-    (the child in the parent's frame; identity by default). Returns ManiSkill's ``Drive``; :func:`detach` undoes it."""
+    (the child in the parent's frame; identity by default), its rotation held by a slerp drive of
+    ``rotation_stiffness`` (N m / rad). Returns ManiSkill's ``Drive``; :func:`detach` undoes it."""
     drive = scene.create_drive(
         parent, pose_in_parent if pose_in_parent is not None else sapien.Pose(), child, sapien.Pose()
     )
@@ -25,7 +32,7 @@ def rigid_attach(scene, parent, child, pose_in_parent: sapien.Pose | Pose | None
         joint.set_limit_x(0, 0)
         joint.set_limit_y(0, 0)
         joint.set_limit_z(0, 0)
-        joint.set_drive_property_slerp(RIGID_ROT_STIFFNESS, RIGID_ROT_DAMPING, 1e10, "force")
+        joint.set_drive_property_slerp(rotation_stiffness, RIGID_ROT_DAMPING, 1e10, "force")
         joint.set_drive_target(sapien.Pose())
     return drive
 
