@@ -110,109 +110,110 @@ def plan_file(name_or_path: str | Path) -> Path:
     return resolve_plan_path(name_or_path)
 
 
-def check_plan(name_or_path: str | Path, stability: bool = True, fixtures: bool = True) -> CheckReport:
-    """Verify a plan; raises :class:`PlanCheckError` naming what failed. Returns the counts of checks passed.
-
-    The plan is read through :func:`mani_assembly.plans.load_plan`: a malformed file fails there, with the
-    file and the field named (a ``ValueError``)."""
-    plan = load_plan(name_or_path)
-    report = CheckReport(str(plan.path))
-    wc = load_workcell(plan.workcell)
-    arms: dict[str, PandaArm] = wc.arms
-    T = plan.assembly_frame
+def _check_parts(plan: Plan, report: CheckReport) -> dict[str, list[np.ndarray]]:
+    """Each part's collision pieces against its mesh (volume, within the clearance where the plan keeps one) and its
+    assembled pose against the assembly frame; returns the pieces per part (CAD frame)."""
     if plan.collision is None:
         raise PlanCheckError(f"{plan.path}: no collision pieces file ('collision')")
     groups, _ = load_pieces(plan.collision)
-    parts = {p.name: p for p in plan.parts}
     cad_pieces = {}
-    for name, p in parts.items():
+    for p in plan.parts:
         mesh = trimesh.load(p.mesh, force="mesh", process=False)
         mesh.apply_scale(p.mesh_scale)  # the mesh file's units -> metres
-        if name not in groups:
-            raise PlanCheckError(f"part {name!r}: no collision pieces in {plan.collision}")
+        if p.name not in groups:
+            raise PlanCheckError(f"part {p.name!r}: no collision pieces in {plan.collision}")
         try:
             if plan.clearance_m:  # pieces pulled back by half the clearance where (or wherever) the part meets others
                 lowest = float(mesh.volume) - 0.5 * plan.clearance_m * float(mesh.area)
                 check_pieces(
-                    name,
-                    groups[name],
+                    p.name,
+                    groups[p.name],
                     float(mesh.volume),
                     volume_tolerance=CLEARANCE_VOLUME_TOLERANCE,
                     lowest_volume=lowest,
                 )
             else:
-                check_pieces(name, groups[name], float(mesh.volume), volume_tolerance=PIECE_VOLUME_TOLERANCE)
+                check_pieces(p.name, groups[p.name], float(mesh.volume), volume_tolerance=PIECE_VOLUME_TOLERANCE)
         except ValueError as exc:
-            raise PlanCheckError(f"part {name!r}: collision pieces do not match its mesh: {exc}") from exc
-        if _pose_error(pose_to_matrix(p.assembled_pose), T)[0] > POSE_TOL_M:
-            raise PlanCheckError(f"part {name!r}: assembled_pose differs from assembly_frame")
-        cad_pieces[name] = groups[name]
+            raise PlanCheckError(f"part {p.name!r}: collision pieces do not match its mesh: {exc}") from exc
+        if _pose_error(pose_to_matrix(p.assembled_pose), plan.assembly_frame)[0] > POSE_TOL_M:
+            raise PlanCheckError(f"part {p.name!r}: assembled_pose differs from assembly_frame")
+        cad_pieces[p.name] = groups[p.name]
         report.add("parts")
-    world_pieces = {n: [q @ T[:3, :3].T + T[:3, 3] for q in v] for n, v in cad_pieces.items()}
-    # part against part (insertion paths, carried parts, assembled parts as obstacles): the exact meshes, as planned
-    exact = planning_bodies(plan, parts, T)
-    bodies, cad_bodies = exact.world, exact.cad
-    table = wc.table_body()
-    first = plan.first_part
-    report.add("sequence")  # load_plan checked it: every part placed once, each step's subassembly what came before
+    return cad_pieces
 
-    # fixtures
-    fixture_poses, fixture_bodies, pick_poses = {}, {}, {}
+
+@dataclass
+class _FixtureScene:
+    """Where the fixtures stand (world), their collision bodies, and each part's pose in its fixture (world)."""
+
+    poses: dict[str, np.ndarray]
+    bodies: dict[str, Body]
+    picks: dict[str, np.ndarray]
+
+
+def _check_fixtures(
+    plan: Plan, cad_pieces: dict[str, list[np.ndarray]], verify: bool, report: CheckReport
+) -> _FixtureScene:
+    """The fixtures' files, one per part, and (``verify``) each one's drop test and straight lift."""
+    scene = _FixtureScene({}, {}, {})
     fgroups, _ = load_pieces(plan.fixture_collision)
     for f in plan.fixtures:
         name = f.part
         if not f.stl.is_file():
             raise PlanCheckError(f"fixture {name!r}: {f.stl} missing")
-        fixture_poses[name] = pose_to_matrix(f.pose)
-        pick_poses[name] = pose_to_matrix(f.part_pose)
-        fixture_bodies[name] = Body([fcl_convex(p) for p in fgroups[name]]).set_pose(fixture_poses[name])
-        if fixtures:
-            in_fixture = np.linalg.inv(fixture_poses[name]) @ pick_poses[name]
+        scene.poses[name] = pose_to_matrix(f.pose)
+        scene.picks[name] = pose_to_matrix(f.part_pose)
+        scene.bodies[name] = Body([fcl_convex(p) for p in fgroups[name]]).set_pose(scene.poses[name])
+        if verify:
+            in_fixture = np.linalg.inv(scene.poses[name]) @ scene.picks[name]
             fx = Fixture(name, in_fixture, f.pocket_depth_m, np.asarray(f.size_m), None, fgroups[name])
             try:
                 verify_fixture(fx, cad_pieces[name])
             except ValueError as exc:
                 raise PlanCheckError(f"fixture {name!r}: {exc}") from exc
             report.add("fixtures (drop + lift)")
-    if sorted(fixture_poses) != sorted(parts):
-        raise PlanCheckError(f"fixtures {sorted(fixture_poses)} do not cover the parts {sorted(parts)}")
-    waiting_bodies = {n: pieces_body(cad_pieces[n]).set_pose(pick_poses[n]) for n in parts}
+    if sorted(scene.poses) != sorted(cad_pieces):
+        raise PlanCheckError(f"fixtures {sorted(scene.poses)} do not cover the parts {sorted(cad_pieces)}")
+    return scene
 
-    # the transit clearance is measured to the physics pieces, as the planner measures it
-    piece_bodies = {n: pieces_body(cad_pieces[n]) for n in parts}
 
-    def assembled_pieces(names) -> object:
-        return group_manager([piece_bodies[n].set_pose(T) for n in names])
+class _SegmentCheck:
+    """Every configuration of a joint path (:func:`planners.motion.path_states`) within the joint limits and
+    collision-free against the scene its segment names (table, fixtures, the assembled parts, the parts still in their
+    fixtures, the other arm), what the arm carries included; and a transit's clearance from what the other arm holds,
+    where the plan states one."""
 
-    def env(obst: PlanObstacles) -> list:
-        managers = [group_manager([table]), group_manager(list(fixture_bodies.values()))]
+    def __init__(self, plan: Plan, workcell, exact: ExactParts, cad_pieces, fixtures: _FixtureScene):
+        self.plan, self.arms, self.exact = plan, workcell.arms, exact
+        self.table = workcell.table_body()
+        self.fixture_manager = group_manager(list(fixtures.bodies.values()))
+        self.waiting = {n: pieces_body(cad_pieces[n]).set_pose(fixtures.picks[n]) for n in cad_pieces}
+        self.pieces = {n: pieces_body(cad_pieces[n]) for n in cad_pieces}  # the clearance is to the physics pieces
+
+    def _managers(self, obst: PlanObstacles) -> list:
+        managers = [group_manager([self.table]), self.fixture_manager]
         if obst.assembled:
-            managers.append(group_manager([bodies[n].set_pose(np.eye(4)) for n in obst.assembled]))
+            managers.append(group_manager([self.exact.world[n].set_pose(np.eye(4)) for n in obst.assembled]))
         if obst.in_fixtures:
-            managers.append(group_manager([waiting_bodies[n] for n in obst.in_fixtures]))
+            managers.append(group_manager([self.waiting[n] for n in obst.in_fixtures]))
         return managers
 
-    def check_segment(where: str, seg: PlanSegment, grasp: np.ndarray | None) -> None:
-        arm, other = arms[seg.arm], arms["holder" if seg.arm == "inserter" else "inserter"]
+    def __call__(self, where: str, seg: PlanSegment, grasp: np.ndarray | None) -> None:
+        arm, other = self.arms[seg.arm], self.arms["holder" if seg.arm == "inserter" else "inserter"]
         obst = seg.obstacles
         if obst is None:
             raise PlanCheckError(f"{where}: {seg.arm} {seg.kind} segment has no 'obstacles' (the scene to check)")
-        managers = env(obst)
+        managers = self._managers(obst)
         other.set_config(obst.other_arm_q, obst.other_arm_finger_opening_m)
-        carried = cad_bodies[seg.carrying] if seg.carrying else None
+        carried = self.exact.cad[seg.carrying] if seg.carrying else None
         g_inv = np.linalg.inv(grasp) if carried is not None else None
-        held = [other.manager] + ([assembled_pieces(obst.assembled)] if obst.assembled else [])
-
-        def transit_gap(q: np.ndarray) -> float:  # the arm (and what it carries) to the other arm and assembled parts
-            arm.set_config(q, seg.finger_opening_m)
-            movers = [arm.manager]
-            if carried is not None:
-                movers.append(piece_bodies[seg.carrying].set_pose(arm.fk(q) @ g_inv).manager)
-            return min(distance(a, b) for a in movers for b in held)
-
-        ends = (np.asarray(seg.q[0], dtype=np.float64), np.asarray(seg.q[-1], dtype=np.float64))
-        keeps_clearance = bool(plan.transit_clearance_m) and seg.kind in RRT_TRANSITS
-        at_ends = (transit_gap(ends[0]), transit_gap(ends[1])) if keeps_clearance else (0.0, 0.0)
+        gap = self._transit_gap(seg, arm, other, g_inv) if self.plan.transit_clearance_m else None
+        if gap is not None and seg.kind in RRT_TRANSITS:
+            ends = (np.asarray(seg.q[0], dtype=np.float64), np.asarray(seg.q[-1], dtype=np.float64))
+            at_ends = (gap(ends[0]), gap(ends[1]))
+        else:
+            gap = None
         for q in path_states(list(seg.q)):
             if not arm.within_limits(q):
                 raise PlanCheckError(f"{where}: {seg.kind} leaves the joint limits at {np.round(q, 3).tolist()}")
@@ -223,56 +224,103 @@ def check_plan(name_or_path: str | Path, stability: bool = True, fixtures: bool 
                 hits += [collides(carried.manager, m) for m in managers] + [collides(carried.manager, other.manager)]
             if any(hits):
                 raise PlanCheckError(f"{where}: {seg.arm} {seg.kind} path collides at {np.round(q, 3).tolist()}")
-            if keeps_clearance:
-                need = required_clearance(q, ends[0], ends[1], *at_ends, clearance=plan.transit_clearance_m)
-                gap = transit_gap(q)
-                if gap < need - CLEARANCE_SLACK_M:
+            if gap is not None:
+                need = required_clearance(q, ends[0], ends[1], *at_ends, clearance=self.plan.transit_clearance_m)
+                kept = gap(q)
+                if kept < need - CLEARANCE_SLACK_M:
                     raise PlanCheckError(
-                        f"{where}: {seg.arm} {seg.kind} passes {gap * 1e3:.1f} mm from the other arm or the assembled "
+                        f"{where}: {seg.arm} {seg.kind} passes {kept * 1e3:.1f} mm from the other arm or the assembled "
                         f"parts at {np.round(q, 3).tolist()} (a transit keeps {need * 1e3:.1f} mm there)"
                     )
-        report.add("joint paths")
 
+    def _transit_gap(self, seg: PlanSegment, arm: PandaArm, other: PandaArm, g_inv):
+        """The distance from the arm at ``q`` (and what it carries) to the other arm and the assembled parts."""
+        T = self.plan.assembly_frame
+        held = [other.manager]
+        if seg.obstacles.assembled:
+            held.append(group_manager([self.pieces[n].set_pose(T) for n in seg.obstacles.assembled]))
+        carried = self.pieces[seg.carrying] if seg.carrying else None
+
+        def gap(q: np.ndarray) -> float:
+            arm.set_config(q, seg.finger_opening_m)
+            movers = [arm.manager] + ([carried.set_pose(arm.fk(q) @ g_inv).manager] if carried is not None else [])
+            return min(distance(a, b) for a in movers for b in held)
+
+        return gap
+
+
+def _check_step(
+    where: str,
+    step,
+    plan: Plan,
+    arms: dict[str, PandaArm],
+    exact: ExactParts,
+    world_pieces: dict[str, list[np.ndarray]],
+    stability: bool,
+    report: CheckReport,
+) -> None:
+    """One step: the held sub-assembly's stability, the straight insertion path (from ``insertion_length_m`` back
+    to the assembled pose, clear of the sub-assembly), and IK consistency (the planned joints' FK on the path and on
+    the holding grasp)."""
+    T = plan.assembly_frame
+    assembled = list(step.assembled)
+    if stability and len(assembled) > 1:
+        res = simulate_held({n: world_pieces[n] for n in sorted(assembled)}, step.held)
+        if not res.stable:
+            raise PlanCheckError(f"{where}: the subassembly held by {step.held!r} is not stable ({res.worst} moves)")
+        report.add("stability")
+    path = [pose_to_matrix(p) for p in step.insertion_path]
+    d = step.insertion_direction
+    start_off = path[0][:3, 3] - T[:3, 3]
+    length = float(np.linalg.norm(start_off))
+    if abs(length - step.insertion_length_m) > 1e-6 or np.linalg.norm(start_off / max(length, 1e-12) + d) > 1e-6:
+        raise PlanCheckError(
+            f"{where}: insertion path does not start {step.insertion_length_m} m back along the insertion direction"
+        )
+    if _pose_error(path[-1], T)[0] > 1e-7:
+        raise PlanCheckError(f"{where}: insertion path does not end at the assembled pose")
+    ok, at = exact.sweep(step.moving, assembled, -d, length)
+    if not ok:
+        raise PlanCheckError(
+            f"{where}: insertion path penetrates the subassembly {at:.4f} m from home "
+            f"(deeper than {exact.tolerance * 1e3:.3f} mm)"
+        )
+    report.add("insertion paths")
+    insert = [s for s in step.segments if s.kind == "insert"][0]
+    for q, pose in zip(insert.q, path, strict=True):
+        e_p, e_r = _pose_error(arms["inserter"].fk(np.asarray(q)), pose @ step.grasp_moving)
+        if e_p > POSE_TOL_M or e_r > ROT_TOL_RAD:
+            raise PlanCheckError(f"{where}: inserter FK is {e_p * 1e3:.3f} mm / {e_r:.4f} rad off the path")
+    e_p, e_r = _pose_error(arms["holder"].fk(step.q_hold), T @ step.grasp_held)
+    if e_p > POSE_TOL_M or e_r > ROT_TOL_RAD:
+        raise PlanCheckError(f"{where}: holder FK is {e_p * 1e3:.3f} mm / {e_r:.4f} rad off its grasp")
+    report.add("IK consistency", len(path) + 1)
+
+
+def check_plan(name_or_path: str | Path, stability: bool = True, fixtures: bool = True) -> CheckReport:
+    """Verify a plan; raises :class:`PlanCheckError` naming what failed. Returns the counts of checks passed.
+
+    The plan is read through :func:`mani_assembly.plans.load_plan`: a malformed file fails there, with the
+    file and the field named (a ``ValueError``)."""
+    plan = load_plan(name_or_path)
+    report = CheckReport(str(plan.path))
+    workcell = load_workcell(plan.workcell)
+    arms: dict[str, PandaArm] = workcell.arms
+    T = plan.assembly_frame
+    cad_pieces = _check_parts(plan, report)
+    world_pieces = {n: [q @ T[:3, :3].T + T[:3, 3] for q in v] for n, v in cad_pieces.items()}
+    # part against part (insertion paths, carried parts, assembled parts as obstacles): the exact meshes, as planned
+    exact = planning_bodies(plan, {p.name: p for p in plan.parts}, T)
+    report.add("sequence")  # load_plan checked it: every part placed once, each step's subassembly what came before
+    scene = _check_fixtures(plan, cad_pieces, fixtures, report)
+    check_segment = _SegmentCheck(plan, workcell, exact, cad_pieces, scene)
     for seg in plan.setup:
-        check_segment(f"setup ({first})", seg, plan.first_grasp)
+        check_segment(f"setup ({plan.first_part})", seg, plan.first_grasp)
+        report.add("joint paths")
     for k, step in enumerate(plan.steps):
         where = f"step {k} ({step.moving})"
-        moving, held = step.moving, step.held
-        assembled = list(step.assembled)
-        if stability and len(assembled) > 1:
-            res = simulate_held({n: world_pieces[n] for n in sorted(assembled)}, held)
-            if not res.stable:
-                raise PlanCheckError(f"{where}: the subassembly held by {held!r} is not stable ({res.worst} moves)")
-            report.add("stability")
-        # the straight-line insertion path
-        path = [pose_to_matrix(p) for p in step.insertion_path]
-        d = step.insertion_direction
-        start_off = path[0][:3, 3] - T[:3, 3]
-        length = float(np.linalg.norm(start_off))
-        if abs(length - step.insertion_length_m) > 1e-6 or np.linalg.norm(start_off / max(length, 1e-12) + d) > 1e-6:
-            raise PlanCheckError(
-                f"{where}: insertion path does not start {step.insertion_length_m} m back along the insertion direction"
-            )
-        if _pose_error(path[-1], T)[0] > 1e-7:
-            raise PlanCheckError(f"{where}: insertion path does not end at the assembled pose")
-        ok, at = exact.sweep(moving, assembled, -d, length)
-        if not ok:
-            raise PlanCheckError(
-                f"{where}: insertion path penetrates the subassembly {at:.4f} m from home "
-                f"(deeper than {exact.tolerance * 1e3:.3f} mm)"
-            )
-        report.add("insertion paths")
-        # IK consistency
-        g_m, g_h = step.grasp_moving, step.grasp_held
-        insert = [s for s in step.segments if s.kind == "insert"][0]
-        for q, pose in zip(insert.q, path, strict=True):
-            e_p, e_r = _pose_error(arms["inserter"].fk(np.asarray(q)), pose @ g_m)
-            if e_p > POSE_TOL_M or e_r > ROT_TOL_RAD:
-                raise PlanCheckError(f"{where}: inserter FK is {e_p * 1e3:.3f} mm / {e_r:.4f} rad off the path")
-        e_p, e_r = _pose_error(arms["holder"].fk(step.q_hold), T @ g_h)
-        if e_p > POSE_TOL_M or e_r > ROT_TOL_RAD:
-            raise PlanCheckError(f"{where}: holder FK is {e_p * 1e3:.3f} mm / {e_r:.4f} rad off its grasp")
-        report.add("IK consistency", len(path) + 1)
+        _check_step(where, step, plan, arms, exact, world_pieces, stability, report)
         for seg in step.segments:
-            check_segment(where, seg, g_m if seg.arm == "inserter" else g_h)
+            check_segment(where, seg, step.grasp_moving if seg.arm == "inserter" else step.grasp_held)
+            report.add("joint paths")
     return report

@@ -7,10 +7,10 @@ AssemblyStep-v1 with zero-noise motion tracking on every seed; a plan whose part
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 import shutil
+import subprocess
+import sys
 from types import SimpleNamespace
 
 import numpy as np
@@ -18,7 +18,6 @@ import pytest
 
 from mani_assembly.plans import load_plan
 from planners.check import check_plan
-from planners.cli import main as plan_main
 from planners.examples import export_slider, stacked_boxes, write_case
 from planners.parts import load_parts
 from planners.pipeline import step_engagement
@@ -27,13 +26,13 @@ from planners.pipeline import step_engagement
 @pytest.fixture(scope="module")
 def slider_run(tmp_path_factory):
     """``mani-assembly plan`` on the exported CAD, the task check included: the plan folder, the exit status and
-    what it printed."""
+    what it printed. In a fresh process, as a user runs it: OMPL's generator is seeded once per process, so in this
+    one the paths would depend on what the tests before it planned (and the rollout did, pass or fail)."""
     root = tmp_path_factory.mktemp("slider")
     folder = export_slider(root / "cad", seed=1)
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        rc = plan_main([str(folder), "--units", "mm", "--name", "slider", "--out", str(root / "plan"), "--quiet"])
-    return SimpleNamespace(plan=root / "plan", rc=rc, stdout=out.getvalue(), stderr=err.getvalue())
+    cmd = [sys.executable, "-m", "mani_assembly.cli", "plan", str(folder), "--units", "mm", "--name", "slider"]
+    run = subprocess.run([*cmd, "--out", str(root / "plan"), "--quiet"], capture_output=True, text=True, timeout=900)
+    return SimpleNamespace(plan=root / "plan", rc=run.returncode, stdout=run.stdout, stderr=run.stderr)
 
 
 @pytest.fixture(scope="module")
@@ -76,15 +75,16 @@ def test_plan_ends_with_a_task_check_that_inserts_every_step(slider_run):
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=True,
-    reason="pin_left jams 0.9 mm in, 5.6 mm off the axis (issue 26): the insertion runs with joint 6 on its limit, and "
-    "it completes only with weightless carried parts and the paths planned before the transit clearance",
+    reason="pin_left jams 0.9 mm in, 5.6 mm off the axis (issue 26): the insertion runs with joint 6 on its limit; "
+    "it completes with weightless carried parts on the paths planned before the transit clearance, or on other paths",
 )
 def test_the_whole_slider_rollout_completes(slider_run):
     """It jammed pin_right at step 0 (insertion_stuck, 0.9 mm deep, 5.3 mm off the axis) while the motion tracker's
     contact mode turned on in free space (tests/test_tracker_stall.py); with that fixed it completed, joint 6 still on
     its limit (docs/planning.md, 'The task check'). That is fragile: with gravity on the carried parts (a 0.1 mm sag
     of the 23 g slider in the holding hand), or with the transfer the transit clearance re-planned, pin_left stops
-    0.9 mm in and drifts 5.6 mm off the axis as it pushes the slider 1 mm aside; with neither it completes."""
+    0.9 mm in and drifts 5.6 mm off the axis as it pushes the slider 1 mm aside; with neither it completes, and
+    planned in a process that had planned other assemblies first (other paths) it completed with both."""
     doc = json.loads((slider_run.plan / "task_check.json").read_text())
     assert doc["rollout"]["whole_success"], doc["rollout"]["failure"]
 
