@@ -96,16 +96,16 @@ def test_beams_first_step_picks_inserts_and_releases(preset):
     env.close()
 
 
-@pytest.mark.parametrize("assembly, seed", [("drone", 0), ("toy_car", 1)])
+@pytest.mark.parametrize("assembly, seed", [("drone", 0), ("toy_car", 1), ("stool", 0)])
 def test_a_whole_assembly_completes_at_zero_error(assembly, seed):
     """Zero in-hand error, the assembly tracker, gravity on every carried part, and any transit contact the plan
     does not expect fails the run: every part seated, all within 1 mm of its assembled pose. The drone and the toy car
     jammed at the entry 5-7 mm off the axis while the tracker's contact mode turned on before any contact
     (tests/test_tracker_stall.py); under gravity the drone's fifth insertion stalled 4.2 mm off while its welded arms
     hung a degree off their seats; the toy car's transfer drove a finger into the chassis (83 N) until the planner kept
-    a transit clearance. (The stool's fully opened holding finger still touches the inserting hand at a regrasp,
-    13-16 N: docs/assembly.md.)"""
-    env = gym.make("Assembly-v1", assembly=assembly, transit_contacts="fail", **ZERO_NOISE)
+    a transit clearance, and the stool's fully opened holding finger touched the inserting hand at a regrasp (13-16 N)
+    until the regrasp opened each finger 30 mm."""
+    env = gym.make("Assembly-v1", assembly=assembly, **ZERO_NOISE)  # transit_contacts="fail", the default
     base = env.unwrapped
     env.reset(seed=seed)
     _run(env, lambda b: False)

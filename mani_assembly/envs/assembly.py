@@ -77,6 +77,10 @@ ARRIVED_RAD = 0.01  # joint error at which a motion has arrived
 BLOCKED_RAD = 0.05  # joint error after settling that means the arm was stopped by a collision
 GRASP_STEPS = (6, 25)  # fewest and most control steps the fingers close for (from wide open: 25)
 RELEASE_STEPS = 8
+REGRASP_OPEN_M = 0.03
+"""Each finger's opening (m) while the holding arm lets go of the sub-assembly and takes it again: wider than the
+plan's 4 mm a side, which the sub-assembly's offset in the inserting hand closes; fully open (0.04), the stool's
+holding finger touched the inserting hand at its step-2 regrasp (13-16 N at zero error)."""
 LOCK_ROT_STIFFNESS = 1e6  # N m / rad
 """The rotation stiffness of the grasps' and the welds' locks, 100 times the step tasks' (``sim/attach.py``):
 under gravity, with 1e4, PhysX let the chain hand - part - sub-assembly turn: the drone's arms hung 0.9-1.0 deg off
@@ -152,8 +156,8 @@ class AssemblyEnv(CoreViews, BaseEnv):
 
     Every second control step of a transit (the plan's moves and the retreat) the contacts are read: one the plan does
     not expect (:mod:`mani_assembly.envs.transit_contacts`: arm against arm, a link against a part it does not work
-    on, a carried part against anything but its hand) above 10 N is recorded in :meth:`report`, or, with
-    ``transit_contacts="fail"``, fails the episode with ``collision_in_transit``, naming both bodies and the force;
+    on, a carried part against anything but its hand) above 10 N fails the episode with ``collision_in_transit``,
+    naming both bodies and the force (or, with ``transit_contacts="record"``, is recorded in :meth:`report`);
     an arm that settles more than 0.05 rad short of a target fails it with that reason too. A part
     waiting in its fixture that is knocked more than 5 mm or 5 deg out of place fails it with ``part_dropped``.
     ``info``: ``success`` (the whole assembly), ``fail``, ``step`` (the current step), ``steps_done``, ``inserting``,
@@ -183,23 +187,23 @@ class AssemblyEnv(CoreViews, BaseEnv):
         command_lead: float = 0.01,
         follow_held: bool = True,
         wide_regrasp: bool = True,
-        transit_contacts: str = "record",
+        transit_contacts: str = "fail",
         carried_gravity: bool = True,
         **kwargs,
     ):
         """``assembly``: a shipped assembly, or ``plan``: a plan folder or plan.json; the insertion knobs are those
         of ``AssemblyStep-v1``; ``insertion_horizon``: control steps per insertion; ``follow_held``: the insertion's
         joint moves with the held part at every control step (False: it stays where it was at the start);
-        ``wide_regrasp``: the holding arm opens its fingers fully when it regrasps (False: the plan's opening, 4 mm a
-        side, which the sub-assembly's offset in the inserting hand closes; at zero error the stool then has no transit
-        contact, the drone's regrasp knocks its arm_north);
+        ``wide_regrasp``: the holding arm opens each finger to :data:`REGRASP_OPEN_M` when it regrasps (False: the
+        plan's opening, 4 mm a side, which the sub-assembly's offset in the inserting hand closes: at zero error the
+        drone's regrasp then knocks its arm_north and jams);
         ``noise_mode``: ``"in_hand"``, ``"hidden"`` or ``"observation"``, where the pose error goes (see the class
         docstring);
         ``preset``: the joint geometry, ``"plan"`` (sharp holes) or ``"paper"`` (2 mm lead-ins), as in
         ``AssemblyStep-v1``;
         ``transit_contacts``: what a transit's contact the plan does not expect does, ``"fail"`` the episode
-        (``collision_in_transit``) or ``"record"`` it in :meth:`report` and go on (the default while two shipped
-        plans still touch: the toy car's inserter finger on the chassis, the stool's regrasp: ``docs/assembly.md``);
+        (``collision_in_transit``, the default: the six shipped plans have none at zero error, ``docs/assembly.md``)
+        or ``"record"`` it in :meth:`report` and go on;
         ``carried_gravity``: gravity acts on the parts the arms carry and on the sub-assembly (False: a part is
         weightless from its grasp on, as in the tables measured before 2026-12-24)."""
         if transit_contacts not in TRANSIT_CONTACT_MODES:
@@ -429,9 +433,9 @@ class AssemblyEnv(CoreViews, BaseEnv):
         if op.kind == "move":
             max_step = CONTACT_STEP if op.segment in SLOW_SEGMENTS else TRANSIT_STEP
             self.targets = interpolate_joints(op.q, max_step, start=self.q_target[arm])
-            if self.carried[arm] is None:  # empty-handed: the plan's opening, fully open to regrasp (wide_regrasp)
+            if self.carried[arm] is None:  # empty-handed: the plan's opening, or wider to regrasp (wide_regrasp)
                 regrasp = self.wide_regrasp and op.step >= 0 and op.arm == "holder"
-                self.finger_target[arm] = OPEN_FINGER_M if regrasp else op.finger_opening_m
+                self.finger_target[arm] = REGRASP_OPEN_M if regrasp else op.finger_opening_m
         elif op.kind == "release":
             if self.grips[arm] is not None:
                 detach(self.grips[arm])

@@ -85,7 +85,7 @@ def run_rollouts(
     progress: bool = True,
     noise_mode: str = DEFAULT_NOISE_MODE,
     preset: str = ASSEMBLY_PRESET,
-    transit_contacts: str = "record",
+    transit_contacts: str = "fail",
 ) -> dict:
     """Run ``episodes`` rollouts (seeds ``seed .. seed + episodes - 1``); returns the results document. ``preset``: the
     joint geometry, ``plan`` (sharp holes) or ``paper`` (2 mm lead-ins); ``transit_contacts``: ``record`` or
@@ -261,9 +261,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--transit-contacts",
         choices=("record", "fail"),
-        default="record",
-        help="a contact the plan does not expect while an arm moves (above 10 N): record it in the JSON and go on "
-        "(default), or fail the episode with collision_in_transit",
+        default="fail",
+        help="a contact the plan does not expect while an arm moves (above 10 N): fail the episode with "
+        "collision_in_transit (default), or record it in the JSON and go on",
     )
     parser.add_argument("--video", help="folder for RecordEpisode's mp4 and trajectory (renders: slower)")
     parser.add_argument("--frame-every", type=int, default=FRAME_EVERY, help="control steps per rendered frame")
