@@ -8,6 +8,8 @@ bootstrap:
 
 demo: bootstrap
 	.venv/bin/mani-assembly demo
+	.venv/bin/mani-assembly demo --assembly plumber_block --noise 1 --seed 2 \
+		--controller ppo:baselines/checkpoints/assembly_finetune/equiv_guided_seat.pt
 
 test: bootstrap
 	.venv/bin/ruff check $(LINTED)

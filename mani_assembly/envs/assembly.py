@@ -77,6 +77,7 @@ ARRIVED_RAD = 0.01  # joint error at which a motion has arrived
 BLOCKED_RAD = 0.05  # joint error after settling that means the arm was stopped by a collision
 GRASP_STEPS = (6, 25)  # fewest and most control steps the fingers close for (from wide open: 25)
 RELEASE_STEPS = 8
+ASSEMBLY_VIEW_OFFSET_M = np.array([-0.3, -0.25, 0.18])  # the close-up render camera, from the assembly area's centre
 REGRASP_OPEN_M = 0.03
 """Each finger's opening (m) while the holding arm lets go of the sub-assembly and takes it again: wider than the
 plan's 4 mm a side, which the sub-assembly's offset in the inserting hand closes; fully open (0.04), the stool's
@@ -277,8 +278,15 @@ class AssemblyEnv(CoreViews, BaseEnv):
 
     @property
     def _default_human_render_camera_configs(self):
-        pose = sapien_utils.look_at(eye=[1.25, -0.3, 0.65], target=[0.3, 0.0, 0.22])  # both arms, fixtures, assembly
-        return CameraConfig("render_camera", pose=pose, width=384, height=288, fov=1.0, near=0.01, far=10)
+        """Two views, tiled side by side in every rendered frame: the workcell (both arms, the fixtures, the assembly
+        area), and a close-up of the assembly area, where the parts go together (in the first they are a few pixels)."""
+        cell = sapien_utils.look_at(eye=[1.25, -0.3, 0.65], target=[0.3, 0.0, 0.22])
+        target = self.workcell.assembly_pose[:3, 3]
+        close = sapien_utils.look_at(eye=(target + ASSEMBLY_VIEW_OFFSET_M).tolist(), target=target.tolist())
+        return [
+            CameraConfig("render_camera", pose=cell, width=384, height=288, fov=1.0, near=0.01, far=10),
+            CameraConfig("assembly_camera", pose=close, width=384, height=288, fov=1.0, near=0.01, far=10),
+        ]
 
     # ------------------------------------------------------------------ loading
     def _load_agent(self, options: dict):
