@@ -72,6 +72,10 @@ STEP_SUCCESS_MODES = ("1cm", "seat")
 whole-assembly rollout's insertions ask, and what fine-tuning on the assemblies trains to)."""
 STEP_SUCCESS = "1cm"
 """The protocol's step success (Table 2, the leaderboard's assembly suites)."""
+TRANSIT_CONTACT_MODES = ("record", "fail")
+TRANSIT_CONTACTS = "fail"
+"""What an ``Assembly-v1`` transit's contact the plan does not expect (above 10 N) does under the protocol: fail the
+rollout with ``collision_in_transit`` (``record``: note it in the report and go on)."""
 SEAT_TOLERANCE_M = 0.0003
 """A seated part is within this of its full depth: a part left 0.9 mm proud jams the next one (measured on the
 stool's seat), so the seat is stricter than the 0.5 mm a seat could be taken to mean."""

@@ -208,12 +208,11 @@ class _SegmentCheck:
         other.set_config(obst.other_arm_q, obst.other_arm_finger_opening_m)
         carried = self.exact.cad[seg.carrying] if seg.carrying else None
         g_inv = np.linalg.inv(grasp) if carried is not None else None
-        gap = self._transit_gap(seg, arm, other, g_inv) if self.plan.transit_clearance_m else None
-        if gap is not None and seg.kind in RRT_TRANSITS:
+        gap = None  # the transit clearance: only RRT transits, only where the plan states one
+        if self.plan.transit_clearance_m and seg.kind in RRT_TRANSITS:
+            gap = self._transit_gap(seg, arm, other, g_inv)
             ends = (np.asarray(seg.q[0], dtype=np.float64), np.asarray(seg.q[-1], dtype=np.float64))
             at_ends = (gap(ends[0]), gap(ends[1]))
-        else:
-            gap = None
         for q in path_states(list(seg.q)):
             if not arm.within_limits(q):
                 raise PlanCheckError(f"{where}: {seg.kind} leaves the joint limits at {np.round(q, 3).tolist()}")

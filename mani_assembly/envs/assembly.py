@@ -54,6 +54,8 @@ from mani_assembly.protocol import (
     DEFAULT_NOISE_MODE,
     POSE_NOISE,
     SEAT_TOLERANCE_M,
+    TRANSIT_CONTACT_MODES,
+    TRANSIT_CONTACTS,
     check_noise_mode,
 )
 from mani_assembly.sim.actors import PiecesActorBuilder
@@ -92,7 +94,6 @@ DISTURBED_M = 0.005  # a part waiting in its fixture that moved this far was kno
 DISTURBED_DEG = 5.0  # or turned this far
 TRANSIT_CHECK_EVERY = 2  # control steps between the contact checks of a transit (moves and the retreat)
 OTHER_BODY = Body("other", "")
-TRANSIT_CONTACT_MODES = ("record", "fail")
 RETREAT_M = 0.05
 FAILURE_REASONS = ("grasp_missed", "collision_in_transit", "insertion_stuck", "part_dropped", "timeout")
 FIXTURE_COLOR = (0.82, 0.82, 0.78)
@@ -188,7 +189,7 @@ class AssemblyEnv(CoreViews, BaseEnv):
         command_lead: float = 0.01,
         follow_held: bool = True,
         wide_regrasp: bool = True,
-        transit_contacts: str = "fail",
+        transit_contacts: str = TRANSIT_CONTACTS,
         carried_gravity: bool = True,
         **kwargs,
     ):

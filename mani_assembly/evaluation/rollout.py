@@ -26,6 +26,8 @@ from mani_assembly.protocol import (
     DEFAULT_NOISE_MODE,
     NOISE_MODES,
     POLICY_KINDS,
+    TRANSIT_CONTACT_MODES,
+    TRANSIT_CONTACTS,
     check_policy,
     env_pose_noise,
 )
@@ -85,7 +87,7 @@ def run_rollouts(
     progress: bool = True,
     noise_mode: str = DEFAULT_NOISE_MODE,
     preset: str = ASSEMBLY_PRESET,
-    transit_contacts: str = "fail",
+    transit_contacts: str = TRANSIT_CONTACTS,
 ) -> dict:
     """Run ``episodes`` rollouts (seeds ``seed .. seed + episodes - 1``); returns the results document. ``preset``: the
     joint geometry, ``plan`` (sharp holes) or ``paper`` (2 mm lead-ins); ``transit_contacts``: ``record`` or
@@ -260,8 +262,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--insertion-horizon", type=int, default=100, help="control steps per insertion")
     parser.add_argument(
         "--transit-contacts",
-        choices=("record", "fail"),
-        default="fail",
+        choices=TRANSIT_CONTACT_MODES,
+        default=TRANSIT_CONTACTS,
         help="a contact the plan does not expect while an arm moves (above 10 N): fail the episode with "
         "collision_in_transit (default), or record it in the JSON and go on",
     )
