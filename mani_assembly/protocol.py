@@ -76,6 +76,11 @@ TRANSIT_CONTACT_MODES = ("record", "fail")
 TRANSIT_CONTACTS = "fail"
 """What an ``Assembly-v1`` transit's contact the plan does not expect (above 10 N) does under the protocol: fail the
 rollout with ``collision_in_transit`` (``record``: note it in the report and go on)."""
+REGRASP_OPEN_M = 0.03
+"""Each finger's opening (m) while ``Assembly-v1``'s holding arm lets go of the sub-assembly and takes it again (at
+least: a wider planned grasp opens wider), and the opening the planner checks that regrasp and its approach with:
+wider than a grasp's planned 4 mm a side, which the sub-assembly's offset in the inserting hand closes; fully open
+(0.04), the stool's holding finger touched the inserting hand at its step-2 regrasp (13-16 N at zero error)."""
 SEAT_TOLERANCE_M = 0.0003
 """A seated part is within this of its full depth: a part left 0.9 mm proud jams the next one (measured on the
 stool's seat), so the seat is stricter than the 0.5 mm a seat could be taken to mean."""

@@ -16,7 +16,8 @@ from mani_skill.utils.structs.pose import Pose
 
 import mani_assembly.envs  # noqa: F401
 from mani_assembly.control.motion_tracking import MotionTracker
-from mani_assembly.envs.assembly_script import compile_script, interpolate_joints
+from mani_assembly.envs.assembly.operations import OPERATION_RUNS
+from mani_assembly.envs.assembly.script import compile_script, interpolate_joints
 from mani_assembly.envs.insertion.interface import InsertionTask
 from mani_assembly.evaluation.rollout import assembly_tracking, results_document
 from mani_assembly.paths import tasks_dir
@@ -61,6 +62,7 @@ def test_script_follows_the_plan(assembly):
             step = plan.steps[op.step]
             assert carrying == {"inserter": step.moving, "holder": step.held}
     assert script[-1].kind == "retreat" and carrying["inserter"] is None
+    assert {op.kind for op in script} == set(OPERATION_RUNS)  # every kind compiled has its state, and no other
 
 
 def test_interpolation_bounds_every_joint_step():

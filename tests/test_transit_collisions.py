@@ -15,7 +15,13 @@ import pytest
 import torch
 
 import mani_assembly.envs  # noqa: F401
-from mani_assembly.envs.transit_contacts import COLLISION_FORCE_N, Body, PairContact, TransitState, worst_unexpected
+from mani_assembly.envs.assembly.contact_rules import (
+    COLLISION_FORCE_N,
+    Body,
+    PairContact,
+    TransitState,
+    worst_unexpected,
+)
 from mani_assembly.paths import assets_dir, tasks_dir
 from planners.workcell import load_workcell
 

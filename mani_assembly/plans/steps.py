@@ -99,6 +99,26 @@ def step_scene(plan_path: str, index: int, preset: str = "plan") -> StepScene:
     )
 
 
+def part_actor_frames(
+    plan: Plan, part_pieces: dict[str, list[np.ndarray]], preset: str = "plan"
+) -> dict[str, np.ndarray]:
+    """Each part's actor frame in its CAD frame, for a scene of the whole assembly: a moving part's is the joint frame
+    of its insertion step (as in ``AssemblyStep-v1``, so policies see the same frame); a part that no step moves (the
+    first) has its pieces' bounding-box centre, axes as in CAD."""
+    frames = {}
+    assembled = {p.name: pose_to_matrix(p.assembled_pose) for p in plan.parts}
+    for step in plan.steps:
+        frames[step.moving] = (
+            np.linalg.inv(assembled[step.moving]) @ step_scene(str(plan.path), step.index, preset).goal
+        )
+    for name, pieces in part_pieces.items():
+        if name not in frames and name in assembled:
+            pts = np.concatenate(pieces)
+            frames[name] = np.eye(4)
+            frames[name][:3, 3] = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+    return frames
+
+
 def resolve_step_plan(assembly: str | None, plan: str | Path | None, task_id: str = "AssemblyStep-v1") -> Plan:
     """The plan of ``assembly`` (a shipped name) or ``plan`` (a folder or plan.json); clear errors otherwise."""
     if (assembly is None) == (plan is None):

@@ -41,3 +41,9 @@ def detach(drive) -> None:
     """Remove a drive made by :func:`rigid_attach` from the simulation (CPU)."""
     for joint in drive._objs:
         joint.entity.remove_component(joint)
+
+
+def set_gravity(actor, on: bool) -> None:
+    """Switch gravity on or off for every body of a dynamic ManiSkill Actor (a part carried weightless, or not)."""
+    for obj in actor._objs:
+        obj.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent).disable_gravity = not on

@@ -40,6 +40,8 @@ CONTACT_OFFSET_PER_CLEARANCE = 0.4  # contact offset (m) per metre of clearance:
 """Contact offset (m) per metre of joint clearance: a rim passing a rim at the clearance gets a ghost contact when
 the pair's contact distance (twice the offset) exceeds the gap (docs/physics.md)."""
 PART_DENSITY = 1200.0  # kg/m^3, printed plastic: the plan's ``mass_kg``
+FIXTURE_COLOR = (0.82, 0.82, 0.78)
+TABLE_COLOR = (0.55, 0.45, 0.35)
 LIFT_MARGIN_M = 0.005  # the lift goes this far past the pocket's depth
 LIFT_MIN_STEP_M = 0.0002  # the sweep's smallest step, as in the planner's fixture check: below half any clearance
 
@@ -77,6 +79,20 @@ def load_part_pieces(plan: Plan, preset: str = "plan") -> tuple[dict[str, list[n
     return groups, meta
 
 
+def part_actor_pieces(
+    plan: Plan, part_pieces: dict[str, list[np.ndarray]], frame_in_cad: dict[str, np.ndarray]
+) -> tuple[dict[str, list[np.ndarray]], dict[str, float]]:
+    """Each part's collision pieces moved from its CAD frame into its actor frame (``frame_in_cad``), and the density
+    (kg/m^3) that gives the part the plan's ``mass_kg`` over its pieces' hulls."""
+    pieces, density = {}, {}
+    for part in plan.parts:
+        to_actor = np.linalg.inv(frame_in_cad[part.name])
+        pieces[part.name] = [transform_points(p, to_actor) for p in part_pieces[part.name]]
+        volume = sum(trimesh.convex.convex_hull(p).volume for p in part_pieces[part.name])
+        density[part.name] = part.mass_kg / max(volume, 1e-12)
+    return pieces, density
+
+
 def assembly_sim_config_kwargs(meta: dict[str, Any]) -> dict[str, Any]:
     """The contact settings that depend on a plan's physics pieces, for :func:`mani_assembly.sim.config.
     contact_sim_config`: the contact offset stays below half the clearance the pieces keep (no ghost rim contacts),
@@ -108,6 +124,25 @@ def build_fixture_actor(
         visual_mesh=mesh,
         initial_pose=sapien.Pose(p=pose7[:3], q=pose7[3:]),
     )
+
+
+def build_workcell(scene, workcell, plan: Plan, fixture_pieces: dict[str, list[np.ndarray]]) -> tuple:
+    """The workcell's static bodies: the ground 0.75 m below the table's top, the table, and every fixture of the
+    plan at its pose (``fixture_pieces``: :func:`load_fixture_pieces`). Returns ``(ground, table, fixtures)``,
+    ``fixtures`` by part name."""
+    top = float(workcell.table_center[2] + 0.5 * workcell.table_size[2])
+    ground = build_ground(scene, floor_width=6, altitude=top - 0.75)
+    builder = scene.create_actor_builder()
+    builder.add_box_collision(half_size=0.5 * workcell.table_size)
+    color = sapien.render.RenderMaterial(base_color=[*TABLE_COLOR, 1])
+    builder.add_box_visual(half_size=0.5 * workcell.table_size, material=color)
+    builder.initial_pose = sapien.Pose(p=workcell.table_center)
+    table = builder.build_static("table")
+    fixtures = {
+        f.part: build_fixture_actor(scene, f"fixture_{f.part}", fixture_pieces[f.part], f.stl, f.pose, FIXTURE_COLOR)
+        for f in plan.fixtures
+    }
+    return ground, table, fixtures
 
 
 def _world_pieces(plan: Plan, part: str) -> tuple[list[np.ndarray], list[np.ndarray]]:

@@ -38,7 +38,7 @@ from mani_assembly.envs.insertion.sampling import (
     random_translation,
 )
 from mani_assembly.protocol import DEFAULT_NOISE_MODE, POSE_NOISE, RESET_MODE, check_noise_mode
-from mani_assembly.sim.attach import rigid_attach
+from mani_assembly.sim.attach import rigid_attach, set_gravity
 from mani_assembly.sim.config import CONTROL_FREQ, SIM_FREQ, contact_sim_config
 from mani_assembly.sim.contacts import contact_wrench
 
@@ -158,8 +158,7 @@ class InsertionEnv(CoreViews, BaseEnv):
         weightless (the paper assumes light parts in stable grasps) and the robot's weight is balanced by
         ManiSkill's passive-force compensation, so gravity biases the motion in no direction.
         """
-        for obj in self.held_part._objs:
-            obj.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent).disable_gravity = True
+        set_gravity(self.held_part, False)
         self.grasp_joint = rigid_attach(self.scene, self.agent.tcp, self.held_part)
 
     def _set_collision_filters(self, held_actors: list[Actor]) -> None:

@@ -24,6 +24,8 @@ import numpy as np
 from mani_assembly.plans import Plan
 
 OPEN_FINGER_M = 0.04  # each finger's opening when an arm lets go at the end (the Panda's full stroke)
+ROLES = ("inserter", "holder")  # an operation's arm; the env's agent order: robot_uids[0] inserts, [1] holds
+INSERTER, HOLDER = 0, 1
 
 
 @dataclass(frozen=True)
@@ -92,4 +94,4 @@ def interpolate_joints(waypoints: np.ndarray, max_step: float, start: np.ndarray
     return np.stack(out[1:] if start is not None else out)
 
 
-__all__ = ["OPEN_FINGER_M", "Operation", "compile_script", "interpolate_joints"]
+__all__ = ["HOLDER", "INSERTER", "OPEN_FINGER_M", "ROLES", "Operation", "compile_script", "interpolate_joints"]
