@@ -228,16 +228,20 @@ class _SegmentCheck:
                 kept = gap(q)
                 if kept < need - CLEARANCE_SLACK_M:
                     raise PlanCheckError(
-                        f"{where}: {seg.arm} {seg.kind} passes {kept * 1e3:.1f} mm from the other arm or the assembled "
-                        f"parts at {np.round(q, 3).tolist()} (a transit keeps {need * 1e3:.1f} mm there)"
+                        f"{where}: {seg.arm} {seg.kind} passes {kept * 1e3:.1f} mm from the other arm, the assembled "
+                        f"parts or a waiting part at {np.round(q, 3).tolist()} (a transit keeps {need * 1e3:.1f} mm "
+                        "there)"
                     )
 
     def _transit_gap(self, seg: PlanSegment, arm: PandaArm, other: PandaArm, g_inv):
-        """The distance from the arm at ``q`` (and what it carries) to the other arm and the assembled parts."""
+        """The distance from the arm at ``q`` (and what it carries) to the other arm, the assembled parts and the parts
+        waiting in their fixtures."""
         T = self.plan.assembly_frame
         held = [other.manager]
-        if seg.obstacles.assembled:
-            held.append(group_manager([self.pieces[n].set_pose(T) for n in seg.obstacles.assembled]))
+        kept = [self.pieces[n].set_pose(T) for n in seg.obstacles.assembled]
+        kept += [self.waiting[n] for n in seg.obstacles.in_fixtures]
+        if kept:
+            held.append(group_manager(kept))
         carried = self.pieces[seg.carrying] if seg.carrying else None
 
         def gap(q: np.ndarray) -> float:

@@ -38,9 +38,12 @@ NEAR_END_RAD = 0.2
 """Within this largest joint change of a transit's start or goal (a pre-grasp, a pre-insertion, a release, all a few
 mm from what they reach for), a state keeps only :data:`END_CLEARANCE_FRACTION` of the distance that end has."""
 END_CLEARANCE_FRACTION = 0.5
-"""Near an end, the fraction of that end's own distance a transit keeps: the gamepad's second transfer, with nothing
-asked of it there, cut to 0.8 mm of the bottom shell on its way to a pre-insertion 10.6 mm off it, and the simulated
-finger hit the shell with 39 N."""
+"""Near an end, the fraction of that end's own distance a transit keeps (never more than the clearance): the gamepad's
+second transfer, with nothing asked of it there, cut to 0.8 mm of the bottom shell on its way to a pre-insertion
+10.6 mm off it, and the simulated finger hit the shell with 39 N. The fraction is of the end's distance, not of the
+clearance: with half the clearance (5 mm) asked near a pre-insertion 22.8 mm off the base, the plumber block's cap
+transfer dipped to 7.1 mm of it, and in the simulator, where the base sat 3.5 mm higher and 1.2 deg turned in the
+holding hand as its grasp closed, the cap hit the base with 34 N."""
 CLEARANCE_SLOPE_M_PER_RAD = 0.05
 """Beyond :data:`NEAR_END_RAD` the kept distance grows by this much per radian to :data:`TRANSIT_CLEARANCE_M`."""
 
@@ -53,13 +56,14 @@ def required_clearance(
     at_goal: float,
     clearance: float = TRANSIT_CLEARANCE_M,
 ) -> float:
-    """The distance (m) a transit state ``q`` from ``start`` to ``goal`` must keep from what the other arm holds
-    (``at_start``, ``at_goal``: the distances the ends have): ``clearance`` away from both ends, a ramp down to
-    :data:`END_CLEARANCE_FRACTION` of an end's own distance near it."""
+    """The distance (m) a transit state ``q`` from ``start`` to ``goal`` must keep from what the other arm holds and
+    the parts waiting in their fixtures (``at_start``, ``at_goal``: the distances the ends have): ``clearance`` away
+    from both ends, a ramp down to :data:`END_CLEARANCE_FRACTION` of an end's own distance (at most ``clearance``)
+    near it."""
 
     def near(end: np.ndarray, at_end: float) -> float:
         ramp = CLEARANCE_SLOPE_M_PER_RAD * (float(np.abs(q - end).max()) - NEAR_END_RAD)
-        return max(END_CLEARANCE_FRACTION * min(at_end, clearance), ramp)
+        return max(min(END_CLEARANCE_FRACTION * at_end, clearance), ramp)
 
     return min(clearance, near(start, at_start), near(goal, at_goal))
 

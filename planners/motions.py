@@ -16,6 +16,7 @@ from tqdm import tqdm
 from mani_assembly.geometry.collide import (
     collides,
     distance,
+    farther_than,
     group_manager,
     hulls_body,
     pieces_body,
@@ -23,6 +24,7 @@ from mani_assembly.geometry.collide import (
     translation,
 )
 from mani_assembly.plans import segment_entry
+from mani_assembly.protocol import REGRASP_OPEN_M
 from planners.fixtures import Fixture
 from planners.motion import RESOLUTION, RRT_CHECKS, path_valid, required_clearance, rrt_connect, segment_valid
 from planners.problem import AssemblyProblem, Step
@@ -48,10 +50,13 @@ class StateCheck:
     def __init__(self, planner: MotionPlanner, arm: PandaArm, opening: float, env, other, carried):
         self.planner, self.arm, self.opening, self.env, self.other = planner, arm, opening, env, other
         self.merged = group_manager([b for _, bodies in env for b in bodies])
-        # the distances are to the physics pieces (a sixth of the cost of the exact meshes' on the drone)
-        held = [b for name, bodies in env if name == "assembled parts" for b in bodies]
-        names = [n for n, body in planner.problem.bodies.items() if any(body is b for b in held)]
-        self.assembled = group_manager([planner.assembled_hulls[n] for n in names]) if names else None
+        # the clearance is kept from the assembled parts and the parts waiting in their fixtures, measured to their
+        # physics pieces (a sixth of the cost of the exact meshes' on the drone)
+        bodies = [b for _, group in env for b in group]
+        held = [n for n, body in planner.problem.bodies.items() if any(body is b for b in bodies)]
+        waiting = [w for w in planner.waiting_bodies.values() if any(w is b for b in bodies)]
+        kept = [planner.assembled_hulls[n] for n in held] + waiting
+        self.kept_from = group_manager(kept) if kept else None
         self.carried_body = planner.problem.cad_bodies[carried[0]] if carried else None
         self.carried_hulls = planner.part_hulls[carried[0]] if carried else None
         self.carried_name = carried[0] if carried else None
@@ -91,14 +96,24 @@ class StateCheck:
         return True
 
     def clearance(self, q: np.ndarray) -> float:
-        """The distance (m) from the arm at ``q``, and the part it carries, to the other arm and the assembled parts
-        (inf when there are neither)."""
-        targets = [m for m in (self._other_manager(), self.assembled) if m is not None]
+        """The distance (m) from the arm at ``q``, and the part it carries, to the other arm, the assembled parts and
+        the parts waiting in their fixtures (inf when there are none)."""
+        targets = [m for m in (self._other_manager(), self.kept_from) if m is not None]
         self.arm.set_config(q, self.opening)
         movers = [self.arm.manager]
         if self.carried_hulls is not None:
             movers.append(self.carried_hulls.set_pose(self.arm.fk(q) @ self.g_inv).manager)
         return min((distance(a, b) for a in movers for b in targets), default=float("inf"))
+
+    def clear_by(self, q: np.ndarray, need: float) -> bool:
+        """Whether :meth:`clearance` at ``q`` is at least ``need``, found without computing it (a fraction of the
+        cost when the arm is far from everything, as it mostly is: :func:`farther_than`)."""
+        targets = [m for m in (self._other_manager(), self.kept_from) if m is not None]
+        self.arm.set_config(q, self.opening)
+        movers = [self.arm.manager]
+        if self.carried_hulls is not None:
+            movers.append(self.carried_hulls.set_pose(self.arm.fk(q) @ self.g_inv).manager)
+        return all(farther_than(a, b, need) for a in movers for b in targets)
 
 
 class MotionPlanner:
@@ -232,7 +247,7 @@ class MotionPlanner:
         at_start, at_goal = valid.clearance(start), valid.clearance(goal)
 
         def clear(q: np.ndarray) -> bool:  # valid, and clear of what the other arm holds
-            return valid(q, False) and valid.clearance(q) >= required_clearance(q, start, goal, at_start, at_goal)
+            return valid(q, False) and valid.clear_by(q, required_clearance(q, start, goal, at_start, at_goal))
 
         # a distance costs 25 collision tests: search with the collision test first, and with the clearance only
         # when that path comes too close (the toy car's first transfer: 0.9 mm from the chassis)
@@ -385,7 +400,9 @@ class _Script:
         env = planner.env(self.assembled, self.waiting)
         inserter_at = (self.problem.inserter, prev.q_insert[-1], prev.grasp_m.finger_opening())
         other = inserter_at[1:]
-        opening_before, opening = prev.grasp_h.finger_opening(), step.grasp_h.finger_opening()
+        # Assembly-v1 opens the regrasping hand to at least REGRASP_OPEN_M: the paths are checked, and written, so
+        opening_before = max(REGRASP_OPEN_M, prev.grasp_h.finger_opening())
+        opening = max(REGRASP_OPEN_M, step.grasp_h.finger_opening())
         valid = planner.validity(holder, opening_before, env, inserter_at, None)
         valid_approach = planner.validity(holder, opening, env, inserter_at, None)
         back = planner.retreat(holder, prev.q_hold, -prev.grasp_h_pose[:3, 2] * RETREAT_M, valid)

@@ -17,7 +17,7 @@ from mani_skill.utils.structs.pose import Pose
 import mani_assembly.envs  # noqa: F401
 from mani_assembly.control.motion_tracking import MotionTracker
 from mani_assembly.envs.assembly.operations import OPERATION_RUNS
-from mani_assembly.envs.assembly.script import compile_script, interpolate_joints
+from mani_assembly.envs.assembly.script import compile_script, interpolate_joints, joint_targets
 from mani_assembly.envs.insertion.interface import InsertionTask
 from mani_assembly.evaluation.rollout import assembly_tracking, results_document
 from mani_assembly.paths import tasks_dir
@@ -71,6 +71,20 @@ def test_interpolation_bounds_every_joint_step():
     steps = np.abs(np.diff(np.concatenate([np.full((1, 7), -0.1), targets]), axis=0))
     assert steps.max() <= 0.06 + 1e-12
     np.testing.assert_allclose(targets[-1], waypoints[-1])
+
+
+def test_a_path_is_held_at_its_corners_only():
+    """The targets where a path turns (here 90 deg at the second waypoint, 6 deg at the third) are its corners."""
+    waypoints = np.zeros((4, 7))
+    waypoints[1, 0] = 0.6  # joint 0 out
+    waypoints[2, :2] = [0.6, 0.6]  # then joint 1: a right angle
+    waypoints[3, :2] = [0.66, 1.2]  # on nearly straight
+    targets, corners = joint_targets(waypoints, 0.06)
+    assert corners.tolist() == [10]
+    np.testing.assert_allclose(targets[10], waypoints[1])
+    np.testing.assert_allclose(targets, interpolate_joints(waypoints, 0.06))
+    _, from_start = joint_targets(waypoints[1:], 0.06, start=waypoints[0])  # a start before the first waypoint
+    assert from_start.tolist() == [9]
 
 
 @pytest.mark.parametrize("preset", ["plan", "paper"])

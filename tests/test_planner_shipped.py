@@ -110,7 +110,10 @@ def test_the_transit_clearance_ramps_down_to_a_fraction_of_each_ends_own():
     start, goal = np.zeros(7), np.full(7, 2.0)
     at_start, at_goal = 0.004, 0.03  # 4 mm at a release, 30 mm at a pre-insertion
     assert required_clearance(start, start, goal, at_start, at_goal) == END_CLEARANCE_FRACTION * at_start
-    assert required_clearance(goal, start, goal, at_start, at_goal) == END_CLEARANCE_FRACTION * TRANSIT_CLEARANCE_M
+    # half of the pre-insertion's 30 mm is more than the clearance: the clearance (half of it, 5 mm, let the plumber
+    # block's cap dip to 7.1 mm of the base, which stood 3.5 mm off in the simulator: 34 N)
+    assert required_clearance(goal, start, goal, at_start, at_goal) == TRANSIT_CLEARANCE_M
+    assert required_clearance(goal, start, goal, at_start, 0.012) == pytest.approx(END_CLEARANCE_FRACTION * 0.012)
     ramp = required_clearance(np.full(7, NEAR_END_RAD + 0.1), start, goal, at_start, at_goal)
     assert ramp == pytest.approx(0.1 * CLEARANCE_SLOPE_M_PER_RAD)
     assert required_clearance(np.full(7, 1.0), start, goal, at_start, at_goal) == TRANSIT_CLEARANCE_M

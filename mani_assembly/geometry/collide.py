@@ -171,6 +171,26 @@ def distance(a: fcl.DynamicAABBTreeCollisionManager, b: fcl.DynamicAABBTreeColli
     return float(data.result.min_distance)
 
 
+def farther_than(a: fcl.DynamicAABBTreeCollisionManager, b: fcl.DynamicAABBTreeCollisionManager, limit: float) -> bool:
+    """Whether two managers are at least ``limit`` apart (``distance(a, b) >= limit``), found without the distance:
+    the broadphase skips every pair of objects whose boxes are ``limit`` or more apart, and the search stops at the
+    first pair closer than that. Far apart, it reads one pair instead of all (the planner's transit clearance)."""
+    if limit <= 0.0:  # every box pair is at least 0 apart: nothing would be looked at
+        return not collides(a, b)
+    data = fcl.DistanceData()
+    close = [False]
+
+    def callback(o1, o2, cdata) -> tuple[bool, float]:
+        fcl.distance(o1, o2, cdata.request, cdata.result)
+        if cdata.result.min_distance < limit:
+            close[0] = True
+            return True, cdata.result.min_distance
+        return False, limit  # the bound the broadphase prunes by
+
+    a.distance(b, data, callback)
+    return not close[0]
+
+
 def translation(offset: np.ndarray) -> np.ndarray:
     matrix = np.eye(4)
     matrix[:3, 3] = offset

@@ -82,8 +82,9 @@ class AssemblyEnv(CoreViews, BaseEnv):
     fixture. The plan is run as a script of operations:
 
     - **motions** follow the plan's joint paths (``setup`` and each step's ``segments``), interpolated at 1.5 rad/s
-      (0.375 rad/s for approaches and lifts), under joint position control; an arm that cannot reach its target
-      (blocked by a collision) fails the episode with ``collision_in_transit``;
+      (0.375 rad/s for approaches and lifts) and held at each corner of a path until the arm is there, under joint
+      position control; an arm that cannot reach its target (blocked by a collision) fails the episode with
+      ``collision_in_transit``;
     - **grasps**: the fingers close on the part in its fixture; when both fingers touch it the grasp becomes rigid
       where the part really is in the hand (a locked D6 joint, as in the peg task; the fingers then ease off 3 mm, and
       gravity acts on the part and on the sub-assembly it joins unless ``carried_gravity=False``). Fingers that close

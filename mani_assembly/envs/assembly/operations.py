@@ -18,7 +18,7 @@ import trimesh
 from mani_skill.envs.sapien_env import BaseEnv
 from mani_skill.utils.structs.pose import Pose
 
-from mani_assembly.envs.assembly.script import INSERTER, ROLES, Operation, interpolate_joints
+from mani_assembly.envs.assembly.script import INSERTER, ROLES, Operation, joint_targets
 from mani_assembly.envs.assembly_step import SUCCESS_ANGLE_DEG, SUCCESS_LATERAL, _pose7
 from mani_assembly.envs.insertion.arms import GRIPPER_LOW
 from mani_assembly.frames import pose_matrices
@@ -33,6 +33,8 @@ TRANSIT_STEP = 0.06  # rad per control step (1.5 rad/s at 25 Hz) for free motion
 CONTACT_STEP = 0.015  # rad per control step near the parts: approach, lift
 SLOW_SEGMENTS = ("approach", "lift")
 SETTLE_STEPS = 12  # control steps a motion may take to come to rest at its last target
+CORNER_RAD = 0.02  # joint error at which a motion held at a corner of its path goes on
+CORNER_WAIT_STEPS = 8  # most control steps a motion is held at one corner
 ARRIVED_RAD = 0.01  # joint error at which a motion has arrived
 BLOCKED_RAD = 0.05  # joint error after settling that means the arm was stopped by a collision
 GRASP_STEPS = (6, 25)  # fewest and most control steps the fingers close for (from wide open: 25)
@@ -54,7 +56,8 @@ def script_time_limit(script: list[Operation], insertion_horizon: int) -> int:
     n = 0
     for op in script:
         if op.kind == "move":
-            n += len(interpolate_joints(op.q, CONTACT_STEP)) + SETTLE_STEPS
+            targets, corners = joint_targets(op.q, CONTACT_STEP)
+            n += len(targets) + SETTLE_STEPS + CORNER_WAIT_STEPS * len(corners)
         per_kind = {
             "grasp": GRASP_STEPS[1],
             "release": RELEASE_STEPS,
@@ -85,19 +88,22 @@ class OperationRun:
 
 
 class Move(OperationRun):
-    """Follow a plan segment's joint path: interpolated targets, a contact check every ``TRANSIT_CHECK_EVERY`` steps,
-    done once the arm arrives (or settles); an arm stopped short of its target was blocked by a collision."""
+    """Follow a plan segment's joint path: interpolated targets, held at each corner of the path until the arm is
+    there (:data:`CORNER_RAD`, at most :data:`CORNER_WAIT_STEPS`), a contact check every ``TRANSIT_CHECK_EVERY``
+    steps, done once the arm arrives (or settles) at the end; an arm stopped short of it was blocked by a collision."""
 
     def start(self) -> None:
         env, op = self.env, self.op
         max_step = CONTACT_STEP if op.segment in SLOW_SEGMENTS else TRANSIT_STEP
-        self.targets = interpolate_joints(op.q, max_step, start=env.q_target[self.arm])
+        self.targets, corners = joint_targets(op.q, max_step, start=env.q_target[self.arm])
+        self.corners = set(corners.tolist())
+        self.cursor, self.waited, self.settled = 0, 0, 0  # the target commanded; steps held there; steps at the end
         if env.carried[self.arm] is None:  # empty-handed: the plan's opening, or wider to regrasp (wide_regrasp)
             regrasp = env.wide_regrasp and op.step >= 0 and op.arm == "holder"
             env.finger_target[self.arm] = max(REGRASP_OPEN_M, op.finger_opening_m) if regrasp else op.finger_opening_m
 
     def command(self, action: torch.Tensor | None) -> None:
-        self.env.q_target[self.arm] = self.targets[min(self.steps, len(self.targets) - 1)]
+        self.env.q_target[self.arm] = self.targets[self.cursor]
 
     def after_control_step(self) -> None:
         env, op = self.env, self.op
@@ -105,10 +111,16 @@ class Move(OperationRun):
             env.transit.check(op)
             if env.failure is not None:
                 return
-        if self.steps < len(self.targets):
+        if self.cursor < len(self.targets) - 1:
+            at_corner = self.cursor in self.corners and self.waited < CORNER_WAIT_STEPS
+            if at_corner and np.abs(env.arm_q(self.arm) - self.targets[self.cursor]).max() > CORNER_RAD:
+                self.waited += 1
+                return
+            self.cursor, self.waited = self.cursor + 1, 0
             return
+        self.settled += 1
         error = float(np.abs(env.arm_q(self.arm) - self.targets[-1]).max())
-        if error > ARRIVED_RAD and self.steps < len(self.targets) + SETTLE_STEPS:
+        if error > ARRIVED_RAD and self.settled <= SETTLE_STEPS:
             return
         if error > BLOCKED_RAD:
             return env.fail("collision_in_transit", f"{op.arm} {op.segment} stopped {error:.3f} rad short")
@@ -139,7 +151,8 @@ class Retreat(Move):
             q_arm = env.inserter_driver.arm_ik_solve(tcp * back, q)
             q = torch.cat([q_arm, q[:, 7:]], dim=1)
             targets.append(q_arm[0].cpu().numpy())
-        self.targets = np.stack(targets)
+        self.targets, self.corners = np.stack(targets), set()
+        self.cursor, self.waited, self.settled = 0, 0, 0
 
     def arrived(self) -> None:
         self.env.final_errors = final_errors(self.env)

@@ -84,14 +84,44 @@ def compile_script(plan: Plan) -> list[Operation]:
 def interpolate_joints(waypoints: np.ndarray, max_step: float, start: np.ndarray | None = None) -> np.ndarray:
     """Joint targets ``(K, n)`` along straight joint-space lines through ``waypoints`` (from ``start`` when given),
     no joint moving more than ``max_step`` (rad) between consecutive targets; the last target is the last waypoint."""
+    return joint_targets(waypoints, max_step, start)[0]
+
+
+def joint_targets(
+    waypoints: np.ndarray, max_step: float, start: np.ndarray | None = None, corner_deg: float = 15.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`interpolate_joints`'s targets, and the indices of the targets that are *corners*: interior waypoints
+    where the joint-space direction turns more than ``corner_deg``. A joint position controller lags its targets
+    (about 0.12 rad at 1.5 rad/s in Assembly-v1), so an arm driven through a corner at speed cuts it: the beams' third
+    pick, planned 10 mm from the holding arm, cut a corner into it (47 N). Stopping at each corner keeps the arm on
+    the planned path."""
     points = np.asarray(waypoints, dtype=np.float64)
     if start is not None:
         points = np.concatenate([np.asarray(start, dtype=np.float64)[None], points])
-    out = [points[0]]
+    out, ends = [points[0]], []
     for a, b in zip(points[:-1], points[1:]):
         n = max(1, int(np.ceil(np.abs(b - a).max() / max_step)))
         out.extend(a + (b - a) * (k / n) for k in range(1, n + 1))
-    return np.stack(out[1:] if start is not None else out)
+        ends.append(len(out) - 1)
+    moves = [b - a for a, b in zip(points[:-1], points[1:])]
+    corners = []
+    for k in range(len(moves) - 1):  # the waypoint between moves k and k + 1
+        u, v = moves[k], moves[k + 1]
+        nu, nv = np.linalg.norm(u), np.linalg.norm(v)
+        if nu > 1e-9 and nv > 1e-9 and np.dot(u, v) < np.cos(np.radians(corner_deg)) * nu * nv:
+            corners.append(ends[k])
+    offset = 1 if start is not None else 0
+    targets = np.stack(out[offset:])
+    return targets, np.array([c - offset for c in corners if c - offset >= 0], dtype=np.int64)
 
 
-__all__ = ["HOLDER", "INSERTER", "OPEN_FINGER_M", "ROLES", "Operation", "compile_script", "interpolate_joints"]
+__all__ = [
+    "HOLDER",
+    "INSERTER",
+    "OPEN_FINGER_M",
+    "ROLES",
+    "Operation",
+    "compile_script",
+    "interpolate_joints",
+    "joint_targets",
+]
