@@ -286,11 +286,42 @@ def load_parts(
     clearance is designed in). ``report`` collects the gate's numbers per part.
     """
     from mani_assembly.cad import DEFAULT_CLEARANCE_M
-    from mani_assembly.geometry.coacd import gated_coacd_pieces
     from mani_assembly.geometry.exact import MAX_PIECES, ExactDecompositionError
-    from mani_assembly.geometry.mesh_bvh import bvh_model, inward_offset
 
     folder = Path(folder)
+    files, meshes, placed = _read_meshes(folder, units, poses, repair)
+    parts, pending = _supplied_pieces(folder, files, meshes, placed)
+    check_overlaps(parts)
+    max_pieces = MAX_PIECES if max_pieces is None else int(max_pieces)
+    gap = float(DEFAULT_CLEARANCE_M if clearance is None and pending else (clearance or 0.0))
+    for part in parts:
+        if part.pieces_source != "coacd" and gap > 0:
+            part.pieces = shrink_pieces(part.name, part.pieces, gap / 2, part.mesh)
+            part.pieces_source += f"+clearance {gap * 1e3:g} mm"
+    for part in pending:
+        near = neighbours(part, parts, max(gap, 1e-3))
+        try:
+            exact_gate = exact_part_pieces(part, near, gap, max_pieces)
+        except ExactDecompositionError as exc:
+            exact_gate, why_not = None, str(exc)
+        except GeometryError as exc:
+            raise PlanInputError(str(exc)) from exc
+        if exact_gate is not None:
+            part.pieces, gate = exact_gate
+            part.pieces_source = "exact" + (f"+clearance {gap * 1e3:g} mm" if gap > 0 else "")
+        else:
+            part.pieces, gate = _coacd_part_pieces(part, near, gap, why_not, cache_dir, coacd_seconds)
+            part.pieces_source = "coacd" + (f"+clearance {gap * 1e3:g} mm" if gap > 0 else "")
+        if report is not None:
+            report.append(gate)
+    return parts
+
+
+def _read_meshes(
+    folder: Path, units: str, poses: str | Path | None, repair: bool
+) -> tuple[list[Path], dict[str, trimesh.Trimesh], dict[str, np.ndarray]]:
+    """The folder's mesh files (sorted), each part's mesh in metres, assembled (placed by the poses file, when there
+    is one), and the poses that placed them; a warning when the units look wrong."""
     scale = unit_scale(units)
     if not folder.is_dir():
         raise PlanInputError(f"{folder}: not a folder of part meshes")
@@ -313,7 +344,16 @@ def load_parts(
     largest = max(meshes, key=lambda n: float(meshes[n].extents.max()))
     message = units_warning(largest, float(meshes[largest].extents.max()), units)
     if message:
-        warnings.warn(message, PlanInputWarning, stacklevel=2)
+        warnings.warn(message, PlanInputWarning, stacklevel=3)
+    return files, meshes, placed
+
+
+def _supplied_pieces(
+    folder: Path, files: list[Path], meshes: dict[str, trimesh.Trimesh], placed: dict[str, np.ndarray]
+) -> tuple[list[PartGeom], list[PartGeom]]:
+    """Every part, with the pieces of a ``collision.json`` beside the meshes where it has a group that fits the mesh;
+    and the parts still to decompose (pieces ``[]``, source ``coacd`` until they are made)."""
+    names = [f.stem for f in files]
     collision = _collision_file(folder, names)
     groups = load_pieces(collision)[0] if collision else {}
     parts: list[PartGeom] = []
@@ -333,63 +373,55 @@ def load_parts(
                 pass  # pieces do not match this mesh (other units?): decompose it afresh
         parts.append(PartGeom(f.stem, mesh, [], f, "coacd", f.stem in placed))
         pending.append(parts[-1])
-    check_overlaps(parts)
-    max_pieces = MAX_PIECES if max_pieces is None else int(max_pieces)
-    gap = float(DEFAULT_CLEARANCE_M if clearance is None and pending else (clearance or 0.0))
-    for part in parts:
-        if part.pieces_source != "coacd" and gap > 0:
-            part.pieces = shrink_pieces(part.name, part.pieces, gap / 2, part.mesh)
-            part.pieces_source += f"+clearance {gap * 1e3:g} mm"
-    for part in pending:
-        v, f_ = part.welded()
-        near = neighbours(part, parts, max(gap, 1e-3))
-        who = f"{part.mesh_file} (part {part.name!r})"
-        try:
-            exact_gate = exact_part_pieces(part, near, gap, max_pieces)
-        except ExactDecompositionError as exc:
-            exact_gate, why_not = None, str(exc)
-        except GeometryError as exc:
-            raise PlanInputError(str(exc)) from exc
-        if exact_gate is not None:
-            part.pieces, gate = exact_gate
-            part.pieces_source = "exact" + (f"+clearance {gap * 1e3:g} mm" if gap > 0 else "")
-            if report is not None:
-                report.append(gate)
-            continue
-        if gap > 0:  # decompose the mesh offset inward by half the clearance; keep 0.8 x that to the others' meshes
-            decompose = trimesh.Trimesh(inward_offset(v, f_, gap / 2), f_, process=False)
-            others = {o.name: fcl.CollisionObject(bvh_model(*o.welded())) for o in near}
-            touch = 0.0
-        else:  # touching allowed: pieces shrunk by this part's tolerance against the others' planning meshes
-            decompose = trimesh.Trimesh(v, f_, process=False)
-            others = {
-                o.name: fcl.CollisionObject(bvh_model(inward_offset(*o.welded(), o.tolerance()), o.welded()[1]))
-                for o in near
-            }
-            touch = part.tolerance()
-        reference = float(part.mesh.volume) - 0.5 * gap * float(part.mesh.area)
-        try:
-            pieces, gate = gated_coacd_pieces(
-                who,
-                part.mesh,
-                decompose,
-                others,
-                gap / 2,
-                reference,
-                cache_dir=cache_dir,
-                touch_tolerance=touch,
-                **({} if coacd_seconds is None else {"time_limit": coacd_seconds}),
-            )
-        except GeometryError as exc:
-            raise PlanInputError(
-                f"{exc} (the exact method did not apply: {why_not.split(': ', 1)[-1]}; --max-pieces raises its bound)"
-            ) from exc
-        gate.note = f"exact method did not apply: {why_not.split(': ', 1)[-1]}"
-        part.pieces = pieces
-        part.pieces_source = "coacd" + (f"+clearance {gap * 1e3:g} mm" if gap > 0 else "")
-        if report is not None:
-            report.append(gate)
-    return parts
+    return parts, pending
+
+
+def _coacd_part_pieces(
+    part: PartGeom,
+    near: list[PartGeom],
+    gap: float,
+    why_not: str,
+    cache_dir: Path | None,
+    coacd_seconds: float | None,
+) -> tuple[list[np.ndarray], object]:
+    """CoACD's pieces of a part the exact method did not apply to (``why_not``), through the gate: with a clearance,
+    of the mesh offset inward by half of it (kept 0.8 x that from the neighbours' meshes); without, of the mesh as it
+    is, shrunk by the part's tolerance against the neighbours' planning meshes. Returns (pieces, the gate's report)."""
+    from mani_assembly.geometry.coacd import gated_coacd_pieces
+    from mani_assembly.geometry.mesh_bvh import bvh_model, inward_offset
+
+    v, f_ = part.welded()
+    if gap > 0:
+        decompose = trimesh.Trimesh(inward_offset(v, f_, gap / 2), f_, process=False)
+        others = {o.name: fcl.CollisionObject(bvh_model(*o.welded())) for o in near}
+        touch = 0.0
+    else:
+        decompose = trimesh.Trimesh(v, f_, process=False)
+        others = {
+            o.name: fcl.CollisionObject(bvh_model(inward_offset(*o.welded(), o.tolerance()), o.welded()[1]))
+            for o in near
+        }
+        touch = part.tolerance()
+    reference = float(part.mesh.volume) - 0.5 * gap * float(part.mesh.area)
+    reason = why_not.split(": ", 1)[-1]
+    try:
+        pieces, gate = gated_coacd_pieces(
+            f"{part.mesh_file} (part {part.name!r})",
+            part.mesh,
+            decompose,
+            others,
+            gap / 2,
+            reference,
+            cache_dir=cache_dir,
+            touch_tolerance=touch,
+            **({} if coacd_seconds is None else {"time_limit": coacd_seconds}),
+        )
+    except GeometryError as exc:
+        raise PlanInputError(
+            f"{exc} (the exact method did not apply: {reason}; --max-pieces raises its bound)"
+        ) from exc
+    gate.note = f"exact method did not apply: {reason}"
+    return pieces, gate
 
 
 def exact_part_pieces(

@@ -133,21 +133,7 @@ def plan_assembly(
         root_grasp = np.linalg.inv(problem.T) @ steps[0].grasp_h_pose
         motions = _lay_out_and_move(name, problem, steps, root, root_grasp, fixtures, progress)
     _next_stage(bar, "writing")
-    engaged = step_engagement(parts, steps, problem.T)
-    _warn_placements(name, steps, engaged)
-    summary = {
-        "assembly": name,
-        "parts": len(parts),
-        "sequence": [root] + [s.part for s in steps],
-        "steps": [
-            {"part": s.part, "engaged_mm": round(e * 1e3, 2), "kind": "insertion" if e >= PLACEMENT_M else "placement"}
-            for s, e in zip(steps, engaged, strict=True)
-        ],
-        **_search_record(attempts, problem.stats),
-        **motions.record(),
-    }
-    if gate:
-        summary["collision_gate"] = _gate_rows(gate)
+    summary = _summary(name, parts, problem, steps, root, attempts, motions, gate)
     summary |= clock.totals(ref_cpu)  # before writing, so that plan.json records them
     write_plan_folder(
         PlannedAssembly(
@@ -177,6 +163,27 @@ def plan_assembly(
     )
     bar.update(1)
     bar.close()
+    return summary
+
+
+def _summary(name: str, parts, problem, steps, root: str, attempts, motions, gate: list) -> dict[str, Any]:
+    """The plan's ``summary`` but for its timings: the sequence, each step's engagement (a step under
+    :data:`PLACEMENT_M` is a placement, and warned of), the search's and the motions' counts, the collision gate."""
+    engaged = step_engagement(parts, steps, problem.T)
+    _warn_placements(name, steps, engaged)
+    summary = {
+        "assembly": name,
+        "parts": len(parts),
+        "sequence": [root] + [s.part for s in steps],
+        "steps": [
+            {"part": s.part, "engaged_mm": round(e * 1e3, 2), "kind": "insertion" if e >= PLACEMENT_M else "placement"}
+            for s, e in zip(steps, engaged, strict=True)
+        ],
+        **_search_record(attempts, problem.stats),
+        **motions.record(),
+    }
+    if gate:
+        summary["collision_gate"] = _gate_rows(gate)
     return summary
 
 
@@ -351,7 +358,7 @@ def _warn_placements(name: str, steps: list[Step], engaged: list[float]) -> None
                 f"{name}: step {k} ({s.part}) engages {e * 1e3:.2f} mm along its insertion path (under "
                 f"{PLACEMENT_M * 1e3:g} mm): a placement, not an insertion",
                 PlanWarning,
-                stacklevel=3,
+                stacklevel=4,  # the caller of plan_assembly
             )
 
 

@@ -67,121 +67,116 @@ def write_plan_folder(result: PlannedAssembly) -> None:
     """Write ``result`` as a plan folder (``plan.json``, ``fixtures/``, and ``collision.json`` and ``parts/`` where
     the pieces or the meshes were made here) into a temporary folder beside ``result.out``, then rename it into
     place, so a failure leaves nothing half-written."""
-    r = result
-    out, name, folder, parts, steps, root = r.out.resolve(), r.name, r.folder, r.parts, r.steps, r.root
-    fixtures, fixture_poses, summary, wc, mesh_scale, optional = (
-        r.fixtures,
-        r.fixture_poses,
-        r.summary,
-        r.workcell,
-        r.mesh_scale,
-        r.optional,
-    )
+    out = result.out.resolve()
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     tmp.chmod(0o755)
     try:
         (tmp / "fixtures").mkdir()
-        own = [p for p in parts if "coacd" in p.pieces_source or "clearance" in p.pieces_source or p.posed]
-        if own:  # pieces made (or moved) here: written beside the plan
-            save_pieces(tmp / "collision.json", {p.name: p.pieces for p in parts}, _pieces_meta(parts, optional))
-            collision_ref = "collision.json"
-        else:
-            collision_ref = (
-                relpath(folder / ".." / "collision.json", out)
-                if (folder / "collision.json").is_file() is False
-                else relpath(folder / "collision.json", out)
-            )
-            if not (folder / "collision.json").is_file():
-                collision_ref = relpath(folder.parent / "collision.json", out)
-        for f in fixtures.values():
+        collision_ref = _write_part_pieces(result, tmp, out)
+        for f in result.fixtures.values():
             f.mesh.export(tmp / "fixtures" / f"{f.part}.stl")
-        mesh_refs, scales = {}, {}
-        for p in parts:
-            if p.posed:  # part-local meshes placed by a poses file: written out assembled, in metres
-                (tmp / "parts").mkdir(exist_ok=True)
-                p.mesh.export(tmp / "parts" / f"{p.name}.stl")
-                mesh_refs[p.name], scales[p.name] = f"parts/{p.name}.stl", 1.0
-            else:
-                mesh_refs[p.name], scales[p.name] = relpath(p.mesh_file, out), mesh_scale
-        save_pieces(
-            tmp / "fixtures" / "collision.json", {f.part: f.pieces for f in fixtures.values()}, {"clearance_m": 0.001}
-        )
-        T = r.assembly_frame
-        steps_doc = []
-        for k, (s, segs) in enumerate(zip(steps, r.per_step, strict=True)):
-            n = len(s.q_insert)
-            path = [translation(s.direction * (-s.length * (1 - t))) @ T for t in np.linspace(0, 1, n)]
-            steps_doc.append(
-                step_entry(
-                    k,
-                    s.part,
-                    s.held,
-                    s.into,
-                    s.direction,
-                    s.length,
-                    path,
-                    np.linalg.inv(T) @ s.grasp_m_pose,
-                    s.grasp_m.width,
-                    np.linalg.inv(T) @ s.grasp_h_pose,
-                    s.grasp_h.width,
-                    s.q_hold,
-                    s.stability,
-                    segs,
-                )
-            )
-        plan = plan_document(
-            assembly=name,
-            seed=r.seed,
-            workcell=relpath(wc.source, out),
-            parts_folder=relpath(folder, out),
-            collision=collision_ref,
-            orientation=summary["orientation"],
-            assembly_frame=T,
-            parts=[
-                part_entry(
-                    p.name,
-                    mesh_refs[p.name],
-                    scales[p.name],
-                    p.pieces_source,
-                    T,
-                    float(p.mesh.volume),
-                    DENSITY_KG_M3,
-                )
-                for p in parts
-            ],
-            first_part=root,
-            first_grasp=r.root_grasp,
-            fixtures=[
-                fixture_entry(
-                    f.part,
-                    fixture_poses[f.part],
-                    fixture_poses[f.part] @ f.part_in_fixture,
-                    f.depth,
-                    f.size,
-                    f.drop_settle_m,
-                    f.lift_clear,
-                )
-                for f in fixtures.values()
-            ],
-            setup=r.setup,
-            steps=steps_doc,
-            summary=summary,
-            **(optional or {}),
-        )
-        write_plan(tmp / "plan.json", plan)
-        if out.exists():
-            shutil.rmtree(out / "fixtures", ignore_errors=True)
-            if (tmp / "parts").is_dir():
-                shutil.rmtree(out / "parts", ignore_errors=True)
-            for f in ("plan.json", "collision.json"):
-                (out / f).unlink(missing_ok=True)
-            out.mkdir(exist_ok=True)
-            for item in tmp.iterdir():
-                item.rename(out / item.name)
-            tmp.rmdir()
-        else:
-            tmp.rename(out)
+        fixture_pieces = {f.part: f.pieces for f in result.fixtures.values()}
+        save_pieces(tmp / "fixtures" / "collision.json", fixture_pieces, {"clearance_m": 0.001})
+        meshes = _write_part_meshes(result, tmp, out)
+        write_plan(tmp / "plan.json", _plan_document(result, out, collision_ref, meshes))
+        _move_into_place(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+def _write_part_pieces(r: PlannedAssembly, tmp: Path, out: Path) -> str:
+    """The parts' collision pieces: written beside the plan (``collision.json``) when any were made or moved here,
+    else the supplied ``collision.json`` (beside the meshes, or one folder up) is referenced. Returns the reference."""
+    own = [p for p in r.parts if "coacd" in p.pieces_source or "clearance" in p.pieces_source or p.posed]
+    if own:
+        save_pieces(tmp / "collision.json", {p.name: p.pieces for p in r.parts}, _pieces_meta(r.parts, r.optional))
+        return "collision.json"
+    beside = r.folder / "collision.json"
+    return relpath(beside if beside.is_file() else r.folder.parent / "collision.json", out)
+
+
+def _write_part_meshes(r: PlannedAssembly, tmp: Path, out: Path) -> dict[str, tuple[str, float]]:
+    """Each part's visual mesh reference and scale: part-local meshes placed by a poses file are written out
+    assembled, in metres (``parts/``); the others are referenced where they are."""
+    refs = {}
+    for p in r.parts:
+        if p.posed:
+            (tmp / "parts").mkdir(exist_ok=True)
+            p.mesh.export(tmp / "parts" / f"{p.name}.stl")
+            refs[p.name] = (f"parts/{p.name}.stl", 1.0)
+        else:
+            refs[p.name] = (relpath(p.mesh_file, out), r.mesh_scale)
+    return refs
+
+
+def _plan_document(r: PlannedAssembly, out: Path, collision_ref: str, meshes: dict[str, tuple[str, float]]) -> dict:
+    """The plan file's document (``docs/plan_schema.md``), paths relative to ``out``."""
+    T = r.assembly_frame
+    steps = []
+    for k, (s, segments) in enumerate(zip(r.steps, r.per_step, strict=True)):
+        path = [translation(s.direction * (-s.length * (1 - t))) @ T for t in np.linspace(0, 1, len(s.q_insert))]
+        grasp_moving, grasp_held = np.linalg.inv(T) @ s.grasp_m_pose, np.linalg.inv(T) @ s.grasp_h_pose
+        steps.append(
+            step_entry(
+                k,
+                s.part,
+                s.held,
+                s.into,
+                s.direction,
+                s.length,
+                path,
+                grasp_moving,
+                s.grasp_m.width,
+                grasp_held,
+                s.grasp_h.width,
+                s.q_hold,
+                s.stability,
+                segments,
+            )
+        )
+    parts = [
+        part_entry(p.name, *meshes[p.name], p.pieces_source, T, float(p.mesh.volume), DENSITY_KG_M3) for p in r.parts
+    ]
+    poses = r.fixture_poses
+    fixtures = [
+        fixture_entry(
+            f.part, poses[f.part], poses[f.part] @ f.part_in_fixture, f.depth, f.size, f.drop_settle_m, f.lift_clear
+        )
+        for f in r.fixtures.values()
+    ]
+    return plan_document(
+        assembly=r.name,
+        seed=r.seed,
+        workcell=relpath(r.workcell.source, out),
+        parts_folder=relpath(r.folder, out),
+        collision=collision_ref,
+        orientation=r.summary["orientation"],
+        assembly_frame=T,
+        parts=parts,
+        first_part=r.root,
+        first_grasp=r.root_grasp,
+        fixtures=fixtures,
+        setup=r.setup,
+        steps=steps,
+        summary=r.summary,
+        **(r.optional or {}),
+    )
+
+
+def _move_into_place(tmp: Path, out: Path) -> None:
+    """Rename the finished folder ``tmp`` to ``out``; over an existing plan folder, replace what a plan writes
+    (``plan.json``, ``collision.json``, ``fixtures/``, and ``parts/`` when written) and keep anything else."""
+    if not out.exists():
+        tmp.rename(out)
+        return
+    shutil.rmtree(out / "fixtures", ignore_errors=True)
+    if (tmp / "parts").is_dir():
+        shutil.rmtree(out / "parts", ignore_errors=True)
+    for f in ("plan.json", "collision.json"):
+        (out / f).unlink(missing_ok=True)
+    out.mkdir(exist_ok=True)
+    for item in tmp.iterdir():
+        item.rename(out / item.name)
+    tmp.rmdir()
