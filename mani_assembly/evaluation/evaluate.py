@@ -238,56 +238,20 @@ def evaluate(
     where the pose error goes, and the episodes use seeds ``seed_start .. seed_start + episodes - 1``.
     ``step_success`` is an assembly step's success: ``1cm`` (Table 2's protocol) or ``seat`` (the full depth).
     """
-    if step_success not in STEP_SUCCESS_MODES:
-        raise ValueError(f"step_success {step_success!r} is not one of: {', '.join(STEP_SUCCESS_MODES)}")
-    if step_success != STEP_SUCCESS and suite == "fmb":
-        raise ValueError(f"step_success {step_success!r} is an assembly step's; the fmb suite has none")
-    known = suites()
-    protocol.check_suite(suite)
-    recorded_preset = check_protocol(suite, preset, noise_mode)
-    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
-        raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
-    if isinstance(seed_start, bool) or not isinstance(seed_start, int) or seed_start < 0:
-        raise ValueError(f"seed_start must be a non-negative integer, got {seed_start!r}")
-    robot = robot or default_robot(suite)
-    protocol.check_policy(policy)
-    unknown = [t for t in tasks or () if t not in known[suite]]
-    if unknown:
-        raise ValueError(f"unknown task(s) {', '.join(unknown)} in suite {suite!r}; valid: {', '.join(known[suite])}")
-    tasks = list(tasks or known[suite])
-    checkpoint = policy.partition(":")[2] or None
+    tasks, robot, recorded_preset = _check_arguments(
+        policy, suite, episodes, robot, tasks, preset, noise_mode, seed_start, step_success
+    )
     start = time.perf_counter()
     args = [
         (t, policy, episodes, robot, noise, max_steps, until_success, recorded_preset, noise_mode, seed_start)
         for t in tasks
     ]
-    if workers > 1:
-        # spawn: a fork of a process that already runs SAPIEN and torch threads can deadlock (it did, in the tests)
-        with ProcessPoolExecutor(
-            max_workers=workers,
-            mp_context=multiprocessing.get_context("spawn"),
-            initializer=exit_with_parent,
-            initargs=(os.getpid(),),
-        ) as pool:
-            rows = list(pool.map(partial(evaluate_task, step_success=step_success), *zip(*args)))
-    else:
-        rows = [evaluate_task(*a, step_success=step_success) for a in args]
-    results = {}
-    for row in rows:
-        rate = row["once"] / row["episodes"]
-        results[row["task"]] = {
-            "success_rate": rate,
-            "episodes": row["episodes"],
-            "successes": row["once"],
-            "ci95": list(wilson_interval(row["once"], row["episodes"])),
-            "success_once": rate,
-            "success_at_end": None if until_success else row["at_end"] / row["episodes"],
-            "outcomes": row["outcomes"],
-            "wall_time_s": round(row["wall_s"], 1),
-        }
+    rows = _run_tasks(args, workers, step_success)
+    results = {row["task"]: _task_result(row, until_success) for row in rows}
     mean = sum(r["success_rate"] for r in results.values()) / len(results)
     _, low, high = paired_bootstrap_mean([r["outcomes"] for r in results.values()])
     pose_noise = {key: value * noise for key, value in POSE_NOISE.items()}
+    checkpoint = policy.partition(":")[2] or None
     doc = {
         "schema_version": RESULTS_SCHEMA_VERSION,
         "suite": suite,
@@ -319,6 +283,66 @@ def evaluate(
     if suite != "fmb":
         doc["assemblies"] = assembly_summaries(results)
     return doc
+
+
+def _check_arguments(
+    policy: str,
+    suite: str,
+    episodes: int,
+    robot: str | None,
+    tasks: list[str] | None,
+    preset: str | None,
+    noise_mode: str,
+    seed_start: int,
+    step_success: str,
+) -> tuple[list[str], str, str]:
+    """:func:`evaluate`'s arguments checked against the protocol, with clear errors. Returns the tasks (all the
+    suite's by default), the robot (the suite's default) and the preset the results record."""
+    if step_success not in STEP_SUCCESS_MODES:
+        raise ValueError(f"step_success {step_success!r} is not one of: {', '.join(STEP_SUCCESS_MODES)}")
+    if step_success != STEP_SUCCESS and suite == "fmb":
+        raise ValueError(f"step_success {step_success!r} is an assembly step's; the fmb suite has none")
+    known = suites()
+    protocol.check_suite(suite)
+    recorded_preset = check_protocol(suite, preset, noise_mode)
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
+    if isinstance(seed_start, bool) or not isinstance(seed_start, int) or seed_start < 0:
+        raise ValueError(f"seed_start must be a non-negative integer, got {seed_start!r}")
+    protocol.check_policy(policy)
+    unknown = [t for t in tasks or () if t not in known[suite]]
+    if unknown:
+        raise ValueError(f"unknown task(s) {', '.join(unknown)} in suite {suite!r}; valid: {', '.join(known[suite])}")
+    return list(tasks or known[suite]), robot or default_robot(suite), recorded_preset
+
+
+def _run_tasks(args: list[tuple], workers: int, step_success: str) -> list[dict]:
+    """:func:`evaluate_task` on each argument tuple, in ``workers`` processes (spawned: a fork of a process that
+    already runs SAPIEN and torch threads can deadlock), in order."""
+    if workers <= 1:
+        return [evaluate_task(*a, step_success=step_success) for a in args]
+    with ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=multiprocessing.get_context("spawn"),
+        initializer=exit_with_parent,
+        initargs=(os.getpid(),),
+    ) as pool:
+        return list(pool.map(partial(evaluate_task, step_success=step_success), *zip(*args)))
+
+
+def _task_result(row: dict, until_success: bool) -> dict:
+    """One task's entry of the results document, from its :func:`evaluate_task` row."""
+    rate = row["once"] / row["episodes"]
+    return {
+        "success_rate": rate,
+        "episodes": row["episodes"],
+        "successes": row["once"],
+        "ci95": list(wilson_interval(row["once"], row["episodes"])),
+        "success_once": rate,
+        "success_at_end": None if until_success else row["at_end"] / row["episodes"],
+        "outcomes": row["outcomes"],
+        "wall_time_s": round(row["wall_s"], 1),
+    }
 
 
 def _package_version() -> str:
