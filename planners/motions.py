@@ -14,13 +14,8 @@ import numpy as np
 from tqdm import tqdm
 
 from mani_assembly.geometry.collide import (
-    collides,
-    distance,
-    farther_than,
-    group_manager,
     hulls_body,
     pieces_body,
-    rigid_inverse,
     translation,
 )
 from mani_assembly.plans import segment_entry
@@ -29,6 +24,7 @@ from planners.fixtures import Fixture
 from planners.motion import RESOLUTION, RRT_CHECKS, path_valid, required_clearance, rrt_connect, segment_valid
 from planners.problem import AssemblyProblem, Step
 from planners.robot import FINGER_MAX, PandaArm
+from planners.state_check import StateCheck
 
 PREGRASP_M = 0.08
 RETREAT_M = 0.06
@@ -40,80 +36,6 @@ RRT_TRIES = 2
 
 class PlanningError(RuntimeError):
     """The assembly could not be planned; the message names the deepest node and the check that failed there."""
-
-
-class StateCheck:
-    """Is a configuration of ``arm`` valid against a scene (``env``: named groups of bodies, ``other``: the other
-    arm, its joints and finger opening; ``carried``: the part in the hand and the grasp), and how far is it from what
-    the other arm holds. Built by :meth:`MotionPlanner.validity`."""
-
-    def __init__(self, planner: MotionPlanner, arm: PandaArm, opening: float, env, other, carried):
-        self.planner, self.arm, self.opening, self.env, self.other = planner, arm, opening, env, other
-        self.merged = group_manager([b for _, bodies in env for b in bodies])
-        # the clearance is kept from the assembled parts and the parts waiting in their fixtures, measured to their
-        # physics pieces (a sixth of the cost of the exact meshes' on the drone)
-        bodies = [b for _, group in env for b in group]
-        held = [n for n, body in planner.problem.bodies.items() if any(body is b for b in bodies)]
-        waiting = [w for w in planner.waiting_bodies.values() if any(w is b for b in bodies)]
-        kept = [planner.assembled_hulls[n] for n in held] + waiting
-        self.kept_from = group_manager(kept) if kept else None
-        self.carried_body = planner.problem.cad_bodies[carried[0]] if carried else None
-        self.carried_hulls = planner.part_hulls[carried[0]] if carried else None
-        self.carried_name = carried[0] if carried else None
-        self.g_inv = rigid_inverse(carried[1]) if carried else None
-
-    def _other_manager(self):
-        return None if self.other is None else self.other[0].set_config(self.other[1], self.other[2]).manager
-
-    def _name_hit(self, manager, who: str) -> None:
-        for what, bodies in self.env:
-            if collides(manager, group_manager(bodies)):
-                self.planner.last_collision = f"{who} vs {what}"
-                return
-        self.planner.last_collision = f"{who} vs the other arm"
-
-    def __call__(self, q: np.ndarray, diagnose: bool = True) -> bool:
-        arm = self.arm
-        if not arm.within_limits(q):
-            if diagnose:
-                self.planner.last_collision = f"{arm.name} outside its joint limits"
-            return False
-        other_mgr = self._other_manager()
-        arm.set_config(q, self.opening)
-        if collides(arm.manager, self.merged) or (other_mgr is not None and collides(arm.manager, other_mgr)):
-            if diagnose:
-                self._name_hit(arm.manager, arm.name)
-            return False
-        if self.carried_body is not None:
-            self.carried_body.set_pose(arm.fk(q) @ self.g_inv)
-            hit = collides(self.carried_body.manager, self.merged) or (
-                other_mgr is not None and collides(self.carried_body.manager, other_mgr)
-            )
-            if hit:
-                if diagnose:
-                    self._name_hit(self.carried_body.manager, f"carried {self.carried_name}")
-                return False
-        return True
-
-    def clearance(self, q: np.ndarray) -> float:
-        """The distance (m) from the arm at ``q``, and the part it carries, to the other arm, the assembled parts and
-        the parts waiting in their fixtures (inf when there are none)."""
-        targets = [m for m in (self._other_manager(), self.kept_from) if m is not None]
-        self.arm.set_config(q, self.opening)
-        movers = [self.arm.manager]
-        if self.carried_hulls is not None:
-            movers.append(self.carried_hulls.set_pose(self.arm.fk(q) @ self.g_inv).manager)
-        return min((distance(a, b) for a in movers for b in targets), default=float("inf"))
-
-    def clear_by(self, q: np.ndarray, need: float) -> bool:
-        """Whether :meth:`clearance` at ``q`` is at least ``need``, found without computing it (a fraction of the
-        cost when the arm is far from everything, as it mostly is: :func:`farther_than`)."""
-        targets = [m for m in (self._other_manager(), self.kept_from) if m is not None]
-        self.arm.set_config(q, self.opening)
-        movers = [self.arm.manager]
-        if self.carried_hulls is not None:
-            movers.append(self.carried_hulls.set_pose(self.arm.fk(q) @ self.g_inv).manager)
-        return all(farther_than(a, b, need) for a in movers for b in targets)
 
 
 class MotionPlanner:

@@ -21,7 +21,8 @@ from mani_assembly.plans import relpath
 from planners.fixtures import Fixture, FixtureError, layout
 from planners.motion import TRANSIT_CLEARANCE_M, CpuDeadline, seed_ompl
 from planners.motions import MotionPlanner, PlanningError, check_descents, plan_motions
-from planners.parts import PartGeom, load_parts, unit_scale
+from planners.part_input import unit_scale
+from planners.parts import PartGeom, load_parts
 from planners.problem import N_SPREAD, AssemblyProblem, SearchStats, Step
 from planners.sequence import search_sequence
 from planners.workcell import Workcell, load_workcell

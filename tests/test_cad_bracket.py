@@ -14,7 +14,8 @@ from mani_assembly.geometry import load_pieces
 from mani_assembly.plans import load_plan
 from planners.check import check_plan
 from planners.examples import export_bracket
-from planners.parts import PlanInputError, load_parts
+from planners.part_input import PlanInputError
+from planners.parts import load_parts
 from planners.pipeline import PlanWarning, plan_assembly
 
 

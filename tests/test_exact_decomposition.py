@@ -17,7 +17,8 @@ from mani_assembly.geometry.errors import GeometryError
 from mani_assembly.geometry.exact import ExactDecompositionError, exact_pieces
 from mani_assembly.geometry.verify import piece_width
 from planners.examples import export_slider, slider_assembly
-from planners.parts import PlanInputError, load_parts, neighbours
+from planners.part_input import PlanInputError
+from planners.parts import load_parts, neighbours
 
 CLEARANCE_M = 0.0005
 

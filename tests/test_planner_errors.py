@@ -12,7 +12,8 @@ from mani_assembly.cad.assemblies._common import Part, Prism, rect
 from planners.cli import main
 from planners.examples import peg_and_block, write_case
 from planners.motion import SafetyLimitError
-from planners.parts import PlanInputError, load_parts
+from planners.part_input import PlanInputError
+from planners.parts import load_parts
 from planners.pipeline import PlanningError, plan_assembly
 
 
@@ -50,7 +51,7 @@ def test_empty_folder(tmp_path):
 
 
 def test_units_that_look_wrong_warn():
-    from planners.parts import units_warning
+    from planners.part_input import units_warning
 
     assert units_warning("base", 0.06, "m") is None
     assert "with --units mm it would be 0.06 m" in units_warning("base", 60.0, "m")
@@ -59,7 +60,7 @@ def test_units_that_look_wrong_warn():
 
 
 def test_poses_file_errors_name_the_file_and_part(tmp_path):
-    from planners.parts import read_poses
+    from planners.part_input import read_poses
 
     f = tmp_path / "poses.json"
     f.write_text(json.dumps({"a": np.eye(4).tolist(), "b": {"xyz": [1, 2, 3], "quat": [0, 0, 0, 0]}}))
