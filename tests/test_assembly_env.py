@@ -112,6 +112,30 @@ def test_beams_first_step_picks_inserts_and_releases(preset):
     env.close()
 
 
+def test_a_seated_part_is_held_where_it_seated():
+    """The last action of an insertion pushes 1 cm on into the seat; once seated, the inserting arm holds where it
+    is, not where that action asked (without this, measured here: 0.017 rad ahead; on the drone under the error the
+    hub then jumped 25 mm when the holding arm let go to regrasp it)."""
+    env = gym.make("Assembly-v1", assembly="beams", **ZERO_NOISE)
+    base = env.unwrapped
+    env.reset(seed=0)
+    tracker, info = MotionTracker(assembly_tracking()), None
+    for _ in range(3000):
+        op = base.operation
+        if base.failure or (op is not None and op.kind == "release" and op.arm == "inserter"):
+            break
+        if base.insertion_started:
+            tracker.reset()
+        action = torch.zeros((1, 6))
+        if base.inserting:
+            deep = info is not None and float(info["depth"][0]) > base.engaged - 0.003
+            action = torch.cat([base.insertion_axis.float(), torch.zeros((1, 3))], dim=1) if deep else tracker(base)
+        _, _, _, _, info = env.step(action)
+    assert base.report()["steps"][0]["success"], base.failure
+    assert float(np.abs(base.q_target[0] - base.arm_q(0)).max()) < 0.005
+    env.close()
+
+
 @pytest.mark.parametrize("assembly, seed", [("drone", 0), ("toy_car", 1), ("stool", 0)])
 def test_a_whole_assembly_completes_at_zero_error(assembly, seed):
     """Zero in-hand error, the assembly tracker, gravity on every carried part, and any transit contact the plan

@@ -73,18 +73,13 @@ def test_plan_ends_with_a_task_check_that_inserts_every_step(slider_run):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="pin_left jams 0.9 mm in, 5.6 mm off the axis (issue 26): the insertion runs with joint 6 on its limit; "
-    "it completes with weightless carried parts on the paths planned before the transit clearance, or on other paths",
-)
 def test_the_whole_slider_rollout_completes(slider_run):
-    """It jammed pin_right at step 0 (insertion_stuck, 0.9 mm deep, 5.3 mm off the axis) while the motion tracker's
-    contact mode turned on in free space (tests/test_tracker_stall.py); with that fixed it completed, joint 6 still on
-    its limit (docs/planning.md, 'The task check'). That is fragile: with gravity on the carried parts (a 0.1 mm sag
-    of the 23 g slider in the holding hand), or with the transfer the transit clearance re-planned, pin_left stops
-    0.9 mm in and drifts 5.6 mm off the axis as it pushes the slider 1 mm aside; with neither it completes, and
-    planned in a process that had planned other assemblies first (other paths) it completed with both."""
+    """Planned from its touching-face CAD, the slider's whole zero-error rollout completes. It jammed pin_right at
+    step 0 while the motion tracker's contact mode turned on in free space (tests/test_tracker_stall.py); then, with
+    gravity on the carried parts and the transfer the transit clearance re-planned, pin_left stopped 0.9 mm in and
+    drifted 5.6 mm off the axis (a strict expected failure here). It completes again since moves are held at their
+    paths' corners and the inserting arm holds where a part seated (docs/assembly.md); joint 6 is still on its limit
+    at step 0's insertion (docs/planning.md, 'The task check'), so the margin is thin."""
     doc = json.loads((slider_run.plan / "task_check.json").read_text())
     assert doc["rollout"]["whole_success"], doc["rollout"]["failure"]
 

@@ -214,8 +214,8 @@ class Release(OperationRun):
 
 class Insert(OperationRun):
     """The user's insertion: each action, an object delta pose, becomes the inserting arm's joint target (through
-    the insertion core and the arm's IK); seated, the part is welded to the sub-assembly; ``insertion_horizon``
-    control steps without that fail the episode with ``insertion_stuck``."""
+    the insertion core and the arm's IK); seated, the part is welded to the sub-assembly and the arm holds where it
+    is; ``insertion_horizon`` control steps without that fail the episode with ``insertion_stuck``."""
 
     def start(self) -> None:
         set_insertion_instance(self.env, self.op.step, nominal=False)
@@ -239,6 +239,9 @@ class Insert(OperationRun):
         result = env.insertion.evaluate(env.moving.pose.raw_pose)
         if bool(result["success"][0]):
             weld(env, step)
+            # the arm holds where the part seated, not where the last action asked: resisted by the holding arm, that
+            # command stood up to 25 mm ahead, and once the holder let go to regrasp, the drone's hub jumped there
+            env.q_target[INSERTER] = env.arm_q(INSERTER)
             short = 1e3 * (env.engaged - float(result["depth"][0]))
             env.step_results[step.index].update(
                 success=True, reason=None, control_steps=self.steps, depth_short_mm=round(short, 3)
