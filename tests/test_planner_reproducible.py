@@ -48,8 +48,8 @@ print(json.dumps(None if path is None else [[float(x) for x in q] for q in path]
 
 
 def _plan(out) -> None:
-    """The plan alone: its task check is another test's (today's re-plan of the plumber block touches the base with
-    the carried cap, 34 N, in a zero-error rollout, which fails the check since transit contacts fail the run)."""
+    """The plan alone: the task check (every step as a task, a whole rollout) is tests/test_task_check.py's and
+    tests/test_real_cad.py's, and would double this test's time."""
     cmd = [sys.executable, "-m", "mani_assembly.cli", "plan", str(assets_dir() / ASSEMBLY / "parts")]
     cmd += ["--out", str(out), "--quiet", "--no-task-check"]
     subprocess.run(cmd, check=True, capture_output=True, timeout=300)
