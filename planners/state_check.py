@@ -18,10 +18,10 @@ class StateCheck:
 
     def __init__(self, planner, arm: PandaArm, opening: float, env, other, carried):
         self.planner, self.arm, self.opening, self.env, self.other = planner, arm, opening, env, other
-        self.merged = group_manager([b for _, bodies in env for b in bodies])
+        bodies = [b for _, group in env for b in group]
+        self.merged = group_manager(bodies)
         # the clearance is kept from the assembled parts and the parts waiting in their fixtures, measured to their
         # physics pieces (a sixth of the cost of the exact meshes' on the drone)
-        bodies = [b for _, group in env for b in group]
         held = [n for n, body in planner.problem.bodies.items() if any(body is b for b in bodies)]
         waiting = [w for w in planner.waiting_bodies.values() if any(w is b for b in bodies)]
         kept = [planner.assembled_hulls[n] for n in held] + waiting
@@ -67,19 +67,20 @@ class StateCheck:
     def clearance(self, q: np.ndarray) -> float:
         """The distance (m) from the arm at ``q``, and the part it carries, to the other arm, the assembled parts and
         the parts waiting in their fixtures (inf when there are none)."""
-        targets = [m for m in (self._other_manager(), self.kept_from) if m is not None]
-        self.arm.set_config(q, self.opening)
-        movers = [self.arm.manager]
-        if self.carried_hulls is not None:
-            movers.append(self.carried_hulls.set_pose(self.arm.fk(q) @ self.g_inv).manager)
-        return min((distance(a, b) for a in movers for b in targets), default=float("inf"))
+        pairs = self._kept_pairs(q)
+        return min((distance(a, b) for a, b in pairs), default=float("inf"))
 
     def clear_by(self, q: np.ndarray, need: float) -> bool:
         """Whether :meth:`clearance` at ``q`` is at least ``need``, found without computing it (a fraction of the
         cost when the arm is far from everything, as it mostly is: :func:`farther_than`)."""
+        return all(farther_than(a, b, need) for a, b in self._kept_pairs(q))
+
+    def _kept_pairs(self, q: np.ndarray) -> list[tuple]:
+        """The (mover, kept-from) manager pairs at ``q``: the arm and the part it carries, posed there, against the
+        other arm and the assembled and waiting parts."""
         targets = [m for m in (self._other_manager(), self.kept_from) if m is not None]
         self.arm.set_config(q, self.opening)
         movers = [self.arm.manager]
         if self.carried_hulls is not None:
             movers.append(self.carried_hulls.set_pose(self.arm.fk(q) @ self.g_inv).manager)
-        return all(farther_than(a, b, need) for a in movers for b in targets)
+        return [(a, b) for a in movers for b in targets]

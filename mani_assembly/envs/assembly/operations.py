@@ -53,17 +53,17 @@ FINGER_EASE_M = 0.003  # each finger backs off this much once the grasp is locke
 def script_time_limit(script: list[Operation], insertion_horizon: int) -> int:
     """Control steps a whole script may take before ``timeout``: twice its motions (at the slow rate, plus settling),
     closings, releases, retreat and every insertion's horizon."""
+    per_kind = {
+        "grasp": GRASP_STEPS[1],
+        "release": RELEASE_STEPS,
+        "insert": insertion_horizon,
+        "retreat": RETREAT_STEPS,
+    }
     n = 0
     for op in script:
         if op.kind == "move":
             targets, corners = joint_targets(op.q, CONTACT_STEP)
             n += len(targets) + SETTLE_STEPS + CORNER_WAIT_STEPS * len(corners)
-        per_kind = {
-            "grasp": GRASP_STEPS[1],
-            "release": RELEASE_STEPS,
-            "insert": insertion_horizon,
-            "retreat": RETREAT_STEPS,
-        }
         n += per_kind.get(op.kind, 0)
     return 2 * n
 
@@ -95,12 +95,15 @@ class Move(OperationRun):
     def start(self) -> None:
         env, op = self.env, self.op
         max_step = CONTACT_STEP if op.segment in SLOW_SEGMENTS else TRANSIT_STEP
-        self.targets, corners = joint_targets(op.q, max_step, start=env.q_target[self.arm])
-        self.corners = set(corners.tolist())
-        self.cursor, self.waited, self.settled = 0, 0, 0  # the target commanded; steps held there; steps at the end
+        self.follow(*joint_targets(op.q, max_step, start=env.q_target[self.arm]))
         if env.carried[self.arm] is None:  # empty-handed: the plan's opening, or wider to regrasp (wide_regrasp)
             regrasp = env.wide_regrasp and op.step >= 0 and op.arm == "holder"
             env.finger_target[self.arm] = max(REGRASP_OPEN_M, op.finger_opening_m) if regrasp else op.finger_opening_m
+
+    def follow(self, targets: np.ndarray, corners=()) -> None:
+        """Drive the arm through ``targets`` (``(K, 7)``), held at the target indices in ``corners``."""
+        self.targets, self.corners = targets, set(np.asarray(corners).tolist())
+        self.cursor, self.waited, self.settled = 0, 0, 0  # the target commanded; steps held there; steps at the end
 
     def command(self, action: torch.Tensor | None) -> None:
         self.env.q_target[self.arm] = self.targets[self.cursor]
@@ -151,8 +154,7 @@ class Retreat(Move):
             q_arm = env.inserter_driver.arm_ik_solve(tcp * back, q)
             q = torch.cat([q_arm, q[:, 7:]], dim=1)
             targets.append(q_arm[0].cpu().numpy())
-        self.targets, self.corners = np.stack(targets), set()
-        self.cursor, self.waited, self.settled = 0, 0, 0
+        self.follow(np.stack(targets))
 
     def arrived(self) -> None:
         self.env.final_errors = final_errors(self.env)
@@ -348,7 +350,6 @@ def final_errors(env: BaseEnv) -> dict[str, dict[str, float]]:
 __all__ = [
     "LOCK_ROT_STIFFNESS",
     "OPERATION_RUNS",
-    "REGRASP_OPEN_M",
     "OperationRun",
     "script_time_limit",
     "set_insertion_instance",

@@ -110,9 +110,8 @@ def joint_targets(
         nu, nv = np.linalg.norm(u), np.linalg.norm(v)
         if nu > 1e-9 and nv > 1e-9 and np.dot(u, v) < np.cos(np.radians(corner_deg)) * nu * nv:
             corners.append(ends[k])
-    offset = 1 if start is not None else 0
-    targets = np.stack(out[offset:])
-    return targets, np.array([c - offset for c in corners if c - offset >= 0], dtype=np.int64)
+    offset = 1 if start is not None else 0  # the start itself is not a target
+    return np.stack(out[offset:]), np.array(corners, dtype=np.int64) - offset
 
 
 __all__ = [
