@@ -41,6 +41,7 @@ from planners.motion import path_states, required_clearance
 from planners.problem import PATH_STEP_M
 from planners.robot import PandaArm
 from planners.stability import simulate_held
+from planners.state_check import mover_pairs
 from planners.workcell import load_workcell
 
 POSE_TOL_M = 1e-4
@@ -245,9 +246,7 @@ class _SegmentCheck:
         carried = self.pieces[seg.carrying] if seg.carrying else None
 
         def gap(q: np.ndarray) -> float:
-            arm.set_config(q, seg.finger_opening_m)
-            movers = [arm.manager] + ([carried.set_pose(arm.fk(q) @ g_inv).manager] if carried is not None else [])
-            return min(distance(a, b) for a in movers for b in held)
+            return min(distance(a, b) for a, b in mover_pairs(arm, q, seg.finger_opening_m, carried, g_inv, held))
 
         return gap
 

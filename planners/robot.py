@@ -78,18 +78,22 @@ class PandaArm:
         self.world_model = self.model.copy()
         self.world_model.jointPlacements[1] = _se3(self.base) * self.world_model.jointPlacements[1]
         self.world_data = self.world_model.createData()
-        # one fcl.Transform per link, filled in place rather than built: 5.7 instead of 7.4 us per link (measured),
-        # the same matrices bit for bit
-        self._placed = [(obj, i, fcl.Transform()) for obj, i in zip(self.objects, self.link_index, strict=True)]
+        # each link object's rotation and translation are set in place, not through a built fcl.Transform (30 instead
+        # of 37 us for the 16 link objects, measured; the same matrices bit for bit)
+        self._placed = list(zip(self.objects, self.link_index, strict=True))
         self._lo = self.lower - 1e-9
         self._hi = self.upper + 1e-9
         self.manager = fcl.DynamicAABBTreeCollisionManager()
         self.manager.registerObjects(self.objects)
         self.manager.setup()
         self._posed: np.ndarray | None = None  # the configuration the link objects are posed at
+        self._posed_key = b""  # its bytes
 
     def full_q(self, q: np.ndarray, finger: float = FINGER_MAX) -> np.ndarray:
-        return np.concatenate([np.asarray(q, dtype=np.float64)[:ARM_DOF], [finger, finger]])
+        out = np.empty(ARM_DOF + 2)
+        out[:ARM_DOF] = np.asarray(q)[:ARM_DOF]
+        out[ARM_DOF:] = finger
+        return out
 
     def fk(self, q: np.ndarray) -> np.ndarray:
         """World pose of the TCP."""
@@ -98,18 +102,24 @@ class PandaArm:
 
     def set_config(self, q: np.ndarray, finger: float = FINGER_MAX) -> PandaArm:
         """Pose the FCL link objects by FK at ``q`` with each finger opened ``finger`` (m)."""
-        qf = self.full_q(q, finger)
-        if self._posed is not None and np.array_equal(qf, self._posed):
+        return self.set_full_config(self.full_q(q, finger))
+
+    def set_full_config(self, qf: np.ndarray) -> PandaArm:
+        """:meth:`set_config` at a configuration made by :meth:`full_q` (arm joints and both fingers); free when the
+        links are posed at that very array already (a motion's fixed other arm, checked with every state)."""
+        if qf is self._posed:
+            return self  # already posed at this very array
+        key = qf.tobytes()
+        if key == self._posed_key:
             return self  # already posed there
-        self._posed = qf
+        self._posed, self._posed_key = qf, key
         pin.forwardKinematics(self.world_model, self.world_data, qf)
         pin.updateGeometryPlacements(self.world_model, self.world_data, self.geom, self.geom_data, qf)
         placements = self.geom_data.oMg
-        for obj, i, tf in self._placed:
+        for obj, i in self._placed:
             m = placements[i]
-            tf.setRotation(m.rotation)
-            tf.setTranslation(m.translation)
-            obj.setTransform(tf)
+            obj.setRotation(m.rotation)  # each setter recomputes the object's box: the last one, at the final pose,
+            obj.setTranslation(m.translation)  # is the one the broadphase reads
         self.manager.update()
         return self
 

@@ -158,9 +158,20 @@ def group_manager(bodies: Sequence[Body]) -> fcl.DynamicAABBTreeCollisionManager
     return manager
 
 
+_COLLISION_REQUEST = fcl.CollisionRequest()  # read, never written, by every query below
+
+
+def _first_collision(o1: fcl.CollisionObject, o2: fcl.CollisionObject, cdata: fcl.CollisionData) -> bool:
+    """A broadphase callback that stops at the first colliding pair (python-fcl's default one tests every pair whose
+    boxes overlap, because its stop rule counts contacts, which a boolean query does not ask for)."""
+    fcl.collide(o1, o2, cdata.request, cdata.result)
+    return cdata.result.is_collision
+
+
 def collides(a: fcl.DynamicAABBTreeCollisionManager, b: fcl.DynamicAABBTreeCollisionManager) -> bool:
-    data = fcl.CollisionData()
-    a.collide(b, data, fcl.defaultCollisionCallback)
+    """Whether any object of ``a`` overlaps any object of ``b``."""
+    data = fcl.CollisionData(_COLLISION_REQUEST, fcl.CollisionResult())
+    a.collide(b, data, _first_collision)
     return bool(data.result.is_collision)
 
 
