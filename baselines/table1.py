@@ -25,7 +25,7 @@ import json
 import re
 from pathlib import Path
 
-from mani_assembly.evaluation.evaluate import task_cells
+from mani_assembly.evaluation.results import task_cells
 from mani_assembly.evaluation.stats import paired_bootstrap_mean, seed_spread
 from mani_assembly.protocol import DEFAULT_NOISE_MODE, FLOOR_POLICIES, SCRIPTED_POLICIES, is_ranked
 

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from table1 import SEED_SUFFIX  # a sibling script: baselines/ is on the path when either runs
 
-from mani_assembly.evaluation.evaluate import assembly_summaries
+from mani_assembly.evaluation.results import assembly_summaries
 from mani_assembly.protocol import ASSEMBLY_NAMES, SCRIPTED_POLICIES
 
 # Table 2 of the paper: mean (+- std over steps) success per assembly step, zero-shot after training on FMB pegs

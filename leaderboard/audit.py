@@ -12,7 +12,7 @@ from pathlib import Path
 from leaderboard.checks import ROOT, UNVERIFIED
 from leaderboard.submissions import Entry
 from leaderboard.trust import runnable_policy
-from mani_assembly.evaluation import evaluate as ev
+from mani_assembly.evaluation.runner import evaluate_task
 from mani_assembly.protocol import (
     is_ranked,
 )
@@ -34,7 +34,7 @@ class AuditEpisode:
 def _last_outcome(policy: str, protocol: dict, task: str, first_seed: int, last_seed: int) -> int:
     """The outcome (1: success at any step) of ``last_seed`` after the episodes ``first_seed..`` before it, all in
     one fresh env of ``task`` under ``protocol``, with the full error."""
-    row = ev.evaluate_task(
+    row = evaluate_task(
         task,
         policy,
         last_seed - first_seed + 1,

@@ -15,8 +15,9 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
-from mani_assembly.evaluation import evaluate as ev
 from mani_assembly.evaluation import stats
+from mani_assembly.evaluation.results import assembly_summaries
+from mani_assembly.evaluation.runner import task_env
 from mani_assembly.hashing import file_sha256
 from mani_assembly.protocol import (
     CHECKPOINT_KINDS,
@@ -58,7 +59,7 @@ VERIFIED, FLAGGED, UNVERIFIED, SELF_REPORTED, LEGACY = "verified", "flagged", "u
 
 
 def suite_env(suite: str) -> str:
-    return ev.task_env(suites()[suite][0])[0]
+    return task_env(suites()[suite][0])[0]
 
 
 def is_int(value) -> bool:
@@ -372,5 +373,5 @@ def columns(doc: dict) -> dict[str, tuple[float, float, float]]:
     (mean step success and the pooled Wilson interval) for the ``assemblies`` suite."""
     tasks = doc["tasks"]
     if doc["suite"] == "assemblies":
-        return {n: (a["mean_step_success"], *a["ci95"]) for n, a in ev.assembly_summaries(tasks).items()}
+        return {n: (a["mean_step_success"], *a["ci95"]) for n, a in assembly_summaries(tasks).items()}
     return {t: (tasks[t]["success_rate"], *tasks[t]["ci95"]) for t in suites()[doc["suite"]] if t in tasks}

@@ -21,8 +21,9 @@ from leaderboard.checks import (
     is_hex,
     read_json,
 )
-from mani_assembly.evaluation import evaluate as ev
 from mani_assembly.evaluation import stats
+from mani_assembly.evaluation.evaluate import evaluate
+from mani_assembly.evaluation.results import verification_seed_start
 from mani_assembly.hashing import file_sha256
 from mani_assembly.protocol import (
     CHECKPOINT_KINDS,
@@ -194,7 +195,7 @@ def check_record(record: dict, file: str, doc: dict, trust: Trust) -> list[str]:
     problem = _provenance_problem(record, file, doc, trust)
     if problem:
         return [problem]
-    seed_start = ev.verification_seed_start(record["seed_key"])
+    seed_start = verification_seed_start(record["seed_key"])
     if record.get("seed_start") != seed_start:
         return [f"seed_start {record.get('seed_start')!r} is not the one the seed key gives ({seed_start})"]
     return _record_result(record, doc, seed_start)
@@ -235,7 +236,7 @@ def _fresh_seeds(name: str, doc: dict, trust: Trust, n: int, salt: str | None) -
     if not is_hex(salt, SALT_HEX_DIGITS):
         raise VerificationRefused(f"salt {salt!r} is not {SALT_HEX_DIGITS} hex digits")
     key = seed_key(doc, salt, trust.weights_sha256)
-    seed_start = ev.verification_seed_start(key)
+    seed_start = verification_seed_start(key)
     window, claimed = range(seed_start, seed_start + n), claimed_seeds(doc)
     if _overlap(window, claimed):  # about one salt in 10^7 for a claim on seeds 0..99: draw another
         raise VerificationRefused(
@@ -263,7 +264,7 @@ def verify(
     doc, trust, n = _verifiable(path, root, episodes)
     salt, key, seed_start = _fresh_seeds(path.name, doc, trust, n, salt)
     protocol = doc["protocol"]
-    result = (evaluate_fn or ev.evaluate)(
+    result = (evaluate_fn or evaluate)(
         policy=runnable_policy(trust, doc["policy"], root),
         suite=doc["suite"],
         episodes=n,

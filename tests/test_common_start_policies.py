@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from mani_assembly.evaluation.evaluate import evaluate_task
+from mani_assembly.evaluation.runner import evaluate_task
 from mani_assembly.policies import load_policy
 
 FOLDER = Path(__file__).resolve().parents[1] / "baselines" / "checkpoints" / "common_start"

@@ -15,7 +15,8 @@ import torch
 
 import mani_assembly
 from mani_assembly.evaluation import RESULTS_SCHEMA_VERSION, verification_seed_start
-from mani_assembly.evaluation.evaluate import evaluate, format_row, main
+from mani_assembly.evaluation.evaluate import evaluate, main
+from mani_assembly.evaluation.results import format_row
 from mani_assembly.policies import MLPActorCritic
 
 
@@ -133,7 +134,7 @@ def test_bad_arguments_exit_2_with_a_clear_message(argv, message, capsys):
 POOL_SCRIPT = """
 import multiprocessing, os, time
 from concurrent.futures import ProcessPoolExecutor
-from mani_assembly.evaluation.evaluate import exit_with_parent
+from mani_assembly.evaluation.runner import exit_with_parent
 
 
 def worker_pid(_):

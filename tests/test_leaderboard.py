@@ -15,7 +15,7 @@ from _results import POSE_NOISE, protocol_block, task_result
 from leaderboard import build as board
 from leaderboard import checks, submissions, tables
 from mani_assembly.cad.fmb import PEG_NAMES
-from mani_assembly.evaluation.evaluate import assembly_summaries
+from mani_assembly.evaluation.results import assembly_summaries
 from mani_assembly.evaluation.stats import paired_bootstrap_mean, wilson_interval
 from mani_assembly.protocol import DEFAULT_NOISE_MODE, ENV_HORIZON_LIMITS, ROBOTS, protocol_episodes, suites
 

@@ -13,7 +13,7 @@ from test_leaderboard import MIXED, board, v2_results, write
 from test_leaderboard_trust import SALT, FakeEvaluate, save_checkpoint
 
 from leaderboard import audit, checks, submissions, tables, trust
-from mani_assembly.evaluation import evaluate as ev
+from mani_assembly.evaluation.results import verification_seed_start
 
 AUDIT_SEED = 0  # fixed here so a failure can be reproduced; the command draws it at random
 
@@ -22,7 +22,7 @@ def forged_record(file: str, doc: dict, rate: float, per_task: int = 50, weights
     """A ``verified/`` record written by hand: the seeds derived correctly from ``SALT`` (the derivation is public),
     the re-measurement made up (``rate`` of every task's episodes succeed)."""
     key = trust.seed_key(doc, SALT, weights)
-    seed_start = ev.verification_seed_start(key)
+    seed_start = verification_seed_start(key)
     protocol = doc["protocol"]
     result = v2_results(
         lambda t: round(rate * per_task),
@@ -102,7 +102,7 @@ def test_a_record_on_seeds_that_overlap_the_claim_is_refused(tmp_path):
     sha = save_checkpoint(tmp_path, "ckpt/good.pt")
     weights = checks.weights_sha256({"w": torch.zeros(2)})
     doc = v2_results(MIXED, policy="ppo:ckpt/good.pt", checkpoint_sha256=sha)
-    doc["protocol"]["seed_start"] = ev.verification_seed_start(trust.seed_key(doc, SALT, weights)) - 10
+    doc["protocol"]["seed_start"] = verification_seed_start(trust.seed_key(doc, SALT, weights)) - 10
     subs, verified = board_with(tmp_path, doc, forged_record("mt.json", doc, 0.5, weights=weights))
     _, errors = submissions.load_submissions(subs, verified, tmp_path)
     assert len(errors) == 1 and "overlap the claim's" in errors[0], errors

@@ -9,7 +9,7 @@ import torch
 from test_leaderboard import board
 
 from leaderboard import audit
-from mani_assembly.evaluation import evaluate as ev
+from mani_assembly.evaluation.runner import evaluate_task
 from mani_assembly.protocol import env_pose_noise
 
 HORIZON = 100  # steps: the env's limit, the protocol's horizon
@@ -63,8 +63,8 @@ def test_an_episode_ends_in_the_same_pose_alone_or_after_other_episodes(policy, 
 
 def test_an_episodes_outcome_is_the_same_alone_or_after_other_episodes():
     protocol = ("floating_panda_gripper", 1.0, None, False, "paper", "in_hand")  # robot .. noise mode
-    in_sequence = ev.evaluate_task("round", "motion_tracking", 3, *protocol, 3)  # seeds 3, 4, 5
-    alone = ev.evaluate_task("round", "motion_tracking", 1, *protocol, 5)
+    in_sequence = evaluate_task("round", "motion_tracking", 3, *protocol, 3)  # seeds 3, 4, 5
+    alone = evaluate_task("round", "motion_tracking", 1, *protocol, 5)
     assert in_sequence["outcomes"][2] == alone["outcomes"][0]
     recorded = {"robot": "floating_panda_gripper", "horizon": 100, "preset": "paper", "noise_mode": "in_hand"}
     assert audit.run_episode("motion_tracking", recorded, "round", 5) == alone["outcomes"][0]

@@ -15,7 +15,7 @@ import torch
 from test_leaderboard import MIXED, board, v1_results, v2_results, write
 
 from leaderboard import checks, submissions, tables, trust
-from mani_assembly.evaluation import evaluate as ev
+from mani_assembly.evaluation.results import verification_seed_start
 
 
 class ArbitraryObject:
@@ -207,7 +207,7 @@ def test_verify_re_runs_the_protocol_on_derived_seeds_and_marks_the_row_verified
     assert record["weights_sha256"] == weights and record["checkpoint_sha256"] == sha
     assert len(record["salt"]) == 32 and int(record["salt"], 16) >= 0  # secrets.token_hex(16), drawn by verify
     key = trust.seed_key(entry.doc, record["salt"], weights)
-    assert record["seed_key"] == key and call["seed_start"] == ev.verification_seed_start(key) == record["seed_start"]
+    assert record["seed_key"] == key and call["seed_start"] == verification_seed_start(key) == record["seed_start"]
     assert call["policy"] == f"ppo:{tmp_path / 'ckpt/good.pt'}"
     assert record["result"]["policy"] == "ppo:ckpt/good.pt"  # recorded as submitted, not as this machine's path
     assert (call["suite"], call["robot"], call["preset"], call["noise_mode"]) == (
@@ -248,7 +248,7 @@ def test_verification_seeds_that_overlap_the_claims_are_refused(tmp_path):
     sha = save_checkpoint(tmp_path, "ckpt/good.pt")
     doc = v2_results(MIXED, policy="ppo:ckpt/good.pt", checkpoint_sha256=sha)
     weights = checks.weights_sha256({"w": torch.zeros(2)})
-    doc["protocol"]["seed_start"] = ev.verification_seed_start(trust.seed_key(doc, SALT, weights)) - 50
+    doc["protocol"]["seed_start"] = verification_seed_start(trust.seed_key(doc, SALT, weights)) - 50
     path = write(tmp_path, "lucky", doc)
     with pytest.raises(trust.VerificationRefused, match=r"lucky.json: the verification seeds .* overlap the claim's"):
         trust.verify(path, tmp_path / "verified", tmp_path, salt=SALT, evaluate_fn=pytest.fail)

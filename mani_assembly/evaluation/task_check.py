@@ -46,8 +46,8 @@ def run_task_check(
     the plan with ``write``). ``rollout=False`` leaves out the whole ``Assembly-v1`` rollout."""
     from tqdm import tqdm
 
-    from mani_assembly.evaluation.evaluate import evaluate_task
     from mani_assembly.evaluation.rollout import run_rollouts
+    from mani_assembly.evaluation.runner import evaluate_task
     from mani_assembly.plans import load_plan
 
     plan = load_plan(plan_dir)

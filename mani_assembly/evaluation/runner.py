@@ -1,0 +1,176 @@
+"""The public runner: one task's episodes under the evaluation protocol, and many tasks in worker processes.
+
+A task is one peg of ``FMBPegInsert-v1`` or one step of an assembly plan as ``AssemblyStep-v1`` (``<assembly>/<step>``).
+One CPU env per task, no partial resets, every episode starting at the pre-insertion pose (``reset_mode="nominal"``),
+episodes seeded ``seed_start .. seed_start+episodes-1`` and run to the time limit (terminations ignored), recording
+``success_once`` (success at any step: the rate we rank by, with every episode's outcome) and ``success_at_end``.
+ManiSkill's protocol also reconfigures at every reset: in our tasks a reconfiguration only re-draws the peg or the
+step (everything else is drawn at each reset from the seed), and a task here is one peg or one step, so
+``reconfiguration_freq=0`` gives the same draws at a third of the cost. (Not the same physics to the bit: PhysX keeps
+solver state across resets, so an episode after others can end 0.005-0.1 mm from the same episode alone; see
+leaderboard/README.md, "Known limit".) :mod:`mani_assembly.evaluation.evaluate` builds a suite's results on this;
+the leaderboard's re-evaluation and the planner's task check call it directly.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import signal
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from functools import partial
+from pathlib import Path
+
+import numpy as np
+
+from mani_assembly.evaluation.controllers import Controller
+from mani_assembly.protocol import (
+    ASSEMBLY_PRESET,
+    DEFAULT_NOISE_MODE,
+    FMB_PRESET,
+    RESET_MODE,
+    SEED_START,
+    STEP_SUCCESS,
+    env_pose_noise,
+)
+
+__all__ = ["evaluate_task", "exit_with_parent", "run_tasks", "task_env"]
+
+
+def task_env(
+    task: str, preset: str | None = None, plan: str | Path | None = None, step_success: str = STEP_SUCCESS
+) -> tuple[str, dict]:
+    """The env id and keyword arguments of one task: a peg name or ``<assembly>/<step>``, with its ``preset``
+    (default: the protocol's for pegs or for steps). With ``plan`` (a plan folder or plan.json: bring your own CAD)
+    the step of ``<name>/<step>`` is that plan's, whatever the name; ``step_success`` is an assembly step's success
+    (``1cm``, the protocol's, or ``seat``)."""
+    if "/" in task:
+        assembly, _, step = task.partition("/")
+        where = {"plan": str(plan)} if plan is not None else {"assembly": assembly}
+        kwargs = {**where, "step": int(step), "preset": preset or ASSEMBLY_PRESET}
+        if step_success != STEP_SUCCESS:
+            kwargs["success"] = step_success
+        return "AssemblyStep-v1", kwargs
+    return "FMBPegInsert-v1", {"peg": task, "preset": preset or FMB_PRESET}
+
+
+def evaluate_task(
+    task: str,
+    policy: str,
+    episodes: int,
+    robot: str,
+    noise: float,
+    max_steps: int | None,
+    until_success: bool = False,
+    preset: str = FMB_PRESET,
+    noise_mode: str = DEFAULT_NOISE_MODE,
+    seed_start: int = SEED_START,
+    plan: str | Path | None = None,
+    progress: bool = True,
+    step_success: str = STEP_SUCCESS,
+) -> dict:
+    """Run ``episodes`` episodes of one task, seeds ``seed_start..``; returns counts, the outcome of every episode,
+    where each ended (``ends``: depth, lateral offset and angle against the success thresholds) and the horizon
+    (picklable, for worker processes). ``plan``: the plan folder of an ``<name>/<step>`` task (see :func:`task_env`).
+
+    ``until_success`` ends an episode at its first success (``success_once`` is then known; ``success_at_end`` is
+    not measured): the same rate we rank by, for a fraction of the CPU when most episodes succeed early.
+    """
+    import gymnasium as gym
+    import torch
+    from tqdm import tqdm
+
+    import mani_assembly.envs  # noqa: F401  (registers the tasks, as `import mani_skill.envs` does)
+
+    torch.set_num_threads(1)  # one env per process: tiny tensors, extra threads would only spin against the others
+    controller = Controller(policy)
+    env_id, task_kwargs = task_env(task, preset, plan, step_success)
+    env = controller.wrap(
+        gym.make(
+            env_id,
+            **task_kwargs,
+            robot_uids=robot,
+            **env_pose_noise(noise),
+            noise_mode=noise_mode,
+            reset_mode=RESET_MODE,
+            reconfiguration_freq=0,  # one peg or step per task: reconfiguring would rebuild the same scene
+            obs_mode="none",  # the controllers read the env (motion tracking) or the wrapper's observation
+        )
+    )
+    limit = int(gym.spec(env_id).max_episode_steps)
+    horizon = int(max_steps or limit)
+    once = at_end = 0
+    outcomes: list[int] = []
+    ends: list[dict] = []
+    start = time.perf_counter()
+    seeds = range(seed_start, seed_start + episodes)
+    bar = tqdm(seeds, desc=f"{policy.split(':')[0]} {task}", unit="episode", leave=False, disable=not progress)
+    for seed in bar:
+        obs, _ = env.reset(seed=seed)
+        controller.reset(seed)
+        hit = False
+        for _ in range(horizon):
+            obs, _, _, _, info = env.step(controller(env, obs))
+            hit = hit or bool(info["success"][0])
+            if hit and until_success:
+                break
+        once += int(hit)
+        outcomes.append(int(hit))
+        at_end += int(bool(info["success"][0]))
+        ends.append(_episode_end(env.unwrapped, info))
+    env.close()
+    return {
+        "task": task,
+        "once": once,
+        "at_end": at_end,
+        "episodes": episodes,
+        "outcomes": outcomes,
+        "ends": ends,
+        "horizon": horizon,
+        "env_horizon_limit": limit,
+        "wall_s": time.perf_counter() - start,
+    }
+
+
+def _episode_end(base, info: dict) -> dict:
+    """Where an episode ended, in mm and deg, beside the success thresholds it was held to."""
+    core = base.insertion
+    return {
+        "depth_mm": 1e3 * float(info["depth"][0]),
+        "lateral_mm": 1e3 * float(info["lateral"][0]),
+        "angle_deg": float(np.rad2deg(float(info["angle"][0]))),
+        "need_depth_mm": 1e3 * float(core.success_depth[0]),
+        "max_lateral_mm": 1e3 * float(core.success_lateral[0]),
+        "max_angle_deg": float(np.rad2deg(float(core.success_angle[0]))),
+    }
+
+
+def exit_with_parent(parent_pid: int) -> None:
+    """Pool initializer: end this worker when the evaluating process dies (Linux), even mid-task.
+
+    A pool worker otherwise notices its parent's death only when it next talks to it, which in the middle of a task
+    of many episodes is minutes later, and goes on running to the end of its task.
+    """
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        pr_set_pdeathsig = 1
+        ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM)
+    if os.getppid() != parent_pid:  # the parent died before the prctl
+        os._exit(1)
+
+
+def run_tasks(args: list[tuple], workers: int, step_success: str = STEP_SUCCESS) -> list[dict]:
+    """:func:`evaluate_task` on each argument tuple, in ``workers`` processes (spawned: a fork of a process that
+    already runs SAPIEN and torch threads can deadlock), the rows in the order of ``args``."""
+    if workers <= 1:
+        return [evaluate_task(*a, step_success=step_success) for a in args]
+    with ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=multiprocessing.get_context("spawn"),
+        initializer=exit_with_parent,
+        initargs=(os.getpid(),),
+    ) as pool:
+        return list(pool.map(partial(evaluate_task, step_success=step_success), *zip(*args)))
