@@ -151,6 +151,8 @@ def test_run_stopped_at_a_budget_keeps_its_schedule_and_refuses_to_run_past_it(t
 def _ppo_module():
     import importlib.util
 
+    if str(PPO.parent) not in sys.path:  # as when the script runs: its sibling modules importable
+        sys.path.insert(0, str(PPO.parent))
     spec = importlib.util.spec_from_file_location("ppo_script", PPO)
     ppo = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = ppo  # the Args dataclass looks its module up there
