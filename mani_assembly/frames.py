@@ -15,6 +15,7 @@ vector (rad)]``.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from mani_skill.utils.geometry.rotation_conversions import (
     matrix_to_quaternion,
@@ -41,7 +42,9 @@ __all__ = [
     "insertion_direction_from_path",
     "insertion_frame",
     "invert_pose",
+    "matrix_pose",
     "pose_matrices",
+    "pose_matrix",
     "rotation_6d",
     "rotation_6d_to_quaternion",
     "world_to_frame_pose",
@@ -63,6 +66,19 @@ def pose_matrices(pose: torch.Tensor | Pose) -> torch.Tensor:
     out[..., :3, 3] = raw[..., :3]
     out[..., 3, 3] = 1.0
     return out
+
+
+def pose_matrix(pose: np.ndarray | torch.Tensor | Pose) -> np.ndarray:
+    """One pose as a float64 numpy 4x4 matrix: a ``(7,)`` array or tensor, or the first of a batch or a ``Pose``
+    (the numpy side of the sim: fixtures, grasps, part poses read back)."""
+    raw = _raw(pose) if isinstance(pose, Pose) else torch.as_tensor(pose)
+    return pose_matrices(raw.reshape(-1, 7)[:1].double().cpu())[0].numpy()
+
+
+def matrix_pose(m: np.ndarray) -> np.ndarray:
+    """A 4x4 matrix as a numpy pose ``(7,)`` ``[x, y, z, qw, qx, qy, qz]`` (float64): :func:`pose_matrix` undone."""
+    m = np.asarray(m)
+    return np.concatenate([m[:3, 3], matrix_to_quaternion(torch.as_tensor(m[:3, :3], dtype=torch.float64)).numpy()])
 
 
 def _raw(pose: torch.Tensor | Pose) -> torch.Tensor:

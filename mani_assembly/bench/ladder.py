@@ -38,7 +38,7 @@ from mani_assembly.cad.fmb import PEG_NAMES
 from mani_assembly.cad.fmb_assets import load_fmb_asset
 from mani_assembly.control.motion_tracking import MotionTracker, MotionTrackerConfig
 from mani_assembly.evaluation.stats import wilson_interval
-from mani_assembly.frames import pose_matrices
+from mani_assembly.frames import pose_matrix
 from mani_assembly.sim import settings as sim_defaults
 
 CASES = {"aligned": (0.0, 0.0), "misaligned": (0.001, 1.0)}  # in-hand error: metres, degrees (upper bounds)
@@ -132,11 +132,6 @@ def _depth_inside(points: np.ndarray, planes: list[np.ndarray]) -> float:
     return best
 
 
-def _pose_matrix(raw: torch.Tensor) -> np.ndarray:
-    """4x4 matrix (float64 numpy) of a ManiSkill raw pose (7,) [x, y, z, qw, qx, qy, qz]."""
-    return pose_matrices(raw.double()[None])[0].cpu().numpy()
-
-
 def run_cell(
     peg: str,
     clearance_mm: float,
@@ -178,11 +173,11 @@ def run_cell(
         seed = seed0 + trial
         env.reset(seed=seed)
         tracker.reset()
-        board = _pose_matrix(u.board_pose[0])
+        board = pose_matrix(u.board_pose[0])
         board_inv = np.linalg.inv(board)
         # the in-hand error seen from the hole: lateral tip offset and tilt of the true peg vs the believed one
-        believed = board_inv @ _pose_matrix(u.believed_object_pose().raw_pose[0])
-        true = board_inv @ _pose_matrix(u.peg.pose.raw_pose[0])
+        believed = board_inv @ pose_matrix(u.believed_object_pose().raw_pose[0])
+        true = board_inv @ pose_matrix(u.peg.pose.raw_pose[0])
         offset = float(np.linalg.norm((true[:3, 3] - believed[:3, 3])[:2]))
         tilt = float(np.degrees(np.arccos(np.clip(true[:3, 2] @ believed[:3, 2], -1.0, 1.0))))
         tips, pen, success_step, since_end, hold_tips = [], 0.0, None, 0, []
@@ -196,7 +191,7 @@ def run_cell(
             info = u.evaluate()
             if success_step is None and bool(info["success"][0]):
                 success_step = k + 1
-            peg_in_board = board_inv @ _pose_matrix(u.peg.pose.raw_pose[0])
+            peg_in_board = board_inv @ pose_matrix(u.peg.pose.raw_pose[0])
             tips.append(peg_in_board[:3, 3].copy())
             if float(info["depth"][0]) > -0.002:  # near or inside the hole: where penetration can happen
                 pen = max(pen, probe(peg_in_board))

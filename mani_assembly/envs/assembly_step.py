@@ -31,7 +31,7 @@ from mani_assembly.envs.insertion.sampling import (
     random_rotation,
     tilted_placement,
 )
-from mani_assembly.frames import pose_matrices
+from mani_assembly.frames import matrix_pose, pose_matrix
 from mani_assembly.geometry import load_pieces
 from mani_assembly.geometry.joints import convex_manager, pieces_collide
 from mani_assembly.geometry.verify import _fcl_convex
@@ -56,14 +56,6 @@ PART_COLORS = [(0.85, 0.45, 0.15), (0.25, 0.45, 0.75), (0.35, 0.65, 0.35), (0.75
 PALM_BOX = (np.array([0.0, 0.0, -0.07]), np.array([0.03, 0.1, 0.032]))
 FINGER_HALF = np.array([0.01, 0.01, 0.027])
 FINGER_Z = -0.018
-
-
-def _matrix(pose: np.ndarray) -> np.ndarray:
-    return pose_matrices(torch.as_tensor(np.asarray(pose, dtype=np.float64))[None])[0].numpy()
-
-
-def _pose7(m: np.ndarray) -> np.ndarray:
-    return np.concatenate([m[:3, 3], quat_from_matrix(m[:3, :3])])
 
 
 def _box_piece(centre: np.ndarray, half: np.ndarray) -> np.ndarray:
@@ -280,17 +272,19 @@ class AssemblyStepEnv(InsertionEnv):
         if given is not None:
             world = np.broadcast_to(np.asarray(given, dtype=np.float64).reshape(-1, 7), (b, 7)).copy()
             world[:, 3:] /= np.linalg.norm(world[:, 3:], axis=1, keepdims=True)
-            goals = np.stack([_matrix(w) @ self.step_spec.goal for w in world])
+            goals = np.stack([pose_matrix(w) @ self.step_spec.goal for w in world])
         else:
             picks = [self._sample_reachable_goal(s, g, p) for s, g, p in zip(seeds, grasps, draws["pre"])]
             goals = np.stack([p[0] for p in picks])
             start_qpos = picks[0][1] if b == 1 else None
         placement = [g @ np.linalg.inv(self.step_spec.goal) for g in goals]  # plan world -> our world
-        self.assembly_pose[env_idx] = torch.as_tensor(np.stack([_pose7(m) for m in placement]), dtype=torch.float32)
+        self.assembly_pose[env_idx] = torch.as_tensor(
+            np.stack([matrix_pose(m) for m in placement]), dtype=torch.float32
+        )
         for name, actor in self.fixed_parts.items():
-            poses = np.stack([_pose7(m @ self._fixed_origin[name]) for m in placement])
+            poses = np.stack([matrix_pose(m @ self._fixed_origin[name]) for m in placement])
             actor.set_pose(Pose.create(torch.as_tensor(poses, dtype=torch.float32, device=self.device)))
-        goal7 = np.stack([_pose7(g) for g in goals])
+        goal7 = np.stack([matrix_pose(g) for g in goals])
         axis = -goals[:, :3, 2]
 
         def replan():
@@ -321,8 +315,8 @@ class AssemblyStepEnv(InsertionEnv):
             grasp = planned.copy()
             grasp[:3, :3] = Rotation.from_rotvec(random_rotation(rng, self.grasp_angle)).as_matrix() @ planned[:3, :3]
             if self._hand_clear(grasp):
-                return _pose7(grasp)
-        return _pose7(planned)
+                return matrix_pose(grasp)
+        return matrix_pose(planned)
 
     def _hand_clear(self, tcp_in_part: np.ndarray) -> bool:
         """Palm and finger boxes apart from every assembled part, with the part at ``HAND_CHECKS`` poses along its
@@ -340,7 +334,7 @@ class AssemblyStepEnv(InsertionEnv):
 
     def _sample_goal(self, rng: np.random.Generator) -> np.ndarray:
         pose = tilted_placement(rng, self.position_low, self.position_high, self.tilt, self.azimuth, self.roll)
-        return _matrix(pose)
+        return pose_matrix(pose)
 
     def _sample_reachable_goal(
         self, seed: int, grasp: np.ndarray, pre: float
@@ -367,7 +361,7 @@ class AssemblyStepEnv(InsertionEnv):
             Pose.create_from_pq(torch.as_tensor(goal[:3, 3] + up * o, **f32)[None], goal_q) * tcp_in_part
             for o in offsets
         ]
-        pose = torch.as_tensor(_pose7(goal @ np.linalg.inv(self.step_spec.goal)), **f32)[None]
+        pose = torch.as_tensor(matrix_pose(goal @ np.linalg.inv(self.step_spec.goal)), **f32)[None]
         boxes = [ObstacleBox("assembly", pose, *box) for box in self._part_boxes]
         return self.arm.plan_path(tcps, boxes)
 

@@ -31,7 +31,7 @@ from mani_assembly.envs.assembly.operations import (
 )
 from mani_assembly.envs.assembly.script import HOLDER, INSERTER, OPEN_FINGER_M, ROLES, Operation, compile_script
 from mani_assembly.envs.assembly.transit import TransitWatch, label_bodies
-from mani_assembly.envs.assembly_step import PART_COLORS, _matrix, _pose7
+from mani_assembly.envs.assembly_step import PART_COLORS
 from mani_assembly.envs.insertion.arms import ArmDriver, gripper_action
 from mani_assembly.envs.insertion.core import ActionConfig, InsertionCore
 from mani_assembly.envs.insertion.env import DEFAULT_ADMITTANCE
@@ -43,6 +43,7 @@ from mani_assembly.envs.insertion.sampling import (
     random_rotation,
     random_translation,
 )
+from mani_assembly.frames import matrix_pose, pose_matrix
 from mani_assembly.plans import load_workcell_spec
 from mani_assembly.plans.steps import part_actor_frames, resolve_step_plan
 from mani_assembly.protocol import (
@@ -69,7 +70,7 @@ FAILURE_REASONS = ("grasp_missed", "collision_in_transit", "insertion_stuck", "p
 
 
 def _pose(m: np.ndarray) -> Pose:
-    return Pose.create(torch.as_tensor(_pose7(m), dtype=torch.float32)[None])
+    return Pose.create(torch.as_tensor(matrix_pose(m), dtype=torch.float32)[None])
 
 
 @register_env("Assembly-v1", max_episode_steps=20000)
@@ -171,7 +172,7 @@ class AssemblyEnv(CoreViews, BaseEnv):
         self.fixture_pieces = load_fixture_pieces(self.plan)
         self.preset = preset
         self.part_pieces, self.collision_meta = load_part_pieces(self.plan, preset)
-        self.assembled_pose = {p.name: _matrix(p.assembled_pose) for p in self.plan.parts}  # CAD frames, assembled
+        self.assembled_pose = {p.name: pose_matrix(p.assembled_pose) for p in self.plan.parts}  # CAD frames, assembled
         # what every scene build needs of the parts, computed once (each seeded reset rebuilds the scene): the actor
         # frames, the pieces in them and the densities that give the plan's masses (289 hulls for the drone); the
         # visual meshes are read on the first build that renders
@@ -272,7 +273,7 @@ class AssemblyEnv(CoreViews, BaseEnv):
         self.rest_pq = {}  # each waiting part's resting position and quaternion, for the transit watch
         moved = {options.get("miss_grasp")} if options.get("miss_grasp") is not None else set()
         for fixture in self.plan.fixtures:
-            m = _matrix(fixture.part_pose) @ self.frame_in_cad[fixture.part]
+            m = pose_matrix(fixture.part_pose) @ self.frame_in_cad[fixture.part]
             if fixture.part in moved:  # a forced miss (tests): the part lies in the table's far corner
                 m = m.copy()
                 m[:2, 3] = self.workcell.table_center[:2] + 0.5 * self.workcell.table_size[:2] - 0.15

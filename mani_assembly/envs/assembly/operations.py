@@ -19,9 +19,9 @@ from mani_skill.envs.sapien_env import BaseEnv
 from mani_skill.utils.structs.pose import Pose
 
 from mani_assembly.envs.assembly.script import INSERTER, ROLES, Operation, joint_targets
-from mani_assembly.envs.assembly_step import SUCCESS_ANGLE_DEG, SUCCESS_LATERAL, _pose7
+from mani_assembly.envs.assembly_step import SUCCESS_ANGLE_DEG, SUCCESS_LATERAL
 from mani_assembly.envs.insertion.arms import GRIPPER_LOW
-from mani_assembly.frames import pose_matrices
+from mani_assembly.frames import matrix_pose, pose_matrix
 from mani_assembly.plans import rotation_angle
 from mani_assembly.plans.steps import step_scene
 from mani_assembly.protocol import REGRASP_OPEN_M, SEAT_TOLERANCE_M
@@ -276,7 +276,7 @@ def set_insertion_instance(env: BaseEnv, index: int, nominal: bool) -> None:
     if nominal:
         goal = moving_goal
     else:
-        held_now = pose_matrices(env.parts[step.held].pose.raw_pose.double())[0].numpy()
+        held_now = pose_matrix(env.parts[step.held].pose)
         goal = held_now @ np.linalg.inv(held_goal) @ moving_goal
     engaged = spec.engaged_m
     pre = max(0.005, float(step.insertion_length_m) - engaged)
@@ -287,12 +287,12 @@ def set_insertion_instance(env: BaseEnv, index: int, nominal: bool) -> None:
         error = np.stack(env.noise[index])
     env.insertion.set_instance(
         idx,
-        torch.as_tensor(_pose7(goal), **f32)[None],
+        torch.as_tensor(matrix_pose(goal), **f32)[None],
         torch.as_tensor(-goal[:3, 2], **f32)[None],
         torch.tensor([engaged], **f32),
         torch.tensor([pre], **f32),
         torch.tensor([pre], **f32),
-        env.closed_grasp if not nominal else torch.as_tensor(_pose7(spec.tcp_in_part), **f32)[None],
+        env.closed_grasp if not nominal else torch.as_tensor(matrix_pose(spec.tcp_in_part), **f32)[None],
         torch.as_tensor(error[:1], **f32),
         torch.as_tensor(error[1:], **f32),
     )
@@ -334,10 +334,10 @@ def final_errors(env: BaseEnv) -> dict[str, dict[str, float]]:
     """Every part's error (mm, deg) against its assembled pose relative to the first part: the carried-over error."""
     first = env.plan.first_part
     assembled = {name: m @ env.frame_in_cad[name] for name, m in env.assembled_pose.items()}
-    ref_now = pose_matrices(env.parts[first].pose.raw_pose.double())[0].numpy()
+    ref_now = pose_matrix(env.parts[first].pose)
     errors = {}
     for name, actor in env.parts.items():
-        now = pose_matrices(actor.pose.raw_pose.double())[0].numpy()
+        now = pose_matrix(actor.pose)
         want = ref_now @ np.linalg.inv(assembled[first]) @ assembled[name]
         rel = np.linalg.inv(want) @ now
         errors[name] = {

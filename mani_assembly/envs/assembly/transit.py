@@ -44,10 +44,10 @@ def label_bodies(ground, table, fixtures: dict, parts: dict, arms: list) -> dict
     return bodies
 
 
-def ever_grasped(script: list[Operation], op_index: int, name: str) -> bool:
-    """Whether the script has grasped part ``name`` by operation ``op_index`` (held, welded or inserted parts are not
-    waiting in their fixtures)."""
-    return any(op.kind == "grasp" and op.part == name for op in script[: op_index + 1])
+def grasped_by(script: list[Operation], op_index: int) -> set[str]:
+    """The parts the script has grasped by operation ``op_index`` (held, welded or inserted parts are not waiting in
+    their fixtures)."""
+    return {op.part for op in script[: op_index + 1] if op.kind == "grasp"}
 
 
 def transit_state(env: BaseEnv, op: Operation) -> TransitState:
@@ -67,7 +67,7 @@ def transit_state(env: BaseEnv, op: Operation) -> TransitState:
                 break
         parts.discard(None)
         hand_parts.append(frozenset(parts | assembled if parts & assembled else parts))
-    resting = {name for name in env.parts if not ever_grasped(script, index, name)}
+    resting = set(env.parts) - grasped_by(script, index)
     if op.segment == "lift" and env.carried[ROLES.index(op.arm)] is not None:
         resting.add(env.carried[ROLES.index(op.arm)])
     return TransitState(assembled, tuple(hand_parts), frozenset(resting))
@@ -126,8 +126,9 @@ class TransitWatch:
         """Fail with ``part_dropped`` when a part not yet grasped moved or turned in its fixture (read from the
         PhysX body's pose: this runs every other transit step)."""
         env = self.env
+        grasped = grasped_by(env.script, env.op_index)
         for name in env.parts:
-            if ever_grasped(env.script, env.op_index, name):
+            if name in grasped:
                 continue
             now = env.parts[name]._objs[0].get_pose()
             rest_p, rest_q = env.rest_pq[name]

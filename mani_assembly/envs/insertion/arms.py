@@ -30,7 +30,7 @@ from mani_skill.utils.geometry.rotation_conversions import (
 from mani_skill.utils.structs.pose import Pose
 
 from mani_assembly.control.ik import ArmIK
-from mani_assembly.frames import compose_poses, invert_pose, pose_matrices
+from mani_assembly.frames import compose_poses, invert_pose, pose_matrix
 from mani_assembly.plans.poses import pose_to_matrix
 from mani_assembly.rotations import quaternion_to_euler_xyz
 
@@ -181,7 +181,7 @@ class ArmDriver:
                     self._link_points.append((link, np.concatenate(points)))
         lowest = np.inf
         for link, points in self._link_points:
-            m = pose_matrices(link.pose.raw_pose[:1].double())[0].cpu().numpy()
+            m = pose_matrix(link.pose)
             lowest = min(lowest, float((points @ m[2, :3] + m[2, 3]).min()))
         return lowest
 
