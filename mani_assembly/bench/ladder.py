@@ -149,7 +149,6 @@ def run_cell(
     scale = settings.control_freq / BASE_CONTROL_FREQ
     max_steps = int(round(100 * scale))
     hold_steps = int(round(hold * scale))
-    stuck_steps = int(round(STUCK_STEPS * scale))
     env = gym.make(
         "FMBPegInsert-v1",
         peg=peg,
@@ -161,20 +160,37 @@ def run_cell(
         max_episode_steps=max_steps + hold_steps + 1,
         **settings.env_kwargs(),
     )
-    u = env.unwrapped
     asset = load_fmb_asset(peg, clearance_mm * 1e-3)
-    probe = PenetrationProbe(asset.peg_pieces, asset.board_pieces)
-    base = MotionTrackerConfig()
-    tracker = MotionTracker(
-        MotionTrackerConfig(speed=base.speed / scale, max_lead=base.max_lead, overshoot=base.overshoot)
-    )
-    rows, step_time, step_count = [], 0.0, 0
-    for trial in range(trials):
-        seed = seed0 + trial
+    trial = _Trial(env.unwrapped, asset, scale, max_steps, hold_steps)
+    rows = []
+    for k in range(trials):
+        rows.append(trial.run(env, seed0 + k))
+        if progress is not None:
+            progress.update(1)
+    env.close()
+    return _cell_summary(rows, peg, clearance_mm, case, robot, settings, trial)
+
+
+class _Trial:
+    """One ladder episode: the motion tracker drives the peg in, while the tip is read every control step for the
+    penetration into the board's pieces, the jitter once settled at the path's end, and a jam (no progress along the
+    axis); ``step_time`` and ``step_count`` add up the env steps of every episode run."""
+
+    def __init__(self, u, asset, scale: float, max_steps: int, hold_steps: int):
+        self.u, self.asset, self.max_steps, self.hold_steps = u, asset, max_steps, hold_steps
+        self.stuck_steps = int(round(STUCK_STEPS * scale))
+        self.probe = PenetrationProbe(asset.peg_pieces, asset.board_pieces)
+        base = MotionTrackerConfig()
+        self.tracker = MotionTracker(
+            MotionTrackerConfig(speed=base.speed / scale, max_lead=base.max_lead, overshoot=base.overshoot)
+        )
+        self.step_time, self.step_count = 0.0, 0
+
+    def run(self, env, seed: int) -> dict:
+        u, tracker, hold_steps = self.u, self.tracker, self.hold_steps
         env.reset(seed=seed)
         tracker.reset()
-        board = pose_matrix(u.board_pose[0])
-        board_inv = np.linalg.inv(board)
+        board_inv = np.linalg.inv(pose_matrix(u.board_pose[0]))
         # the in-hand error seen from the hole: lateral tip offset and tilt of the true peg vs the believed one
         believed = board_inv @ pose_matrix(u.believed_object_pose().raw_pose[0])
         true = board_inv @ pose_matrix(u.peg.pose.raw_pose[0])
@@ -182,48 +198,49 @@ def run_cell(
         tilt = float(np.degrees(np.arccos(np.clip(true[:3, 2] @ believed[:3, 2], -1.0, 1.0))))
         tips, pen, success_step, since_end, hold_tips = [], 0.0, None, 0, []
         length = torch.linalg.norm(u.path_poses[0, -1, :3] - u.path_poses[0, 0, :3])
-        for k in range(max_steps + 3 * hold_steps):
+        for k in range(self.max_steps + 3 * hold_steps):
             action = tracker(u)
             t0 = time.perf_counter()
             env.step(action)
-            step_time += time.perf_counter() - t0
-            step_count += 1
+            self.step_time += time.perf_counter() - t0
+            self.step_count += 1
             info = u.evaluate()
             if success_step is None and bool(info["success"][0]):
                 success_step = k + 1
             peg_in_board = board_inv @ pose_matrix(u.peg.pose.raw_pose[0])
             tips.append(peg_in_board[:3, 3].copy())
             if float(info["depth"][0]) > -0.002:  # near or inside the hole: where penetration can happen
-                pen = max(pen, probe(peg_in_board))
+                pen = max(pen, self.probe(peg_in_board))
             at_end = bool(tracker._target_s[0] >= length + tracker.config.overshoot - 1e-9)
             since_end = since_end + 1 if at_end else 0
             # the jitter window opens once the peg has settled at the path's end (the tool's PD lag decays)
             settled = len(tips) > 1 and np.linalg.norm(tips[-1] - tips[-2]) < SETTLE_STEP
             if hold_tips or (at_end and (settled or since_end > 2 * hold_steps)):
                 hold_tips.append(tips[-1])
-            stuck = len(tips) > stuck_steps and tips[-stuck_steps - 1][2] - tips[-1][2] < STUCK_PROGRESS
-            if len(hold_tips) >= hold_steps or (not at_end and (stuck or k + 1 >= max_steps)):
+            stuck = len(tips) > self.stuck_steps and tips[-self.stuck_steps - 1][2] - tips[-1][2] < STUCK_PROGRESS
+            if len(hold_tips) >= hold_steps or (not at_end and (stuck or k + 1 >= self.max_steps)):
                 break  # done, or jammed (no progress along the axis over the last stuck_steps: a rim catch)
         tip = np.array(hold_tips if len(hold_tips) >= 3 else tips[-hold_steps:])
         jitter = float(np.sqrt((np.diff(tip, n=2, axis=0) ** 2).sum(axis=1).mean())) if len(tip) >= 3 else float("nan")
         depth = float(info["depth"][0])
-        rows.append(
-            dict(
-                seed=seed,
-                offset_mm=offset * 1e3,
-                tilt_deg=tilt,
-                success=bool(info["success"][0]),
-                full=bool(depth >= asset.goal_depth - 0.001),
-                depth_mm=depth * 1e3,
-                lateral_mm=float(info["lateral"][0]) * 1e3,
-                penetration_mm=pen * 1e3,
-                jitter_um=jitter * 1e6,
-                steps_to_success=success_step,
-            )
+        return dict(
+            seed=seed,
+            offset_mm=offset * 1e3,
+            tilt_deg=tilt,
+            success=bool(info["success"][0]),
+            full=bool(depth >= self.asset.goal_depth - 0.001),
+            depth_mm=depth * 1e3,
+            lateral_mm=float(info["lateral"][0]) * 1e3,
+            penetration_mm=pen * 1e3,
+            jitter_um=jitter * 1e6,
+            steps_to_success=success_step,
         )
-        if progress is not None:
-            progress.update(1)
-    env.close()
+
+
+def _cell_summary(
+    rows: list[dict], peg: str, clearance_mm: float, case: str, robot: str, settings: Settings, trial: _Trial
+) -> dict:
+    """A ladder cell's rates (with the Wilson interval), penetration, jitter and speed, over its episodes ``rows``."""
     n_ok = sum(r["success"] for r in rows)
     lo, hi = wilson_interval(n_ok, len(rows))
     ok_rows = [r for r in rows if r["success"]]
@@ -245,8 +262,8 @@ def run_cell(
         median_jitter_um=statistics.median(r["jitter_um"] for r in rows),
         max_jitter_um=max(r["jitter_um"] for r in rows),
         median_steps_to_success=statistics.median(r["steps_to_success"] for r in ok_rows) if ok_rows else None,
-        control_steps_per_s=step_count / step_time,
-        physics_steps_per_s=step_count * settings.sim_freq / settings.control_freq / step_time,
+        control_steps_per_s=trial.step_count / trial.step_time,
+        physics_steps_per_s=trial.step_count * settings.sim_freq / settings.control_freq / trial.step_time,
         failures=[r for r in rows if not r["success"]],
         rows=rows,
     )

@@ -47,7 +47,6 @@ def run_task_check(
     from tqdm import tqdm
 
     from mani_assembly.evaluation.rollout import run_rollouts
-    from mani_assembly.evaluation.runner import evaluate_task
     from mani_assembly.plans import load_plan
 
     plan = load_plan(plan_dir)
@@ -58,34 +57,7 @@ def run_task_check(
     steps = []
     for step in plan.steps:
         bar.set_postfix_str(f"step {step.index} {step.moving}")
-        row = evaluate_task(
-            f"{plan.name}/{step.index}",
-            CONTROLLER,
-            seeds,
-            ROBOT,
-            0.0,
-            None,
-            until_success=True,
-            preset=ASSEMBLY_PRESET,
-            seed_start=SEED_START,
-            plan=str(folder),
-            progress=progress,
-        )
-        measured = engaged.get(step.moving, {})
-        steps.append(
-            {
-                "step": step.index,
-                "moving": step.moving,
-                "inserted": row["once"],
-                "episodes": row["episodes"],
-                "outcomes": row["outcomes"],
-                "engaged_mm": measured.get("engaged_mm"),
-                "kind": measured.get("kind"),
-                "ends": row["ends"],
-                "failure": None if row["once"] == row["episodes"] else step_failure(row),
-                "horizon": row["horizon"],
-            }
-        )
+        steps.append(_check_step(plan, folder, step, seeds, engaged.get(step.moving, {}), progress))
         bar.update(1)
     whole = None
     if rollout:
@@ -101,20 +73,7 @@ def run_task_check(
         "schema_version": TASK_CHECK_SCHEMA_VERSION,
         "assembly": plan.name,
         "plan": str(plan.path),
-        "protocol": {
-            "steps": {
-                "task": "AssemblyStep-v1",
-                "robot": ROBOT,
-                "controller": CONTROLLER,
-                "noise": 0.0,
-                "preset": ASSEMBLY_PRESET,
-                "seeds": list(range(SEED_START, SEED_START + seeds)),
-                "until_success": True,
-            },
-            "rollout": {"task": "Assembly-v1", "controller": CONTROLLER, "noise": 0.0, "seed": SEED_START}
-            if rollout
-            else None,
-        },
+        "protocol": _protocol(seeds, rollout),
         "steps": steps,
         "rollout": whole,
         "passed": all(s["failure"] is None for s in steps) and (whole is None or bool(whole["whole_success"])),
@@ -124,6 +83,56 @@ def run_task_check(
     if write:
         (folder / RESULT_FILE).write_text(json.dumps(result, indent=1) + "\n")
     return result
+
+
+def _check_step(plan, folder: Path, step, seeds: int, measured: dict, progress: bool) -> dict:
+    """One step as ``AssemblyStep-v1`` of the plan in ``folder``: ``seeds`` zero-error tracker episodes, each ending
+    at its first success, beside what the planner measured of it (``measured``: its summary's engagement)."""
+    from mani_assembly.evaluation.runner import evaluate_task
+
+    row = evaluate_task(
+        f"{plan.name}/{step.index}",
+        CONTROLLER,
+        seeds,
+        ROBOT,
+        0.0,
+        None,
+        until_success=True,
+        preset=ASSEMBLY_PRESET,
+        seed_start=SEED_START,
+        plan=str(folder),
+        progress=progress,
+    )
+    return {
+        "step": step.index,
+        "moving": step.moving,
+        "inserted": row["once"],
+        "episodes": row["episodes"],
+        "outcomes": row["outcomes"],
+        "engaged_mm": measured.get("engaged_mm"),
+        "kind": measured.get("kind"),
+        "ends": row["ends"],
+        "failure": None if row["once"] == row["episodes"] else step_failure(row),
+        "horizon": row["horizon"],
+    }
+
+
+def _protocol(seeds: int, rollout: bool) -> dict:
+    """What the check's episodes were held to: the steps' and (with ``rollout``) the whole rollout's."""
+    return {
+        "steps": {
+            "task": "AssemblyStep-v1",
+            "robot": ROBOT,
+            "controller": CONTROLLER,
+            "noise": 0.0,
+            "preset": ASSEMBLY_PRESET,
+            "seeds": list(range(SEED_START, SEED_START + seeds)),
+            "until_success": True,
+        },
+        "rollout": {"task": "Assembly-v1", "controller": CONTROLLER, "noise": 0.0, "seed": SEED_START}
+        if rollout
+        else None,
+    }
 
 
 def step_failure(row: dict) -> str:

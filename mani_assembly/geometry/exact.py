@@ -189,25 +189,9 @@ def _merge(cells: list[Manifold], depth: float) -> tuple[list[Manifold], int]:
     return cells, merges
 
 
-def exact_pieces(
-    vertices: np.ndarray,
-    faces: np.ndarray,
-    name: str = "part",
-    max_pieces: int = MAX_PIECES,
-    max_planes: int = MAX_PLANES,
-    angle: float = REFLEX_ANGLE_RAD,
-    min_width: float = 1e-5,
-) -> tuple[list[np.ndarray], ExactReport]:
-    """Exact convex pieces (hull vertex arrays, the mesh's units) of a closed polyhedral mesh, and what it cost.
-
-    Raises :class:`ExactDecompositionError` naming ``name`` when the solid has more than ``max_planes`` distinct
-    planes next to reflex edges, when the pieces would exceed ``max_pieces``, or when a cell keeps a reflex edge no
-    plane can cut; the union of the pieces is checked against the solid's volume (:data:`VOLUME_TOLERANCE`) and
-    every piece against its hull (:data:`CONVEX_DEPTH`). Pieces thinner than ``min_width`` (slivers between a cut and
-    a face that is coplanar with it only to rounding) and cells below :data:`SLIVER_VOLUME` that no plane cuts are
-    dropped; the volume check counts what they held.
-    """
-    t0 = time.process_time()
+def _read_solid(vertices: np.ndarray, faces: np.ndarray, name: str) -> tuple[trimesh.Trimesh, Manifold, float]:
+    """The mesh, its manifold3d solid and the solid's size (its bounding box diagonal); raises
+    :class:`ExactDecompositionError` when manifold3d cannot read it as a closed solid."""
     mesh = trimesh.Trimesh(np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64))
     try:
         solid = to_manifold64(mesh.vertices, mesh.faces).with_precision(REL_PRECISION)
@@ -217,14 +201,15 @@ def exact_pieces(
     if status is not None:
         raise ExactDecompositionError(f"{name}: the mesh is not a closed solid manifold3d can read ({status})")
     lo, hi = (np.asarray(b) for b in np.split(np.asarray(solid.bounding_box()), 2))
-    scale = float(np.linalg.norm(hi - lo))
-    pairs, planes = reflex_planes(mesh, angle)
-    distinct = len(set(_plane_keys(planes.reshape(-1, 4), scale))) if len(pairs) else 0
-    if distinct > max_planes:
-        raise ExactDecompositionError(
-            f"{name}: {len(pairs)} reflex edges on {distinct} distinct planes (more than {max_planes}): not a "
-            f"polyhedral CAD part"
-        )
+    return mesh, solid, float(np.linalg.norm(hi - lo))
+
+
+def _convex_cells(
+    solid: Manifold, scale: float, angle: float, name: str, max_pieces: int, too_many: str
+) -> tuple[list[Manifold], int, int]:
+    """Split ``solid`` by the planes of its reflex edges until every cell is convex: the cells, the splits made and
+    the slivers dropped (cells below :data:`SLIVER_VOLUME` that no plane cuts). ``too_many`` says what the part has,
+    for the error past ``max_pieces``."""
     total = solid.volume()
     tiny = 1e-9 * total
     todo: list[tuple[Manifold, set]] = [(c, set()) for c in solid.decompose()]
@@ -233,9 +218,7 @@ def exact_pieces(
     while todo:
         cell, tried = todo.pop()
         if len(done) + len(todo) >= max_pieces:
-            raise ExactDecompositionError(
-                f"{name}: more than {max_pieces} exact convex pieces ({len(pairs)} reflex edges on {distinct} planes)"
-            )
+            raise ExactDecompositionError(f"{name}: more than {max_pieces} exact convex pieces ({too_many})")
         while True:
             cut = _choose_cut(cell, scale, angle, tried)
             if cut is None:
@@ -260,11 +243,44 @@ def exact_pieces(
             for c in side.decompose():
                 if c.volume() > tiny:
                     todo.append((c, set(tried)))
+    return done, splits, slivers
+
+
+def exact_pieces(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    name: str = "part",
+    max_pieces: int = MAX_PIECES,
+    max_planes: int = MAX_PLANES,
+    angle: float = REFLEX_ANGLE_RAD,
+    min_width: float = 1e-5,
+) -> tuple[list[np.ndarray], ExactReport]:
+    """Exact convex pieces (hull vertex arrays, the mesh's units) of a closed polyhedral mesh, and what it cost.
+
+    Raises :class:`ExactDecompositionError` naming ``name`` when the solid has more than ``max_planes`` distinct
+    planes next to reflex edges, when the pieces would exceed ``max_pieces``, or when a cell keeps a reflex edge no
+    plane can cut; the union of the pieces is checked against the solid's volume (:data:`VOLUME_TOLERANCE`) and
+    every piece against its hull (:data:`CONVEX_DEPTH`). Pieces thinner than ``min_width`` (slivers between a cut and
+    a face that is coplanar with it only to rounding) and cells below :data:`SLIVER_VOLUME` that no plane cuts are
+    dropped; the volume check counts what they held.
+    """
+    t0 = time.process_time()
+    mesh, solid, scale = _read_solid(vertices, faces, name)
+    pairs, planes = reflex_planes(mesh, angle)
+    distinct = len(set(_plane_keys(planes.reshape(-1, 4), scale))) if len(pairs) else 0
+    if distinct > max_planes:
+        raise ExactDecompositionError(
+            f"{name}: {len(pairs)} reflex edges on {distinct} distinct planes (more than {max_planes}): not a "
+            f"polyhedral CAD part"
+        )
+    too_many = f"{len(pairs)} reflex edges on {distinct} planes"
+    done, splits, slivers = _convex_cells(solid, scale, angle, name, max_pieces, too_many)
     cells, merges = _merge(done, CONVEX_DEPTH * scale)
     pieces = [np.unique(np.asarray(c.to_mesh64().vert_properties)[:, :3], axis=0) for c in cells]
     keep = [k for k, p in enumerate(pieces) if piece_width(p) >= min_width]  # slivers from rounding
     slivers += len(pieces) - len(keep)
     pieces, cells = [pieces[k] for k in keep], [cells[k] for k in keep]
+    total = solid.volume()
     volume_error = abs(pieces_to_manifold(pieces).volume() - total) / total
     excess = max(_hull_depth(c) for c in cells)
     if volume_error > VOLUME_TOLERANCE:
@@ -335,12 +351,7 @@ def gated_exact_pieces(
         raise GeometryError(
             f"{name}: exact pieces ({len(pieces)}) fail the gate: piece {worst.piece} meets {worst.neighbour!r} at "
             f"{format_point_mm(worst.point)} in the assembled pose ({depth}; needs {need * 1e3:.3f} mm). "
-            + (
-                "The part is thinner there than the clearance it must give up: plan with a smaller --clearance, or "
-                "supply exact collision pieces for this part (a group for it in collision.json beside the meshes)"
-                if gap > 0
-                else "The parts overlap there in the CAD: fix the model, or plan with --clearance > 0"
-            )
+            + (_THINNER_THAN_CLEARANCE if gap > 0 else _OVERLAP_IN_CAD)
         )
     try:
         numbers = check_pieces(
@@ -365,16 +376,28 @@ def gated_exact_pieces(
         float(numbers["volume_error"]),
         1,
         method="exact",
-        note=(
-            f"{report.pieces} convex cells from {report.splits} plane splits of {report.reflex_edges} reflex edges "
-            f"({report.merges} merged, {report.slivers} slivers dropped, volume {report.volume_error:.1e} off the "
-            "solid)"
-            + (
-                f"; {done.faces_moved} faces in contact moved in by {gap * 1e3:g} mm, {done.clips} edge contacts "
-                f"cut, {done.dropped} slivers dropped"
-                if done is not None
-                else ""
-            )
-        ),
+        note=_exact_note(report, done, gap),
     )
     return pieces, gate
+
+
+_THINNER_THAN_CLEARANCE = (
+    "The part is thinner there than the clearance it must give up: plan with a smaller --clearance, or supply exact "
+    "collision pieces for this part (a group for it in collision.json beside the meshes)"
+)
+_OVERLAP_IN_CAD = "The parts overlap there in the CAD: fix the model, or plan with --clearance > 0"
+
+
+def _exact_note(report: ExactReport, done, gap: float) -> str:
+    """The gate report's note on exact pieces: the decomposition's counts, and what the clearance (``done``, the
+    :func:`~mani_assembly.geometry.clearance.contact_clearance` report, or None) did."""
+    note = (
+        f"{report.pieces} convex cells from {report.splits} plane splits of {report.reflex_edges} reflex edges "
+        f"({report.merges} merged, {report.slivers} slivers dropped, volume {report.volume_error:.1e} off the solid)"
+    )
+    if done is not None:
+        note += (
+            f"; {done.faces_moved} faces in contact moved in by {gap * 1e3:g} mm, {done.clips} edge contacts cut, "
+            f"{done.dropped} slivers dropped"
+        )
+    return note
