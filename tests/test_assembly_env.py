@@ -136,6 +136,28 @@ def test_a_seated_part_is_held_where_it_seated():
     env.close()
 
 
+def test_a_stalled_insertion_reports_where_the_seated_parts_stand():
+    """Step 0 seated by the tracker, step 1 left without a push: ``insertion_stuck`` at step 1, and the report says
+    where the one seated part stands against its planned pose (relative to the first part), and of no other part."""
+    env = gym.make("Assembly-v1", assembly="beams", insertion_horizon=60, **ZERO_NOISE)
+    base = env.unwrapped
+    env.reset(seed=0)
+    tracker = MotionTracker(assembly_tracking())
+    for _ in range(3000):
+        if base.insertion_started:
+            tracker.reset()
+        pushing = base.inserting and base.current_step == 0
+        _, _, terminated, truncated, _ = env.step(tracker(base) if pushing else torch.zeros((1, 6)))
+        if bool(terminated) or bool(truncated):
+            break
+    report = base.report()
+    assert (report["failure"]["step"], report["failure"]["reason"]) == (1, "insertion_stuck"), report["failure"]
+    seated = report["seated_errors"]
+    assert set(seated) == {base.plan.steps[0].moving}, seated
+    assert seated[base.plan.steps[0].moving]["position_mm"] < 1.0, seated
+    env.close()
+
+
 @pytest.mark.parametrize("assembly, seed", [("drone", 0), ("toy_car", 1), ("stool", 0)])
 def test_a_whole_assembly_completes_at_zero_error(assembly, seed):
     """Zero in-hand error, the assembly tracker, gravity on every carried part, and any transit contact the plan

@@ -69,3 +69,23 @@ def test_no_task_check_plans_without_the_simulator(tmp_path):
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
     assert (tmp_path / "plan" / "plan.json").is_file() and not (tmp_path / "plan" / "task_check.json").exists()
     assert "LOADED []" in run.stdout and "task check" not in run.stdout
+
+
+def test_a_stall_only_in_the_whole_rollout_is_named_as_stacked_clearance_not_a_bug():
+    from mani_assembly.evaluation.task_check import failure_message
+
+    steps = [{"step": k, "moving": m, "inserted": 3, "episodes": 3, "failure": None} for k, m in enumerate("ab")]
+    seated = {"cap": {"position_mm": 0.17, "angle_deg": 0.05}, "shaft": {"position_mm": 0.02, "angle_deg": 0.01}}
+    stalled = {"step": 1, "reason": "insertion_stuck", "detail": "depth 0.2 mm of 39.4, lateral 6.0 mm"}
+    rollout = {"whole_success": False, "failure": stalled, "seated_errors": seated}
+    doc = {"assembly": "x", "steps": steps, "rollout": rollout, "clearance_m": 0.0005}
+    message = failure_message(doc, "t.json")
+    assert "clearances stack" in message and "cap 0.17 mm / 0.05 deg, shaft 0.02 mm" in message
+    assert "the plan's clearance: 0.50 mm a side" in message
+    assert "--clearance" in message and "a planner or physics-piece bug" not in message
+    steps[0].update(inserted=2, failure="seed 1: depth 0.1 mm")  # a step that fails alone: a bug to report
+    assert "a planner or physics-piece bug: please report it with t.json" in failure_message(doc, "t.json")
+    doc["steps"][0].update(inserted=3, failure=None)
+    doc["rollout"]["failure"] = {"step": 0, "reason": "grasp_missed", "detail": "0 fingers touching"}
+    assert "please report it" in failure_message(doc, "t.json") and "stack" not in failure_message(doc, "t.json")
+    assert failure_message({**doc, "rollout": {"whole_success": True, "failure": None}}, "t.json") is None

@@ -66,13 +66,15 @@ def run_task_check(
             plan=str(folder), controller=CONTROLLER, episodes=1, seed=SEED_START, noise=0.0, progress=False
         )
         episode = doc["episodes"][0]
-        whole = {k: episode[k] for k in ("whole_success", "steps", "failure", "sim_time_s", "transit_collisions")}
+        keys = ("whole_success", "steps", "failure", "sim_time_s", "transit_collisions", "seated_errors")
+        whole = {k: episode.get(k) for k in keys}
         bar.update(1)
     bar.close()
     result = {
         "schema_version": TASK_CHECK_SCHEMA_VERSION,
         "assembly": plan.name,
         "plan": str(plan.path),
+        "clearance_m": plan.raw.get("clearance_m"),  # the per-side gap the physics pieces keep, where recorded
         "protocol": _protocol(seeds, rollout),
         "steps": steps,
         "rollout": whole,
@@ -201,9 +203,31 @@ def failure_message(doc: dict, where: str | Path) -> str | None:
         failed.append(f"the whole Assembly-v1 rollout failed at {failure_text(whole['failure'])}")
     if not failed:
         return None
+    head = f"task check FAILED for {doc['assembly']}: {'; '.join(failed)}. "
+    stuck_only_whole = (
+        len(failed) == 1 and whole is not None and (whole["failure"] or {}).get("reason") == ("insertion_stuck")
+    )
+    if stuck_only_whole:
+        return head + _stacked_clearance_advice(whole.get("seated_errors") or {}, doc.get("clearance_m"), where)
+    return head + (
+        "A zero-error tracker inserts every step of a sound plan, so this is a planner or physics-piece bug: please "
+        f"report it with {where} and the CAD folder"
+    )
+
+
+def _stacked_clearance_advice(seated: dict, clearance_m: float | None, where: str | Path) -> str:
+    """Why a step that inserts alone (its neighbours at their planned poses) can stall in the whole rollout, where
+    they stand as they seated, with how far off they stood (``seated``: the rollout's ``seated_errors``) beside the
+    plan's clearance (``clearance_m``, per side, where the plan records it)."""
+    worst = sorted(seated.items(), key=lambda kv: -kv[1]["position_mm"])[:3]
+    stood = ", ".join(f"{n} {e['position_mm']:.2f} mm / {e['angle_deg']:.2f} deg" for n, e in worst) or "none seated"
+    gap = f"; the plan's clearance: {clearance_m * 1e3:.2f} mm a side" if clearance_m else ""
     return (
-        f"task check FAILED for {doc['assembly']}: {'; '.join(failed)}. A zero-error tracker inserts every step of a "
-        f"sound plan, so this is a planner or physics-piece bug: please report it with {where} and the CAD folder"
+        "Every step inserts alone in AssemblyStep-v1, where the other parts stand at their planned poses; in the whole "
+        f"rollout they stand where they seated (off their planned poses, relative to the first part: {stood}{gap}). A "
+        "part that goes through two or more parts jams when their offsets use up its own clearance (the joints' "
+        "clearances stack): plan with a larger --clearance, or give that part's holes more clearance in the CAD. If "
+        f"the offsets are far below the clearance, report it with {where} and the CAD folder"
     )
 
 

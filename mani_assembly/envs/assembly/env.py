@@ -26,6 +26,7 @@ from mani_skill.utils.structs.pose import Pose
 from mani_assembly.envs.assembly.operations import (
     OPERATION_RUNS,
     OperationRun,
+    final_errors,
     script_time_limit,
     set_insertion_instance,
 )
@@ -299,6 +300,7 @@ class AssemblyEnv(CoreViews, BaseEnv):
         self.grips: list = [None, None]
         self.carried: list[str | None] = [None, None]
         self.welds: dict = {}
+        self.seated_errors = None
         self.q_target = [home[:7].copy(), home[:7].copy()]
         self.finger_target = [OPEN_FINGER_M, OPEN_FINGER_M]
         self.step_results = [
@@ -349,6 +351,8 @@ class AssemblyEnv(CoreViews, BaseEnv):
         self.failure = {"step": step, "reason": reason, "detail": detail}
         if self.step_results[step]["success"] is None:
             self.step_results[step].update(success=False, reason=reason)
+        if reason == "insertion_stuck":  # where the seated parts stand: a joint through several meets them there
+            self.seated_errors = {n: e for n, e in final_errors(self).items() if n in self.welds}
 
     # ------------------------------------------------------------------ actions
     def _step_action(self, action):
@@ -421,7 +425,8 @@ class AssemblyEnv(CoreViews, BaseEnv):
         """The episode so far as JSON-ready data: per step ``success`` and ``reason``, the first failure, the whole
         assembly's success, its simulated time, the transit contacts the plan does not expect (``transit_collisions``:
         step, segment, the two bodies, the peak force; recorded under ``transit_contacts="record"``) and, after the
-        retreat, each part's final error (mm, deg)."""
+        retreat, each part's final error (mm, deg); after an insertion that stalls, each seated part's error then
+        (``seated_errors``: against its assembled pose relative to the first part)."""
         return {
             "whole_success": self.whole_success,
             "steps": [dict(r) for r in self.step_results],
@@ -430,6 +435,7 @@ class AssemblyEnv(CoreViews, BaseEnv):
             "sim_time_s": self.control_steps / CONTROL_FREQ,
             "transit_collisions": [dict(c) for c in self.transit.collisions],
             "final_errors": getattr(self, "final_errors", None) if self.finished else None,
+            "seated_errors": getattr(self, "seated_errors", None),
         }
 
 
