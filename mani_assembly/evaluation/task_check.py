@@ -67,7 +67,7 @@ def run_task_check(
         )
         episode = doc["episodes"][0]
         keys = ("whole_success", "steps", "failure", "sim_time_s", "transit_collisions", "seated_errors")
-        whole = {k: episode.get(k) for k in keys}
+        whole = {k: episode[k] for k in keys}
         bar.update(1)
     bar.close()
     result = {
@@ -204,10 +204,8 @@ def failure_message(doc: dict, where: str | Path) -> str | None:
     if not failed:
         return None
     head = f"task check FAILED for {doc['assembly']}: {'; '.join(failed)}. "
-    stuck_only_whole = (
-        len(failed) == 1 and whole is not None and (whole["failure"] or {}).get("reason") == ("insertion_stuck")
-    )
-    if stuck_only_whole:
+    stalled = whole is not None and (whole["failure"] or {}).get("reason") == "insertion_stuck"
+    if stalled and len(failed) == 1:  # every step inserted alone; only the whole rollout stalled
         return head + _stacked_clearance_advice(whole.get("seated_errors") or {}, doc.get("clearance_m"), where)
     return head + (
         "A zero-error tracker inserts every step of a sound plan, so this is a planner or physics-piece bug: please "

@@ -175,6 +175,13 @@ def collides(a: fcl.DynamicAABBTreeCollisionManager, b: fcl.DynamicAABBTreeColli
     return bool(data.result.is_collision)
 
 
+def object_collides(obj: fcl.CollisionObject, manager: fcl.DynamicAABBTreeCollisionManager) -> bool:
+    """Whether ``obj`` (at its current transform) overlaps any object of ``manager``."""
+    data = fcl.CollisionData(_COLLISION_REQUEST, fcl.CollisionResult())
+    manager.collide(obj, data, _first_collision)
+    return bool(data.result.is_collision)
+
+
 def distance(a: fcl.DynamicAABBTreeCollisionManager, b: fcl.DynamicAABBTreeCollisionManager) -> float:
     """Smallest distance between two managers (-1 or <= 0 when they overlap)."""
     data = fcl.DistanceData()

@@ -16,6 +16,7 @@ from collections.abc import Sequence
 import fcl
 import numpy as np
 
+from mani_assembly.geometry.collide import object_collides
 from mani_assembly.geometry.joints import bisect_extent, frame_with_z
 from mani_assembly.geometry.mesh_bvh import planning_mesh
 
@@ -61,9 +62,7 @@ def engaged_length_exact(
 
     def hits(offset: np.ndarray) -> bool:
         obj.setTransform(fcl.Transform(offset))
-        data = fcl.CollisionData(request=fcl.CollisionRequest())
-        manager.collide(obj, data, fcl.defaultCollisionCallback)
-        return bool(data.result.is_collision)
+        return object_collides(obj, manager)
 
     def inside(s: float) -> bool:
         back = -d * s

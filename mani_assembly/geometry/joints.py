@@ -8,6 +8,7 @@ from __future__ import annotations
 import fcl
 import numpy as np
 
+from mani_assembly.geometry.collide import object_collides
 from mani_assembly.geometry.verify import _fcl_convex
 
 LEADING_BAND_M = 0.001  # vertices this close to the most advanced point along the direction form the leading feature
@@ -110,8 +111,6 @@ def pieces_collide(objects: list[fcl.CollisionObject], transform: np.ndarray, ma
     tf = fcl.Transform(transform[:3, :3], transform[:3, 3])
     for obj in objects:
         obj.setTransform(tf)
-        data = fcl.CollisionData(request=fcl.CollisionRequest())
-        manager.collide(obj, data, fcl.defaultCollisionCallback)
-        if data.result.is_collision:
+        if object_collides(obj, manager):
             return True
     return False

@@ -435,7 +435,7 @@ class AssemblyEnv(CoreViews, BaseEnv):
             "sim_time_s": self.control_steps / CONTROL_FREQ,
             "transit_collisions": [dict(c) for c in self.transit.collisions],
             "final_errors": getattr(self, "final_errors", None) if self.finished else None,
-            "seated_errors": getattr(self, "seated_errors", None),
+            "seated_errors": self.seated_errors,
         }
 
 
