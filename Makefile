@@ -22,7 +22,7 @@ lint: bootstrap
 # Re-lock: keeps every pin that still satisfies pyproject.toml. Upgrade one library with
 #   make lock UPGRADE="--upgrade-package trimesh"     or all of them with   make lock UPGRADE=--upgrade
 lock: bootstrap
-	.venv/bin/uv pip compile pyproject.toml --extra dev --universal --python-version 3.10 --generate-hashes \
+	.venv/bin/uv pip compile pyproject.toml --extra dev --extra ray --universal --python-version 3.10 --generate-hashes \
 		--custom-compile-command "make lock" -q -o requirements.lock $(UPGRADE)
 
 # The suite against the newest versions pyproject.toml allows, in its own venv (.venv-latest), ignoring the lock.

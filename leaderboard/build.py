@@ -6,6 +6,7 @@ within one protocol, and render ``LEADERBOARD.md`` and the static site ``leaderb
     python leaderboard/build.py --verify [FILE ...]  # re-evaluate on fresh salted seeds (default: every verifiable
                                                      # entry not verified yet), write verified/<name>.json, rebuild
         --episodes N   episodes per task of a verification (recorded; default: the protocol's, at least half of it)
+        --backend ray [--address auto]  run the re-evaluation's tasks as Ray tasks (docs/scaling.md)
     python leaderboard/build.py --audit K            # re-run K random episodes of every claim and every verified
                                                      # record; any outcome that differs refuses the board
         --audit-seed S fix the choice of episodes (default: drawn at random each time, and printed)
@@ -24,6 +25,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
@@ -36,6 +38,8 @@ from leaderboard.checks import UNVERIFIED, check_submission, read_json  # noqa: 
 from leaderboard.submissions import load_submissions  # noqa: E402
 from leaderboard.tables import render_markdown, tables  # noqa: E402
 from leaderboard.trust import VerificationRefused, verify  # noqa: E402
+from mani_assembly.distributed import add_backend_arguments  # noqa: E402
+from mani_assembly.evaluation.evaluate import evaluate  # noqa: E402
 
 
 # ------------------------------------------------------------------------------------------------- the command
@@ -90,6 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--verify", type=Path, nargs="*", default=None, metavar="FILE", help="re-run submissions")
     parser.add_argument("--episodes", type=int, default=None, help="--verify: episodes per task (default: protocol)")
     parser.add_argument("--workers", type=int, default=2, help="--verify: worker processes")
+    add_backend_arguments(parser)
     parser.add_argument("--force", action="store_true", help="--verify (no FILE): also re-run verified entries")
     parser.add_argument("--audit", type=int, default=0, metavar="K", help="re-run K episodes of each claim and record")
     parser.add_argument("--audit-seed", type=int, default=None, help="--audit: fix the choice of episodes")
@@ -114,9 +119,10 @@ def main(argv: list[str] | None = None) -> int:
                 if e.trust.level == UNVERIFIED and (args.force or e.verification is None or e.stale)
             ]
             print(f"verifying {len(files)} submission(s)" + ("" if files else ": none left to verify"))
+        on_backend = partial(evaluate, backend=args.backend, address=args.address)
         for path in files:
             try:
-                record = verify(path, args.verified, args.root, args.episodes, args.workers)
+                record = verify(path, args.verified, args.root, args.episodes, args.workers, evaluate_fn=on_backend)
             except VerificationRefused as error:
                 print(f"refused: {error}", file=sys.stderr)
                 refused += 1

@@ -3,7 +3,7 @@
 mani-assembly plan <mesh-folder> --units mm --out <dir> [--poses poses.json] [--clearance 0.5] [--base PART]
     ends with the task check (every step as AssemblyStep-v1, one whole Assembly-v1 rollout; <dir>/task_check.json;
     exit 1 when a step fails); --no-task-check skips it
-mani-assembly plan --all [--jobs 2]          # the six shipped assemblies -> tasks/<assembly>/
+mani-assembly plan --all [--jobs 2] [--backend ray [--address auto]]   # the six shipped assemblies -> tasks/<assembly>/
 mani-assembly plan check <plan-dir|plan.json|assembly> [...]
 """
 
@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing as mp
 import os
 import sys
 import time
 from pathlib import Path
 
+from mani_assembly.distributed import add_backend_arguments, map_jobs
 from mani_assembly.geometry.errors import GeometryError
 
 USAGE_ERRORS = (ValueError, FileNotFoundError, GeometryError, RuntimeError)
@@ -73,6 +73,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--all", action="store_true", help="rebuild the six shipped plans (in parallel)")
     p.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1), help="processes for --all")
+    add_backend_arguments(p)
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.add_argument(
         "--no-task-check",
@@ -170,15 +171,21 @@ def main(argv: list[str] | None = None) -> int:
             for n in ASSEMBLY_NAMES
         ]
         t0 = time.time()
-        # one fresh process per assembly: OMPL's global RNG is seeded once per process, so plans are reproducible
-        with mp.get_context("spawn").Pool(max(1, args.jobs), maxtasksperchild=1) as pool:
-            rows = []
-            from tqdm import tqdm
-
-            for row in tqdm(pool.imap(_plan_one, jobs), total=len(jobs), desc="plan --all", disable=args.quiet):
-                rows.append(row)
+        # one job per assembly, each in a fresh process: OMPL's global RNG is seeded once per process, so plans are
+        # reproducible only when no plan runs after another in the same process
+        rows = map_jobs(
+            _plan_one,
+            jobs,
+            backend=args.backend,
+            address=args.address,
+            workers=max(1, args.jobs),
+            desc="plan --all",
+            quiet=args.quiet,
+            fresh_process=True,
+        )
         _print_summary(rows)
-        print(f"wall time {time.time() - t0:.1f} s on {args.jobs} process(es)")
+        where = f"{args.jobs} process(es)" if args.backend == "local" else f"Ray ({args.address or 'this machine'})"
+        print(f"wall time {time.time() - t0:.1f} s on {where}")
         return 1 if any("error" in r for r in rows) else 0
     if not args.folder:
         _parser().print_usage()

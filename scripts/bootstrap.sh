@@ -2,7 +2,8 @@
 # Install whatever is missing for mani-assembly on a fresh Debian machine; safe to run twice.
 #  1. a Vulkan device (SAPIEN needs one even for physics): Mesa's lavapipe >= 24.3
 #  2. a virtual environment in .venv
-#  3. the locked dependencies (requirements.lock, dev tools included) and the package in editable mode
+#  3. the locked dependencies (requirements.lock: the package's and the extras the suite needs, dev and ray) and the
+#     package in editable mode
 # Usage: scripts/bootstrap.sh   (prints nothing much when everything is already there)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -43,7 +44,8 @@ if [ ! -x .venv/bin/python ]; then
   echo "[bootstrap] creating .venv with $PY"
   "$PY" -m venv .venv
 fi
-# 3. exactly the versions in requirements.lock (hashed), installed by the uv version the lock itself pins
+# 3. exactly the versions in requirements.lock (hashed), installed by the uv version the lock itself pins. `make lock`
+#    compiles the lock with the dev and ray extras, so installing it installs them; the check below says so if not.
 stamp=.venv/.mani-assembly-installed
 if [ ! -f "$stamp" ] || [ requirements.lock -nt "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
   echo "[bootstrap] installing the locked dependencies (requirements.lock) into .venv"
@@ -53,5 +55,6 @@ if [ ! -f "$stamp" ] || [ requirements.lock -nt "$stamp" ] || [ pyproject.toml -
   .venv/bin/uv pip install -q --python .venv/bin/python --require-hashes -r requirements.lock
   # the package itself, editable; its build backend (hatchling) is locked too, so no isolated build env
   .venv/bin/uv pip install -q --python .venv/bin/python --no-deps --no-build-isolation -e .
+  .venv/bin/python -c "import pytest, ray" || { echo "[bootstrap] requirements.lock lacks the dev or ray extra: make lock" >&2; exit 1; }
   touch "$stamp"
 fi

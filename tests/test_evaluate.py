@@ -134,7 +134,7 @@ def test_bad_arguments_exit_2_with_a_clear_message(argv, message, capsys):
 POOL_SCRIPT = """
 import multiprocessing, os, time
 from concurrent.futures import ProcessPoolExecutor
-from mani_assembly.evaluation.runner import exit_with_parent
+from mani_assembly.distributed import exit_with_parent
 
 
 def worker_pid(_):

@@ -24,6 +24,7 @@ import time
 from pathlib import Path
 
 from mani_assembly import protocol
+from mani_assembly.distributed import add_backend_arguments
 from mani_assembly.evaluation.results import format_row, results_document
 from mani_assembly.evaluation.runner import run_tasks
 from mani_assembly.protocol import (
@@ -65,13 +66,19 @@ def evaluate(
     noise_mode: str = DEFAULT_NOISE_MODE,
     seed_start: int = SEED_START,
     step_success: str = STEP_SUCCESS,
+    backend: str = "local",
+    address: str | None = None,
+    resume: str | Path | None = None,
 ) -> dict:
     """Evaluate ``policy`` on every task of ``suite`` (or the listed ``tasks`` of it); returns the results document.
 
     ``robot`` defaults to the Panda for ``fmb`` and to the floating Panda gripper for the assembly suites.
     ``preset`` is the geometry (default: ``paper`` pegs, ``plan`` joints), ``noise_mode`` where the pose error goes,
     and the episodes use seeds ``seed_start .. seed_start + episodes - 1``. ``step_success`` is an assembly step's
-    success: ``1cm`` (Table 2's protocol) or ``seat`` (the full depth).
+    success: ``1cm`` (Table 2's protocol) or ``seat`` (the full depth). One job per task (its whole seed range), run
+    by ``backend`` (``local`` worker processes or ``ray`` tasks, on the cluster at ``address``): the document is the
+    same either way but for its timing fields. ``resume``: a folder keeping each task's row as it finishes, so that
+    the same evaluation stopped and started again runs only the tasks not written yet.
     """
     tasks, robot, recorded_preset = _check_arguments(
         policy, suite, episodes, robot, tasks, preset, noise_mode, seed_start, step_success
@@ -81,7 +88,7 @@ def evaluate(
         (t, policy, episodes, robot, noise, max_steps, until_success, recorded_preset, noise_mode, seed_start)
         for t in tasks
     ]
-    rows = run_tasks(args, workers, step_success)
+    rows = run_tasks(args, workers, step_success, backend=backend, address=address, resume=resume)
     run = {"suite": suite, "policy": policy, "robot": robot, "noise": noise}
     held_to = {
         "preset": recorded_preset,
@@ -150,6 +157,13 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--noise", type=float, default=1.0, help="fraction of the 4 mm / 4 deg in-hand error")
     parser.add_argument("--workers", type=int, default=2, help="worker processes (one env each)")
+    add_backend_arguments(parser)
+    parser.add_argument(
+        "--resume",
+        default=None,
+        metavar="DIR",
+        help="keep each task's result in DIR as it finishes; run again with the same DIR to skip the tasks done",
+    )
     parser.add_argument("--max-steps", type=int, default=None, help="episode horizon (default: the env's limit)")
     parser.add_argument("--tasks", default=None, help="comma-separated subset of the suite's tasks (default: all)")
     parser.add_argument(
@@ -181,6 +195,9 @@ def main(argv: list[str] | None = None) -> int:
             noise_mode=args.noise_mode,
             seed_start=args.seed_start,
             step_success=args.step_success,
+            backend=args.backend,
+            address=args.address,
+            resume=args.resume,
         )
     except ValueError as error:
         print(f"mani-assembly evaluate: {error}", file=sys.stderr)

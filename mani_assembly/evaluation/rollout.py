@@ -18,7 +18,9 @@ from pathlib import Path
 import numpy as np
 
 from mani_assembly.cad.assemblies import ASSEMBLY_PRESETS
+from mani_assembly.distributed import add_backend_arguments, map_jobs
 from mani_assembly.evaluation.controllers import Controller
+from mani_assembly.evaluation.runner import job_file
 from mani_assembly.evaluation.stats import wilson_interval
 from mani_assembly.hashing import file_sha256
 from mani_assembly.protocol import (
@@ -88,10 +90,63 @@ def run_rollouts(
     noise_mode: str = DEFAULT_NOISE_MODE,
     preset: str = ASSEMBLY_PRESET,
     transit_contacts: str = TRANSIT_CONTACTS,
+    episodes_per_job: int | None = None,
+    workers: int = 2,
+    backend: str = "local",
+    address: str | None = None,
+    resume: str | Path | None = None,
 ) -> dict:
     """Run ``episodes`` rollouts (seeds ``seed .. seed + episodes - 1``); returns the results document. ``preset``: the
     joint geometry, ``plan`` (sharp holes) or ``paper`` (2 mm lead-ins); ``transit_contacts``: ``record`` or
-    ``fail`` on a transit contact the plan does not expect (``Assembly-v1``'s option)."""
+    ``fail`` on a transit contact the plan does not expect (``Assembly-v1``'s option).
+
+    The seeds run as jobs of ``episodes_per_job`` consecutive seeds (default: all in one job, here in this process)
+    on ``backend`` (:mod:`mani_assembly.distributed`), one env each, the episodes merged in seed order. ``Assembly-v1``
+    rebuilds its scene at every reset, so an episode does not depend on the episodes before it in its env, nor the
+    document on the split (tests/test_assembly_env.py). ``resume``: a folder keeping each job's episodes as it
+    finishes, for a rerun to skip."""
+    size = episodes if episodes_per_job is None else episodes_per_job
+    if size < 1 or episodes < 1:
+        raise ValueError(f"episodes ({episodes}) and episodes_per_job ({episodes_per_job}) must be positive")
+    common = dict(
+        assembly=assembly,
+        plan=None if plan is None else str(plan),
+        controller=controller,
+        noise=noise,
+        insertion_horizon=insertion_horizon,
+        video_dir=None if video_dir is None else str(video_dir),
+        frame_every=frame_every,
+        noise_mode=noise_mode,
+        preset=preset,
+        transit_contacts=transit_contacts,
+    )
+    jobs = [
+        {**common, "seed": s, "episodes": min(size, seed + episodes - s), "progress": progress}
+        for s in range(seed, seed + episodes, size)
+    ]
+    if video_dir and len(jobs) > 1:
+        raise ValueError("a video records the episodes of one env: leave episodes_per_job out with video_dir")
+    name = assembly or Path(plan or "plan").name
+    paths = None if resume is None else [Path(resume) / job_file(f"{name}-{j['seed']}", j, controller) for j in jobs]
+    parts = map_jobs(
+        _rollout_job,
+        jobs,
+        backend=backend,
+        address=address,
+        workers=min(workers, len(jobs)),
+        result_paths=paths,
+        desc="rollout jobs",
+        quiet=not progress or len(jobs) == 1,
+    )
+    records = [r for part in parts for r in part["records"]]
+    return results_document(
+        parts[0]["assembly"], controller, noise, insertion_horizon, records, parts[0]["moving"], noise_mode, preset
+    )
+
+
+def _rollout_job(job: dict) -> dict:
+    """One job's rollouts: ``episodes`` seeds from ``seed`` in one env; the episode records, the plan's name and its
+    moving parts."""
     import gymnasium as gym
     import torch
     from tqdm import tqdm
@@ -99,28 +154,28 @@ def run_rollouts(
     import mani_assembly.envs  # noqa: F401  (registers the tasks)
 
     torch.set_num_threads(1)
-    runner = Controller(controller, assembly_tracking())
-    kwargs = dict(assembly=assembly) if assembly is not None else dict(plan=plan)
+    runner = Controller(job["controller"], assembly_tracking())
+    kwargs = dict(assembly=job["assembly"]) if job["assembly"] is not None else dict(plan=job["plan"])
     env = gym.make(
         "Assembly-v1",
         **kwargs,
-        **env_pose_noise(noise),
-        noise_mode=noise_mode,
-        preset=preset,
-        insertion_horizon=insertion_horizon,
-        transit_contacts=transit_contacts,
-        render_mode="rgb_array" if video_dir else None,
+        **env_pose_noise(job["noise"]),
+        noise_mode=job["noise_mode"],
+        preset=job["preset"],
+        insertion_horizon=job["insertion_horizon"],
+        transit_contacts=job["transit_contacts"],
+        render_mode="rgb_array" if job["video_dir"] else None,
     )
     base = env.unwrapped
-    if video_dir:
-        env = _recorder(env, Path(video_dir), frame_every)
+    if job["video_dir"]:
+        env = _recorder(env, Path(job["video_dir"]), job["frame_every"])
     env = runner.wrap(env)
     records = []
     for s in tqdm(
-        range(seed, seed + episodes),
-        desc=f"{base.plan.name} {controller.split(':')[0]}",
+        range(job["seed"], job["seed"] + job["episodes"]),
+        desc=f"{base.plan.name} {job['controller'].split(':')[0]}",
         unit="rollout",
-        disable=not progress,
+        disable=not job["progress"],
     ):
         start, cpu = time.perf_counter(), time.process_time()
         obs, _ = env.reset(seed=s)
@@ -139,8 +194,7 @@ def run_rollouts(
             report["failure"] = {"step": int(info["step"][0]), "reason": "timeout", "detail": "episode time limit"}
         records.append({"seed": s, **report, "wall_s": time.perf_counter() - start, "cpu_s": time.process_time() - cpu})
     env.close()
-    moving = [s.moving for s in base.plan.steps]
-    return results_document(base.plan.name, controller, noise, insertion_horizon, records, moving, noise_mode, preset)
+    return {"assembly": base.plan.name, "moving": [s.moving for s in base.plan.steps], "records": records}
 
 
 def results_document(
@@ -237,6 +291,29 @@ def format_summary(doc: dict) -> str:
     return "\n".join(lines)
 
 
+def _run_from(args: argparse.Namespace) -> dict:
+    """The rollouts the command line asks for."""
+    return run_rollouts(
+        args.assembly,
+        args.plan,
+        args.controller,
+        args.episodes,
+        args.seed,
+        args.noise,
+        args.insertion_horizon,
+        args.video,
+        args.frame_every,
+        noise_mode=args.noise_mode,
+        preset=args.preset,
+        transit_contacts=args.transit_contacts,
+        episodes_per_job=args.episodes_per_job,
+        workers=args.workers,
+        backend=args.backend,
+        address=args.address,
+        resume=args.resume,
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="mani-assembly rollout", description=__doc__)
     where = parser.add_mutually_exclusive_group(required=True)
@@ -269,26 +346,30 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--video", help="folder for RecordEpisode's mp4 and trajectory (renders: slower)")
     parser.add_argument("--frame-every", type=int, default=FRAME_EVERY, help="control steps per rendered frame")
+    parser.add_argument(
+        "--episodes-per-job",
+        type=int,
+        default=None,
+        help="seeds per job, each job one env in its own worker (default: every episode in one env, here)",
+    )
+    parser.add_argument("--workers", type=int, default=2, help="worker processes, with --episodes-per-job")
+    add_backend_arguments(parser)
+    parser.add_argument(
+        "--resume",
+        default=None,
+        metavar="DIR",
+        help="keep each job's episodes in DIR as it finishes; run again with the same DIR to skip the jobs done",
+    )
     parser.add_argument("--out", help="write the results JSON here")
     args = parser.parse_args(argv)
     try:
         check_policy(args.controller)
     except ValueError as error:
         parser.error(str(error))
-    doc = run_rollouts(
-        args.assembly,
-        args.plan,
-        args.controller,
-        args.episodes,
-        args.seed,
-        args.noise,
-        args.insertion_horizon,
-        args.video,
-        args.frame_every,
-        noise_mode=args.noise_mode,
-        preset=args.preset,
-        transit_contacts=args.transit_contacts,
-    )
+    try:
+        doc = _run_from(args)
+    except ValueError as error:
+        parser.error(str(error))
     print(format_summary(doc))
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)

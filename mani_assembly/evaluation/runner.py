@@ -1,4 +1,5 @@
-"""The public runner: one task's episodes under the evaluation protocol, and many tasks in worker processes.
+"""The public runner: one task's episodes under the evaluation protocol, and many tasks as jobs of
+:mod:`mani_assembly.distributed` (local worker processes or Ray tasks).
 
 A task is one peg of ``FMBPegInsert-v1`` or one step of an assembly plan as ``AssemblyStep-v1`` (``<assembly>/<step>``).
 One CPU env per task, no partial resets, every episode starting at the pre-insertion pose (``reset_mode="nominal"``),
@@ -14,18 +15,17 @@ the leaderboard's re-evaluation and the planner's task check call it directly.
 
 from __future__ import annotations
 
-import multiprocessing
-import os
-import signal
-import sys
+import hashlib
+import inspect
+import json
 import time
-from concurrent.futures import ProcessPoolExecutor
-from functools import partial
 from pathlib import Path
 
 import numpy as np
 
+from mani_assembly.distributed import map_jobs
 from mani_assembly.evaluation.controllers import Controller
+from mani_assembly.hashing import file_sha256
 from mani_assembly.protocol import (
     ASSEMBLY_PRESET,
     DEFAULT_NOISE_MODE,
@@ -36,7 +36,7 @@ from mani_assembly.protocol import (
     env_pose_noise,
 )
 
-__all__ = ["evaluate_task", "exit_with_parent", "run_tasks", "task_env"]
+__all__ = ["evaluate_task", "job_file", "run_tasks", "task_env"]
 
 
 def task_env(
@@ -45,10 +45,14 @@ def task_env(
     """The env id and keyword arguments of one task: a peg name or ``<assembly>/<step>``, with its ``preset``
     (default: the protocol's for pegs or for steps). With ``plan`` (a plan folder or plan.json: bring your own CAD)
     the step of ``<name>/<step>`` is that plan's, whatever the name; ``step_success`` is an assembly step's success
-    (``1cm``, the protocol's, or ``seat``)."""
+    (``1cm``, the protocol's, or ``seat``). A dataset's step, ``<release>/<id>/<step>`` (the ``generated`` suite), is
+    the plan ``tasks/<release>/<id>``'s."""
     if "/" in task:
-        assembly, _, step = task.partition("/")
-        where = {"plan": str(plan)} if plan is not None else {"assembly": assembly}
+        assembly, _, step = task.rpartition("/")
+        if plan is not None:
+            where = {"plan": str(plan)}
+        else:  # a plan in a dataset release is found by its name under tasks/, as a shipped one is
+            where = {"plan": assembly} if "/" in assembly else {"assembly": assembly}
         kwargs = {**where, "step": int(step), "preset": preset or ASSEMBLY_PRESET}
         if step_success != STEP_SUCCESS:
             kwargs["success"] = step_success
@@ -147,30 +151,46 @@ def _episode_end(base, info: dict) -> dict:
     }
 
 
-def exit_with_parent(parent_pid: int) -> None:
-    """Pool initializer: end this worker when the evaluating process dies (Linux), even mid-task.
+def run_tasks(
+    args: list[tuple],
+    workers: int,
+    step_success: str = STEP_SUCCESS,
+    *,
+    backend: str = "local",
+    address: str | None = None,
+    resume: str | Path | None = None,
+) -> list[dict]:
+    """:func:`evaluate_task` on each argument tuple, one job each (:func:`mani_assembly.distributed.map_jobs`: local
+    worker processes or Ray tasks), the rows in the order of ``args``. With ``resume`` (a folder) each row is
+    written there as it finishes, under a name that hashes every argument of its task (and the checkpoint's bytes),
+    so a rerun of the same sweep skips the tasks already written and a changed sweep runs afresh."""
+    jobs = [_task_job(a, step_success) for a in args]
+    paths = None if resume is None else [Path(resume) / job_file(job["task"], job, job["policy"]) for job in jobs]
+    return map_jobs(
+        _evaluate_job, jobs, backend=backend, address=address, workers=workers, result_paths=paths, desc="tasks"
+    )
 
-    A pool worker otherwise notices its parent's death only when it next talks to it, which in the middle of a task
-    of many episodes is minutes later, and goes on running to the end of its task.
-    """
-    if sys.platform.startswith("linux"):
-        import ctypes
 
-        pr_set_pdeathsig = 1
-        ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM)
-    if os.getppid() != parent_pid:  # the parent died before the prctl
-        os._exit(1)
+def _task_job(args: tuple, step_success: str) -> dict:
+    """One task's :func:`evaluate_task` arguments by name (its positional ones, then ``step_success``)."""
+    bound = _TASK_SIGNATURE.bind(*args, step_success=step_success)
+    bound.apply_defaults()
+    return {k: str(v) if isinstance(v, Path) else v for k, v in bound.arguments.items()}
 
 
-def run_tasks(args: list[tuple], workers: int, step_success: str = STEP_SUCCESS) -> list[dict]:
-    """:func:`evaluate_task` on each argument tuple, in ``workers`` processes (spawned: a fork of a process that
-    already runs SAPIEN and torch threads can deadlock), the rows in the order of ``args``."""
-    if workers <= 1:
-        return [evaluate_task(*a, step_success=step_success) for a in args]
-    with ProcessPoolExecutor(
-        max_workers=workers,
-        mp_context=multiprocessing.get_context("spawn"),
-        initializer=exit_with_parent,
-        initargs=(os.getpid(),),
-    ) as pool:
-        return list(pool.map(partial(evaluate_task, step_success=step_success), *zip(*args)))
+_TASK_SIGNATURE = inspect.signature(evaluate_task)
+
+
+def _evaluate_job(job: dict) -> dict:
+    return evaluate_task(**job)
+
+
+def job_file(name: str, job: dict, policy: str) -> str:
+    """``<name>-<hash>.json``, the file a resumable sweep keeps one job's result in: the hash covers every argument
+    of the job but its progress bar, and the bytes of ``policy``'s checkpoint (a file may change under its name)."""
+    key = {k: v for k, v in job.items() if k != "progress"}
+    path = policy.partition(":")[2]
+    if path and Path(path).is_file():
+        key["checkpoint_sha256"] = file_sha256(path)
+    digest = hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:16]
+    return f"{name.replace('/', '_')}-{digest}.json"
