@@ -157,6 +157,17 @@ def _forward(module: str, argv: list[str]) -> int:
     return int(target.main(argv) or 0)
 
 
+FORWARDED = {
+    "ladder": ("mani_assembly.bench.ladder", "clearance ladder: insertion rate vs clearance (docs/physics.md)"),
+    "plan": ("planners.cli", "offline assembly planning (sequence, grasps, IK, motion, fixtures)"),
+    "dataset": ("planners.dataset", "a dataset of planned variants of the six families (index, card; docs/dataset.md)"),
+    "evaluate": ("mani_assembly.evaluation.evaluate", "success rates per task with Wilson intervals (JSON)"),
+    "rollout": ("mani_assembly.evaluation.rollout", "whole-assembly rollouts of Assembly-v1 (JSON, video)"),
+    "demos": ("mani_assembly.demonstrations", "demonstrations of a suite's tasks, ManiSkill's format; replay"),
+}
+"""Subcommands that parse their own arguments: name -> (module with a ``main(argv)``, help)."""
+
+
 def _add_demo_options(demo: argparse.ArgumentParser) -> None:
     """The options both demos take: seed, in-hand error, output folder, no video."""
     demo.add_argument("--seed", type=int, default=0)
@@ -233,12 +244,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bench.set_defaults(func=_cmd_bench)
 
-    for name, module, text in (
-        ("ladder", "mani_assembly.bench.ladder", "clearance ladder: insertion rate vs clearance (docs/physics.md)"),
-        ("plan", "planners.cli", "offline assembly planning (sequence, grasps, IK, motion, fixtures)"),
-        ("evaluate", "mani_assembly.evaluation.evaluate", "success rates per task with Wilson intervals (JSON)"),
-        ("rollout", "mani_assembly.evaluation.rollout", "whole-assembly rollouts of Assembly-v1 (JSON, video)"),
-    ):
+    for name, (module, text) in FORWARDED.items():
         p = sub.add_parser(name, help=text, add_help=False)
         p.add_argument("rest", nargs=argparse.REMAINDER)
         p.set_defaults(func=lambda a, module=module: _forward(module, a.rest))
@@ -247,14 +253,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    forwarded = {
-        "ladder": "mani_assembly.bench.ladder",
-        "plan": "planners.cli",
-        "evaluate": "mani_assembly.evaluation.evaluate",
-        "rollout": "mani_assembly.evaluation.rollout",
-    }
-    if argv and argv[0] in forwarded:  # these parse their own arguments, --help included
-        return _forward(forwarded[argv[0]], argv[1:])
+    if argv and argv[0] in FORWARDED:  # these parse their own arguments, --help included
+        return _forward(FORWARDED[argv[0]][0], argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     return int(args.func(args) or 0)

@@ -124,8 +124,16 @@ class AssemblyStepEnv(InsertionEnv):
     The part is rigid, so a multi-peg step (the gamepad's shell) succeeds only with every peg in its hole.
 
     **Rewards:** as ``FMBPegInsert-v1`` (``sparse`` default, ``dense``, ``normalized_dense``).
+
+    **Sample video:** the beams' step 1 (the left post into the base beam), the Panda, zero error, seed 0, the motion
+    tracker (``mani-assembly demos videos``).
+
+    .. raw:: html
+
+        <video controls width="512" src="docs/videos/AssemblyStep-v1.mp4"></video>
     """
 
+    _sample_video_link = "docs/videos/AssemblyStep-v1.mp4"  # relative to the repository root
     TASK_ID = "AssemblyStep-v1"
 
     def __init__(

@@ -87,12 +87,21 @@ class FMBPegInsertEnv(InsertionEnv):
 
     **Success Conditions:**
     - the peg tip is at least 10 mm inside the hole along its axis (``depth >= 0.01``) and within 5 mm of the hole
-      axis (``lateral <= 0.005``), both measured in the board frame from the true peg pose.
+      axis (``lateral <= 0.005``), both measured in the board frame from the true peg pose; there is no condition
+      on the orientation.
 
     **Rewards:** ``sparse`` (default, the paper's): 1 on success, and success terminates. ``dense``: 10 on success
     plus potential-based shaping (:meth:`compute_dense_reward`); ``normalized_dense`` divides it by 10.
+
+    **Sample video:** the 3-prong peg, the Panda, zero error, seed 1, the motion tracker (``mani-assembly demos
+    videos``).
+
+    .. raw:: html
+
+        <video controls width="512" src="docs/videos/FMBPegInsert-v1.mp4"></video>
     """
 
+    _sample_video_link = "docs/videos/FMBPegInsert-v1.mp4"  # relative to the repository root
     TASK_ID = "FMBPegInsert-v1"
     HELD_NAME = "peg"
 

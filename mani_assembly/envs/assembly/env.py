@@ -118,8 +118,33 @@ class AssemblyEnv(CoreViews, BaseEnv):
     ``info``: ``success`` (the whole assembly), ``fail``, ``step`` (the current step), ``steps_done``, ``inserting``,
     ``depth``/``lateral`` of the current insertion; :meth:`report` gives the per-step outcomes and the first failure
     with its reason, as JSON-ready data. CPU, one env per process.
+
+    **Randomizations:**
+    - the pose error (every reset): for each step of the plan, a translation of norm uniform in [0,
+      ``pose_noise_pos``] and a rotation of angle uniform in [0, ``pose_noise_rot_deg``], both in random directions,
+      drawn from the seed's own stream and applied where ``noise_mode`` puts it (above);
+    - nothing else is drawn: the workcell, the fixtures, the parts' rest poses in them, the arms' home pose and the
+      plan's paths are the plan's at every reset (a seeded reset rebuilds the scene, so a seed gives the same
+      rollout whatever ran before it). ``options["miss_grasp"]`` (a part's name) moves that part out of its fixture,
+      to test ``grasp_missed``.
+
+    **Success Conditions:**
+    - ``success``: the script ran to its end (the retreat included) with no failure, and every step's insertion was
+      seated within ``insertion_horizon`` control steps: at some control step, ``depth >= engaged - 0.3 mm``
+      (:data:`mani_assembly.protocol.SEAT_TOLERANCE_M`), ``lateral <= 2 mm`` and the part within 10 deg of its
+      assembled orientation, all measured on the joint frame against the step's goal, which moves with the
+      sub-assembly (``follow_held``);
+    - ``fail``: the first failure, one of :data:`FAILURE_REASONS`. Either ends the episode (``terminated``).
+
+    **Sample video:** the beams, zero error, seed 0, the motion tracker inserting, both views, played at 4x
+    (``mani-assembly demos videos``).
+
+    .. raw:: html
+
+        <video controls width="768" src="docs/videos/Assembly-v1.mp4"></video>
     """
 
+    _sample_video_link = "docs/videos/Assembly-v1.mp4"  # relative to the repository root
     TASK_ID = "Assembly-v1"
     SUPPORTED_ROBOTS = [("panda", "panda")]
     SUPPORTED_REWARD_MODES = ("sparse", "none")
