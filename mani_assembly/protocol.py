@@ -27,6 +27,8 @@ from __future__ import annotations
 from functools import lru_cache
 from types import MappingProxyType
 
+from mani_assembly.plans.dataset import GENERATED_RELEASE
+
 # ------------------------------------------------------------------------------------------------- the pose error
 NOISE_MODES = ("in_hand", "hidden", "observation")
 """Where the 4 mm / 4 deg error lives (see the module docstring)."""
@@ -88,7 +90,8 @@ stool's seat), so the seat is stricter than the 0.5 mm a seat could be taken to 
 
 @lru_cache(maxsize=1)
 def suites() -> dict[str, tuple[str, ...]]:
-    """Every suite and its task names: ``fmb`` (pegs), each shipped assembly (``<assembly>/<step>``), ``assemblies``."""
+    """Every suite and its task names: ``fmb`` (pegs), each shipped assembly (``<assembly>/<step>``), ``assemblies``
+    and ``generated`` (:func:`generated_tasks`)."""
     from mani_assembly.cad.fmb import PEG_NAMES
     from mani_assembly.plans import load_plan
 
@@ -96,7 +99,22 @@ def suites() -> dict[str, tuple[str, ...]]:
     for name in ASSEMBLY_NAMES:
         out[name] = tuple(f"{name}/{s.index}" for s in load_plan(name).steps)
     out["assemblies"] = tuple(t for name in ASSEMBLY_NAMES for t in out[name])
+    out["generated"] = generated_tasks()
     return out
+
+
+def generated_tasks(release: str = GENERATED_RELEASE) -> tuple[str, ...]:
+    """The ``generated`` suite: every step of the held-out (``test``) assemblies of the dataset release shipped in
+    ``tasks/``, named ``<release>/<id>/<step>`` (none when the release is not there)."""
+    from mani_assembly.plans import load_plan
+    from mani_assembly.plans.dataset import dataset_path, load_index, planned_rows
+
+    try:
+        folder = dataset_path(release)
+    except FileNotFoundError:
+        return ()
+    rows = planned_rows(load_index(folder), split="test")
+    return tuple(f"{release}/{r['id']}/{s.index}" for r in rows for s in load_plan(folder / r["id"]).steps)
 
 
 def check_suite(suite: str) -> str:
@@ -113,6 +131,8 @@ def default_preset(suite: str) -> str:
 
 def suite_presets(suite: str) -> tuple[str, ...]:
     """The geometries ``suite`` can be evaluated on, its :func:`default_preset` first."""
+    if suite == "generated":  # a dataset's variants are built with their plans' joints only (no lead-in pieces)
+        return (ASSEMBLY_PRESET,)
     if suite != "fmb":
         from mani_assembly.cad.assemblies import ASSEMBLY_PRESETS as presets
     else:

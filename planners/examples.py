@@ -4,7 +4,6 @@ pieces."""
 from __future__ import annotations
 
 import json
-from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -48,30 +47,6 @@ def pieces_m(part: Part) -> list[np.ndarray]:
 
 
 # --- test data that looks like real CAD ------------------------------------------------------------------------
-_CAD_MODULES = ("_common", "beams", "stool", "plumber_block", "gamepad", "toy_car", "drone")
-
-
-@contextmanager
-def zero_clearance():
-    """Build the generator's assemblies as designed, without its 0.5 mm joint clearance: holes exactly their pegs'
-    size (a bore is the same 32-gon as its pin, so mating faces coincide), sockets exactly their arms'."""
-    import importlib
-
-    modules = [importlib.import_module(f"mani_assembly.cad.assemblies.{m}") for m in _CAD_MODULES]
-    common = modules[0]
-    saved = [{k: vars(m)[k] for k in ("CLEARANCE_MM", "C", "bore") if k in vars(m)} for m in modules]
-    try:
-        for m in modules:
-            for k, v in (("CLEARANCE_MM", 0.0), ("C", 0.0), ("bore", common.disk)):
-                if k in vars(m):
-                    setattr(m, k, v)
-        yield
-    finally:
-        for m, old in zip(modules, saved, strict=True):
-            for k, v in old.items():
-                setattr(m, k, v)
-
-
 def _random_rotation(rng: np.random.Generator) -> np.ndarray:
     q = rng.normal(size=4)
     q /= np.linalg.norm(q)
@@ -113,12 +88,12 @@ def write_part_local(folder: Path, solids_mm: dict, seed: int = 0, pieces_mm: di
 def export_zero_clearance(name: str, folder: Path, seed: int = 0, with_pieces: bool = False) -> Path:
     """One of the six shipped assemblies, exported like real CAD: zero clearance, part-local STLs in mm and a poses
     file (``mani-assembly plan <folder> --units mm`` reads it; ``poses.json`` is found beside the meshes)."""
-    from mani_assembly.cad.assemblies import get_assembly
+    from mani_assembly.cad.assemblies import family_params, get_assembly
 
-    with zero_clearance():
-        spec = get_assembly(name)
-        solids = {p.name: part_manifold(p) for p in spec.parts}
-        pieces = {p.name: part_pieces(p) for p in spec.parts} if with_pieces else None
+    # holes exactly their pegs' size (a bore is the same 32-gon as its pin, so mating faces coincide)
+    spec = get_assembly(name, family_params(name, {"clearance": 0.0}))
+    solids = {p.name: part_manifold(p) for p in spec.parts}
+    pieces = {p.name: part_pieces(p) for p in spec.parts} if with_pieces else None
     return write_part_local(folder, solids, seed, pieces)
 
 

@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import json
 from pathlib import Path
@@ -31,11 +32,32 @@ OVERLAP_TOLERANCE_M3 = 1e-10
 """Largest intersection volume allowed between two parts in the assembled pose (0.1 mm^3): touching faces only."""
 
 
-def get_assembly(name: str) -> Assembly:
-    """The assembly spec of one of :data:`ASSEMBLY_NAMES` (mm)."""
+def _family(name: str) -> Any:
     if name not in ASSEMBLY_NAMES:
         raise ValueError(f"assembly {name!r} is not one of: {', '.join(ASSEMBLY_NAMES)}")
-    return importlib.import_module(f"mani_assembly.cad.assemblies.{name}").assembly()
+    return importlib.import_module(f"mani_assembly.cad.assemblies.{name}")
+
+
+def get_assembly(name: str, params: Any = None, variant: str | None = None) -> Assembly:
+    """The assembly spec (mm) of one of :data:`ASSEMBLY_NAMES`: the shipped one, or with ``params`` (that family's
+    ``Params``) a variant of it, named ``variant``."""
+    return _family(name).assembly(params, variant or name)
+
+
+def family_params(name: str, values: dict[str, Any] | None = None) -> Any:
+    """The ``Params`` of family ``name`` from a JSON-like dict (missing keys keep the shipped values)."""
+    cls = _family(name).Params
+    known = {f.name for f in dataclasses.fields(cls)}
+    unknown = set(values or {}) - known
+    if unknown:
+        raise ValueError(f"{name}: unknown parameters {sorted(unknown)}; the family has {sorted(known)}")
+    fields = {k: tuple(v) if isinstance(v, list) else v for k, v in (values or {}).items()}
+    return cls(**fields)
+
+
+def sample_params(name: str, rng: np.random.Generator) -> Any:
+    """One seeded draw of family ``name``'s ``Params``."""
+    return _family(name).Params.sample(rng)
 
 
 def manifold_to_trimesh(solid: Manifold, scale: float = 1.0) -> trimesh.Trimesh:
@@ -166,49 +188,71 @@ def lead_in_collision_name(chamfer_mm: float) -> str:
 
 
 def build_assembly_assets(name: str, assets_root: Path) -> dict[str, Any]:
-    """Generate, verify and write one assembly's assets under ``assets_root/name``; returns a summary.
+    """Generate, verify and write one shipped assembly's assets under ``assets_root/name``; returns a summary.
 
     Both geometries are written: sharp holes (``collision.json``, what the plans were made with) and the ``paper``
     preset's lead-ins (:func:`lead_in_collision_name`). The lead-ins only take material away from the holes'
     openings, so every planned path stays as clear as it was. The part meshes (``parts/``) are the sharp ones.
     """
-    spec = get_assembly(name)
+    return write_assembly_assets(get_assembly(name), Path(assets_root) / name)
+
+
+def write_assembly_assets(
+    spec: Assembly,
+    out: Path,
+    clearance_m: float = DEFAULT_CLEARANCE_M,
+    lead_in: bool = True,
+    preview: bool = True,
+    extra: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Verify ``spec`` and write its parts, collision pieces and manifest into ``out``; returns a summary.
+
+    ``clearance_m``: the joint clearance the spec was drawn with (recorded; the gate checks at least the default).
+    ``lead_in``: also the ``paper`` preset's lead-in pieces. ``extra``: more manifest keys (a variant's family and
+    parameters).
+    """
+    name = spec.name
     meshes, pieces, report = verify_assembly(spec)
-    chamfer_mm = fmb.PRESETS["paper"].chamfer_mm
-    _, lead_in_pieces, lead_in_report = verify_assembly(spec, chamfer_mm)
-    out = Path(assets_root) / name
+    out = Path(out)
     (out / "parts").mkdir(parents=True, exist_ok=True)
     for old in (out / "parts").glob("*.obj"):
         if old.stem not in meshes:
             old.unlink()
     for part, mesh in meshes.items():
         write_obj(out / "parts" / f"{part}.obj", mesh)
-    meta = {"assembly": name, "clearance_m": DEFAULT_CLEARANCE_M, "source": "exact (extruded regions)"}
+    meta = {"assembly": name, "clearance_m": clearance_m, "source": "exact (extruded regions)"}
     save_pieces(out / "collision.json", pieces, meta)
-    lead_in_file = lead_in_collision_name(chamfer_mm)
-    save_pieces(out / lead_in_file, lead_in_pieces, {**meta, "preset": "paper", "lead_in_chamfer_m": chamfer_mm * 1e-3})
     colors = {p.name: p.color for p in spec.parts}
     manifest = {
         "schema_version": 1,
         "assembly": name,
         "description": spec.description,
         "units": "m",
-        "clearance_m": DEFAULT_CLEARANCE_M,
+        "clearance_m": clearance_m,
         "parts": [{"name": p.name, "mesh": f"parts/{p.name}.obj", "color": list(p.color)} for p in spec.parts],
         "joints": [
             {"part": j.part, "section": list(j.section), "other": j.other, "insert_along": j.insert_along}
             for j in spec.joints
         ],
         "gate": report,
-        "lead_in": {
+        **(extra or {}),
+    }
+    if lead_in:
+        chamfer_mm = fmb.PRESETS["paper"].chamfer_mm
+        _, lead_in_pieces, lead_in_report = verify_assembly(spec, chamfer_mm)
+        lead_in_file = lead_in_collision_name(chamfer_mm)
+        save_pieces(
+            out / lead_in_file, lead_in_pieces, {**meta, "preset": "paper", "lead_in_chamfer_m": chamfer_mm * 1e-3}
+        )
+        manifest["lead_in"] = {
             "preset": "paper",
             "chamfer_m": chamfer_mm * 1e-3,
             "collision": lead_in_file,
             "gate": lead_in_report,
-        },
-    }
+        }
     (out / "manifest.json").write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n")
-    render_preview(out / "preview.png", meshes, colors, name)
+    if preview:
+        render_preview(out / "preview.png", meshes, colors, name)
     return {
         "assembly": name,
         "parts": len(meshes),
@@ -224,7 +268,10 @@ __all__ = [
     "ASSEMBLY_NAMES",
     "ASSEMBLY_PRESETS",
     "build_assembly_assets",
+    "family_params",
     "get_assembly",
     "lead_in_collision_name",
+    "sample_params",
     "verify_assembly",
+    "write_assembly_assets",
 ]

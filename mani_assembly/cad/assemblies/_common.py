@@ -21,6 +21,7 @@ from mani_assembly.geometry import GeometryError, extrude_region, transform_poin
 from mani_assembly.geometry.lead_in import ccw_polygon, lead_in_air, lead_in_contour, lead_in_wedges
 
 CLEARANCE_MM = DEFAULT_CLEARANCE_M * 1000.0
+COUNT_WORDS = {1: "one", 2: "two", 3: "three", 4: "four", 5: "five", 6: "six"}
 CIRCLE_SEGMENTS = 32
 LEAD_IN_MIN_RIM_MM = 1.0
 """Least material a lead-in may leave between its opening and any other edge of the region (mm)."""
@@ -308,15 +309,31 @@ def disk(cx: float, cy: float, r: float) -> CrossSection:
     return ngon(cx, cy, r, CIRCLE_SEGMENTS)
 
 
-def bore(cx: float, cy: float, r: float) -> CrossSection:
-    """A round hole of radius ``r`` plus the clearance, circumscribed so that every edge keeps the clearance."""
-    return ngon(cx, cy, (r + CLEARANCE_MM) / np.cos(np.pi / CIRCLE_SEGMENTS), CIRCLE_SEGMENTS)
+def bore(cx: float, cy: float, r: float, clearance: float = CLEARANCE_MM) -> CrossSection:
+    """A round hole of radius ``r`` plus the clearance, circumscribed so that every edge keeps the clearance; with no
+    clearance, the pin's own polygon (:func:`disk`), so that the mating faces coincide, as CAD draws them."""
+    if clearance == 0:
+        return disk(cx, cy, r)
+    return ngon(cx, cy, (r + clearance) / np.cos(np.pi / CIRCLE_SEGMENTS), CIRCLE_SEGMENTS)
 
 
-def clearance_hole(section: CrossSection) -> CrossSection:
+def clearance_hole(section: CrossSection, clearance: float = CLEARANCE_MM) -> CrossSection:
     """The hole for a polygonal peg section: offset outward by the clearance with mitred (exact) corners."""
-    return section.offset(CLEARANCE_MM, JoinType.Miter, miter_limit=10.0)
+    return section.offset(clearance, JoinType.Miter, miter_limit=10.0)
 
 
 def cross_shape(cx: float, cy: float, length: float, width: float) -> CrossSection:
     return rect(cx, cy, length, width) + rect(cx, cy, width, length)
+
+
+# --- family parameters ------------------------------------------------------------------------------------------
+
+
+def draw_mm(rng: np.random.Generator, lo: float, hi: float, step: float = 0.5) -> float:
+    """A dimension drawn uniformly from ``[lo, hi]`` on a ``step`` mm grid, so sampled variants read as designed."""
+    return float(lo + step * rng.integers(0, int(round((hi - lo) / step)) + 1))
+
+
+def draw_clearance(rng: np.random.Generator) -> float:
+    """A joint clearance per side (mm) from the default up to 1.6x it: never tighter than the gate's clearance."""
+    return draw_mm(rng, CLEARANCE_MM, 1.6 * CLEARANCE_MM, 0.05)
