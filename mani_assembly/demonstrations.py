@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 from mani_assembly import protocol
-from mani_assembly.protocol import DEFAULT_NOISE_MODE, RESET_MODE, SEED_START, env_pose_noise
+from mani_assembly.protocol import DEFAULT_NOISE_MODE, SEED_START
 
 __all__ = ["demo_source", "main", "record_suite", "record_task", "record_sample_videos", "replay"]
 
@@ -55,31 +55,19 @@ def record_task(
     ``out/<env_id>/<task>/<source>/trajectory.{h5,json}`` (replacing what is there); returns the task's row of the
     summary (episodes, successes, steps, the files relative to ``out``, wall time). ``bar``: a tqdm bar to advance
     by one per episode."""
-    import gymnasium as gym
     import torch
     from mani_skill.utils.wrappers.record import RecordEpisode
 
-    import mani_assembly.envs  # noqa: F401  (registers the tasks, as `import mani_skill.envs` does)
     from mani_assembly.evaluation.controllers import Controller
-    from mani_assembly.evaluation.runner import task_env
+    from mani_assembly.evaluation.runner import make_task_env
 
     torch.set_num_threads(1)  # one small env: extra threads would only spin
     start = time.perf_counter()
     policy = Controller(controller)
-    env_id, task_kwargs = task_env(task, preset)
+    render = {"render_mode": "rgb_array"} if save_video else {}
+    env_id, env = make_task_env(task, robot, noise, noise_mode, preset, **render)
     where = Path(env_id) / task / demo_source(controller, noise, noise_mode)
     folder = Path(out) / where
-    env = gym.make(
-        env_id,
-        **task_kwargs,
-        robot_uids=robot,
-        **env_pose_noise(noise),
-        noise_mode=noise_mode,
-        reset_mode=RESET_MODE,
-        reconfiguration_freq=0,  # one peg or step per task: reconfiguring would rebuild the same scene
-        obs_mode="none",  # the controllers read the env or their wrapper's observation; replay converts
-        **({"render_mode": "rgb_array"} if save_video else {}),
-    )
     recorder = RecordEpisode(
         env,
         str(folder),

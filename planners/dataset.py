@@ -307,7 +307,8 @@ def build(
     workcell = out / "workcell.json"
     if not workcell.is_file():  # the dataset carries its workcell: its plans name it, and it moves with them
         shutil.copyfile(tasks_dir() / "workcell.json", workcell)
-    _seed_rows(out)
+    earlier = load_index(out) if (out / INDEX_FILE).is_file() else {"commands": [], "assemblies": []}
+    _seed_rows(out, earlier["assemblies"])
     jobs = [{"family": f, "index": i, "seed": seed, "out": str(out)} for f in families for i in range(per_family)]
     rows = map_jobs(
         build_variant,
@@ -320,33 +321,31 @@ def build(
         quiet=quiet,
         fresh_process=True,
     )
-    earlier = load_index(out)["commands"] if (out / INDEX_FILE).is_file() else []
-    runs = [*earlier, command or "mani-assembly dataset build"]
+    runs = [*earlier["commands"], command or "mani-assembly dataset build"]
     meta = {"release": out.name, "seed": seed, "version": __version__, "commands": runs}
-    doc = write_index(out, _all_rows(out, rows), meta)
+    doc = write_index(out, _all_rows(out, earlier["assemblies"], rows), meta)
     write_card(out, doc)
     return doc
 
 
-def _all_rows(out: Path, rows: list[dict]) -> list[dict]:
-    """Every row of the folder: the index's, the per-variant files' and this build's (a release built in several
-    runs; a shipped release has only its index, ``.rows`` is not committed)."""
-    by_id = {r["id"]: r for r in (load_index(out)["assemblies"] if (out / INDEX_FILE).is_file() else [])}
+def _all_rows(out: Path, index_rows: list[dict], rows: list[dict]) -> list[dict]:
+    """Every row of the folder: its index's (``index_rows``), the per-variant files' and this build's (a release
+    built in several runs; a shipped release has only its index, ``.rows`` is not committed)."""
+    by_id = {r["id"]: r for r in index_rows}
     by_id.update((r["id"], r) for r in (json.loads(p.read_text()) for p in (out / ROWS_DIR).glob("*.json")))
     by_id.update((r["id"], r) for r in rows)
     return list(by_id.values())
 
 
-def _seed_rows(out: Path) -> None:
+def _seed_rows(out: Path, index_rows: list[dict]) -> None:
     """Write the index's rows as per-variant files where there are none, so that a build over a folder that has only
     its index (a shipped release) skips what the index already has."""
     from mani_assembly.distributed import write_json_atomic
 
-    if (out / INDEX_FILE).is_file():
-        for row in load_index(out)["assemblies"]:
-            path = out / ROWS_DIR / f"{row['id']}.json"
-            if not path.is_file():
-                write_json_atomic(path, row)
+    for row in index_rows:
+        path = out / ROWS_DIR / f"{row['id']}.json"
+        if not path.is_file():
+            write_json_atomic(path, row)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -376,7 +375,7 @@ def main(argv: list[str] | None = None) -> int:
         folder = Path(args.folder)
         old = load_index(folder)
         meta = {k: old[k] for k in ("release", "seed", "version", "commands")}
-        write_card(folder, write_index(folder, _all_rows(folder, []), meta))
+        write_card(folder, write_index(folder, _all_rows(folder, old["assemblies"], []), meta))
         return 0
     try:
         doc = build(

@@ -20,6 +20,7 @@ import inspect
 import json
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -36,7 +37,7 @@ from mani_assembly.protocol import (
     env_pose_noise,
 )
 
-__all__ = ["evaluate_task", "job_file", "run_tasks", "task_env"]
+__all__ = ["evaluate_task", "job_file", "make_task_env", "run_tasks", "task_env"]
 
 
 def task_env(
@@ -58,6 +59,38 @@ def task_env(
             kwargs["success"] = step_success
         return "AssemblyStep-v1", kwargs
     return "FMBPegInsert-v1", {"peg": task, "preset": preset or FMB_PRESET}
+
+
+def make_task_env(
+    task: str,
+    robot: str,
+    noise: float,
+    noise_mode: str = DEFAULT_NOISE_MODE,
+    preset: str | None = None,
+    plan: str | Path | None = None,
+    step_success: str = STEP_SUCCESS,
+    **options: Any,
+) -> tuple[str, Any]:
+    """The env id and the env of one task as the protocol runs it (:func:`task_env`; the nominal reset, the error
+    of ``noise`` read as ``noise_mode``, no reconfiguration, no observations: the controllers read the env or their
+    wrapper's). ``options``: more ``gym.make`` keywords (a render mode)."""
+    import gymnasium as gym
+
+    import mani_assembly.envs  # noqa: F401  (registers the tasks, as `import mani_skill.envs` does)
+
+    env_id, task_kwargs = task_env(task, preset, plan, step_success)
+    env = gym.make(
+        env_id,
+        **task_kwargs,
+        robot_uids=robot,
+        **env_pose_noise(noise),
+        noise_mode=noise_mode,
+        reset_mode=RESET_MODE,
+        reconfiguration_freq=0,  # one peg or step per task: reconfiguring would rebuild the same scene
+        obs_mode="none",
+        **options,
+    )
+    return env_id, env
 
 
 def evaluate_task(
@@ -86,23 +119,10 @@ def evaluate_task(
     import torch
     from tqdm import tqdm
 
-    import mani_assembly.envs  # noqa: F401  (registers the tasks, as `import mani_skill.envs` does)
-
     torch.set_num_threads(1)  # one env per process: tiny tensors, extra threads would only spin against the others
     controller = Controller(policy)
-    env_id, task_kwargs = task_env(task, preset, plan, step_success)
-    env = controller.wrap(
-        gym.make(
-            env_id,
-            **task_kwargs,
-            robot_uids=robot,
-            **env_pose_noise(noise),
-            noise_mode=noise_mode,
-            reset_mode=RESET_MODE,
-            reconfiguration_freq=0,  # one peg or step per task: reconfiguring would rebuild the same scene
-            obs_mode="none",  # the controllers read the env (motion tracking) or the wrapper's observation
-        )
-    )
+    env_id, raw_env = make_task_env(task, robot, noise, noise_mode, preset, plan, step_success)
+    env = controller.wrap(raw_env)
     limit = int(gym.spec(env_id).max_episode_steps)
     horizon = int(max_steps or limit)
     once = at_end = 0
