@@ -219,6 +219,19 @@ def test_evaluate_gives_the_same_document_on_both_backends(ray_cluster, tmp_path
     assert len(list((tmp_path / "parts").glob("*.json"))) == 2  # one written row per task
 
 
+@pytest.mark.slow
+def test_a_whole_assembly_rollout_gives_the_same_document_on_ray(ray_cluster):
+    """Two zero-error beams rollouts: one job per seed on Ray (each Ray worker builds its own Assembly-v1) against
+    both seeds in one env here."""
+    from mani_assembly.evaluation.rollout import run_rollouts
+
+    small = dict(assembly="beams", episodes=2, seed=4, noise=0.0, progress=False)
+    here = run_rollouts(**small)
+    on_ray = run_rollouts(episodes_per_job=1, backend="ray", **small)
+    assert _without_timing(on_ray) == _without_timing(here)
+    assert here["protocol"]["seeds"] == [4, 5] and here["summary"]["whole_success"] == 2
+
+
 # ------------------------------------------------------------------------------------------------- the commands
 def test_evaluate_resumes_from_its_written_rows(tmp_path, monkeypatch):
     from mani_assembly.evaluation import evaluate as evaluate_module
