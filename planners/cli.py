@@ -160,49 +160,52 @@ def main(argv: list[str] | None = None) -> int:
     if argv and argv[0] == "check":
         return _check(argv[1:])
     args = _parser().parse_args(argv)
-    from mani_assembly.paths import assets_dir, tasks_dir
-
     if args.all:
-        from mani_assembly.cad.assemblies import ASSEMBLY_NAMES
-
-        common = dict(units="m", base=None, seed=args.seed, budget=args.budget, time_limit=args.time_limit)
-        jobs = [
-            dict(folder=assets_dir() / n / "parts", out=tasks_dir() / n, name=n, progress=False, **common)
-            for n in ASSEMBLY_NAMES
-        ]
-        t0 = time.time()
-        # one job per assembly, each in a fresh process: OMPL's global RNG is seeded once per process, so plans are
-        # reproducible only when no plan runs after another in the same process
-        rows = map_jobs(
-            _plan_one,
-            jobs,
-            backend=args.backend,
-            address=args.address,
-            workers=max(1, args.jobs),
-            desc="plan --all",
-            quiet=args.quiet,
-            fresh_process=True,
-        )
-        _print_summary(rows)
-        where = f"{args.jobs} process(es)" if args.backend == "local" else f"Ray ({args.address or 'this machine'})"
-        print(f"wall time {time.time() - t0:.1f} s on {where}")
-        return 1 if any("error" in r for r in rows) else 0
+        return _plan_all(args)
     if not args.folder:
         _parser().print_usage()
         print("error: give a mesh folder, --all, or check <plan>")
         return 2
+    return _plan_folder(args)
+
+
+def _plan_all(args: argparse.Namespace) -> int:
+    """``--all``: the six shipped assemblies, one fresh process each; 1 if any failed."""
+    from mani_assembly.cad.assemblies import ASSEMBLY_NAMES
+    from mani_assembly.paths import assets_dir, tasks_dir
+
+    common = dict(units="m", base=None, seed=args.seed, budget=args.budget, time_limit=args.time_limit)
+    jobs = [
+        dict(folder=assets_dir() / n / "parts", out=tasks_dir() / n, name=n, progress=False, **common)
+        for n in ASSEMBLY_NAMES
+    ]
+    t0 = time.time()
+    # one job per assembly, each in a fresh process: OMPL's global RNG is seeded once per process, so plans are
+    # reproducible only when no plan runs after another in the same process
+    rows = map_jobs(
+        _plan_one,
+        jobs,
+        backend=args.backend,
+        address=args.address,
+        workers=max(1, args.jobs),
+        desc="plan --all",
+        quiet=args.quiet,
+        fresh_process=True,
+    )
+    _print_summary(rows)
+    where = f"{args.jobs} process(es)" if args.backend == "local" else f"Ray ({args.address or 'this machine'})"
+    print(f"wall time {time.time() - t0:.1f} s on {where}")
+    return 1 if any("error" in r for r in rows) else 0
+
+
+def _plan_folder(args: argparse.Namespace) -> int:
+    """One mesh folder: plan it, then (unless ``--no-task-check``) run the task check; 2 if planning failed, 1 if a
+    step fails the check."""
+    from mani_assembly.paths import tasks_dir
+
     folder = Path(args.folder)
     name = args.name or (folder.resolve().parent.name if folder.name == "parts" else folder.resolve().name)
     out = Path(args.out) if args.out else tasks_dir() / name
-    options = {
-        "poses": args.poses,
-        "repair": args.repair,
-        "clearance": None if args.clearance is None else args.clearance * 1e-3,
-        "cache_dir": Path(args.cache) if args.cache else None,
-        "coacd_seconds": args.coacd_seconds,
-        "gravity_pass": args.gravity_pass,
-        "max_pieces": args.max_pieces,
-    }
     row = _plan_one(
         dict(
             folder=folder,
@@ -214,7 +217,13 @@ def main(argv: list[str] | None = None) -> int:
             budget=args.budget,
             time_limit=args.time_limit,
             progress=not args.quiet,
-            **options,
+            poses=args.poses,
+            repair=args.repair,
+            clearance=None if args.clearance is None else args.clearance * 1e-3,
+            cache_dir=Path(args.cache) if args.cache else None,
+            coacd_seconds=args.coacd_seconds,
+            gravity_pass=args.gravity_pass,
+            max_pieces=args.max_pieces,
         )
     )
     _print_summary([row])

@@ -200,20 +200,32 @@ def write_card(out: Path, doc: dict) -> str:
         "| family | tried | planned | train | test | parts | steps | planning CPU s (median, max) |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    for fam in families:
-        mine = [r for r in rows if r["family"] == fam]
-        good = [r for r in mine if r["outcome"] == "planned"]
-        cpu = [r["planning_cpu_seconds"] for r in good]
-        parts = sorted({r["parts"] for r in good})
-        steps = sorted({r["steps"] for r in good})
-        lines.append(
-            f"| {fam} | {len(mine)} | {len(good)} | {sum(r['split'] == 'train' for r in good)} | "
-            f"{sum(r['split'] == 'test' for r in good)} | {_span(parts)} | {_span(steps)} | "
-            + (f"{np.median(cpu):.1f}, {max(cpu):.1f} |" if cpu else "- |")
-        )
+    lines += [_family_row(fam, [r for r in rows if r["family"] == fam]) for fam in families]
+    lines += _cost_section(rows, ok) + _failures_section(rows) + _placements_section(ok)
+    text = "\n".join(lines) + "\n"
+    (out / CARD_FILE).write_text(text)
+    _histograms(out / HISTOGRAM_FILE, ok)
+    return text
+
+
+def _family_row(family: str, rows: list[dict]) -> str:
+    """The card's table row of one family, from its rows."""
+    good = [r for r in rows if r["outcome"] == "planned"]
+    cpu = [r["planning_cpu_seconds"] for r in good]
+    parts = sorted({r["parts"] for r in good})
+    steps = sorted({r["steps"] for r in good})
+    return (
+        f"| {family} | {len(rows)} | {len(good)} | {sum(r['split'] == 'train' for r in good)} | "
+        f"{sum(r['split'] == 'test' for r in good)} | {_span(parts)} | {_span(steps)} | "
+        + (f"{np.median(cpu):.1f}, {max(cpu):.1f} |" if cpu else "- |")
+    )
+
+
+def _cost_section(rows: list[dict], ok: list[dict]) -> list[str]:
+    """The histograms and the card's ``Cost``: planning the planned variants, and everything the build spent."""
     cpu_all = [r["planning_cpu_seconds"] for r in ok]
     total = [sum(r["cpu_seconds"].values()) for r in rows]
-    lines += [
+    return [
         "",
         f"![Parts, steps and planning CPU seconds of the planned assemblies]({HISTOGRAM_FILE})",
         "",
@@ -226,33 +238,35 @@ def write_card(out: Path, doc: dict) -> str:
         f"- Everything, all four gates and the failed variants included: {sum(total):.0f} CPU s, "
         f"{sum(total) / max(1, len(ok)):.1f} CPU s per planned assembly. A release of N assemblies costs about N times "
         "that, divided by the cores the build runs on (`--backend ray --address ...` spreads it over a cluster).",
-        "",
-        "## Failures by gate",
-        "",
     ]
+
+
+def _failures_section(rows: list[dict]) -> list[str]:
+    """The card's ``Failures by gate``: how many variants each gate stopped, and why each one."""
+    lines = ["", "## Failures by gate", ""]
     failures = Counter(r["gate"] for r in rows if r["outcome"] != "planned")
     if not failures:
         lines.append("None: every variant tried is planned.")
     for gate in GATES:
         if failures.get(gate):
             lines.append(f"- `{gate}`: {failures[gate]}")
-            for r in rows:
-                if r["gate"] == gate:
-                    lines.append(f"  - {r['id']}: {r['outcome'][:240]}")
+            lines += [f"  - {r['id']}: {r['outcome'][:240]}" for r in rows if r["gate"] == gate]
+    return lines
+
+
+def _placements_section(ok: list[dict]) -> list[str]:
+    """The card's ``Steps that are placements`` (none: no section)."""
     placements = [(r["id"], p) for r in ok for p in r.get("placements", [])]
-    if placements:
-        lines += [
-            "",
-            "## Steps that are placements",
-            "",
-            "Engaged under 2 mm along their path (the planner's summary): "
-            + ", ".join(f"{vid} {part}" for vid, part in placements)
-            + ".",
-        ]
-    text = "\n".join(lines) + "\n"
-    (out / CARD_FILE).write_text(text)
-    _histograms(out / HISTOGRAM_FILE, ok)
-    return text
+    if not placements:
+        return []
+    return [
+        "",
+        "## Steps that are placements",
+        "",
+        "Engaged under 2 mm along their path (the planner's summary): "
+        + ", ".join(f"{vid} {part}" for vid, part in placements)
+        + ".",
+    ]
 
 
 def _span(values: list[int]) -> str:

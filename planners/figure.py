@@ -30,12 +30,26 @@ def plan_figure(plan_dir: str | Path, out: str | Path, dpi: int = 110) -> Path:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
     plan = load_plan(plan_dir)
     color = {p.name: COLORS[k % len(COLORS)] for k, p in enumerate(plan.parts)}
     fig = plt.figure(figsize=(10, 4.4))
-    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    _draw_assembly(fig.add_subplot(1, 2, 1, projection="3d"), plan, color)
+    _draw_fixtures(fig.add_subplot(1, 2, 2), plan, color)
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=dpi)
+    plt.close(fig)
+    return out
+
+
+def _draw_assembly(ax, plan, color: dict[str, str]) -> None:
+    """The assembled parts (mm, in a cube around them), one arrow per step along its insertion direction to where its
+    part ends up, numbered in assembly order, and the sequence as the title."""
+    from matplotlib.patches import Patch
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
     lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
     for p in plan.parts:
         mesh = _mesh(p.mesh, p.mesh_scale, pose_to_matrix(p.assembled_pose))
@@ -56,8 +70,6 @@ def plan_figure(plan_dir: str | Path, out: str | Path, dpi: int = 110) -> Path:
     for setter, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre, strict=True):
         setter(c - 0.5 * span, c + 0.5 * span)
     ax.set_box_aspect((1, 1, 1))
-    from matplotlib.patches import Patch
-
     ax.legend(
         handles=[Patch(color=color[p.name], label=p.name) for p in plan.parts],
         fontsize=7,
@@ -69,29 +81,26 @@ def plan_figure(plan_dir: str | Path, out: str | Path, dpi: int = 110) -> Path:
     ax.set_zlabel("z mm")
     order = [plan.first_part] + [f"{s.moving} ({_dir(s.insertion_direction)})" for s in plan.steps]
     ax.set_title(f"{plan.name}: first {order[0]}, then\n" + ", ".join(order[1:]), fontsize=8)
-    ax2 = fig.add_subplot(1, 2, 2)
+
+
+def _draw_fixtures(ax, plan, color: dict[str, str]) -> None:
+    """Top view (mm, world): each fixture's outline, its part's outline resting in it, and the part's name."""
     for f in plan.fixtures:
         block = _mesh(f.stl, 1.0, pose_to_matrix(f.pose))
         xy = block.vertices[:, :2] * 1e3
         ring = xy[_hull_order(xy)]
-        ax2.fill(ring[:, 0], ring[:, 1], facecolor="#eeeeee", edgecolor="#555555", linewidth=0.8)
+        ax.fill(ring[:, 0], ring[:, 1], facecolor="#eeeeee", edgecolor="#555555", linewidth=0.8)
         part = plan.part(f.part)
         mesh = _mesh(part.mesh, part.mesh_scale, pose_to_matrix(f.part_pose))
         top = mesh.vertices[:, :2] * 1e3
         outline = top[_hull_order(top)]
-        ax2.fill(outline[:, 0], outline[:, 1], facecolor=color[f.part], alpha=0.8, edgecolor="none")
+        ax.fill(outline[:, 0], outline[:, 1], facecolor=color[f.part], alpha=0.8, edgecolor="none")
         c = block.bounds.mean(axis=0)[:2] * 1e3
-        ax2.text(c[0], block.bounds[1][1] * 1e3 + 4, f.part, fontsize=7, ha="center", va="bottom")
-    ax2.set_aspect("equal")
-    ax2.set_xlabel("x mm (world)")
-    ax2.set_ylabel("y mm")
-    ax2.set_title("printable fixtures in the pick area (top view)", fontsize=8)
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=dpi)
-    plt.close(fig)
-    return out
+        ax.text(c[0], block.bounds[1][1] * 1e3 + 4, f.part, fontsize=7, ha="center", va="bottom")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x mm (world)")
+    ax.set_ylabel("y mm")
+    ax.set_title("printable fixtures in the pick area (top view)", fontsize=8)
 
 
 def _hull_order(points: np.ndarray) -> np.ndarray:

@@ -164,14 +164,35 @@ def rrt_connect(
     that do not depend on how loaded the machine is, so with OMPL's seeded RNG the result is reproducible.
     ``cpu_limit`` (CPU seconds of this process) is a safety net: reaching it raises :class:`SafetyLimitError`.
     """
-    from ompl import base as ob
-    from ompl import geometric as og
-
     start, goal = np.asarray(start, dtype=np.float64), np.asarray(goal, dtype=np.float64)
     if not (valid(start) and valid(goal)):
         return None
     if segment_valid(valid, start, goal, resolution):
         return [start, goal]
+    budget = _CheckBudget(arm.name, max_checks)
+    setup = _rrt_setup(arm, start, goal, budget.checker(valid), resolution)
+    budget.deadline = CpuDeadline.after(cpu_limit)
+    status = setup.solve(budget.stop_at(max_checks))
+    budget.raise_if_over()
+    if not setup.haveExactSolutionPath() or "Exact" not in str(status):
+        return None
+    setup.simplifySolution(budget.stop_at(budget.checks + max(1000, max_checks // 4)))  # shortcut + smooth, counted too
+    budget.raise_if_over()
+    solution = setup.getSolutionPath()
+    path = [np.array([solution.getState(k)[i] for i in range(ARM_DOF)]) for k in range(solution.getStateCount())]
+    path = shortcut(path, valid, rng, resolution)
+    # OMPL checked its edges at its own sample points; keep the path only if the plan check's samples pass too
+    return path if path_valid(valid, path, resolution) else None
+
+
+def _rrt_setup(
+    arm: PandaArm, start: np.ndarray, goal: np.ndarray, checker: Callable[[object], bool], resolution: float
+):
+    """OMPL's RRT-connect from ``start`` to ``goal`` within the arm's joint limits, its states checked by
+    ``checker`` and its edges every ``resolution`` rad."""
+    from ompl import base as ob
+    from ompl import geometric as og
+
     space = ob.RealVectorStateSpace(ARM_DOF)
     bounds = ob.RealVectorBounds(ARM_DOF)
     for i in range(ARM_DOF):
@@ -179,50 +200,56 @@ def rrt_connect(
         bounds.setHigh(i, float(arm.upper[i]))
     space.setBounds(bounds)
     setup = og.SimpleSetup(space)
-    checks = [0]
-
-    def counted(state) -> bool:
-        checks[0] += 1
-        return valid(np.array([state[i] for i in range(ARM_DOF)]))
-
-    setup.setStateValidityChecker(counted)
+    setup.setStateValidityChecker(checker)
     info = setup.getSpaceInformation()
     extent = float(np.linalg.norm(arm.upper - arm.lower))
     info.setStateValidityCheckingResolution(resolution / extent)
     s, g = space.allocState(), space.allocState()
     for i in range(ARM_DOF):
         s[i], g[i] = float(start[i]), float(goal[i])
-    setup.setStartAndGoalStates(s, g)
+    setup.setStartAndGoalStates(s, g)  # OMPL keeps copies of the two states
     setup.setPlanner(og.RRTConnect(info))
-    deadline = time.process_time() + cpu_limit
-    over = [False]
+    return setup
 
-    def stop_at(limit: int):
+
+@dataclass
+class _CheckBudget:
+    """The state validity checks one RRT-connect call has made, which decide when its search and its simplification
+    stop, and the CPU safety net (``deadline``) that stops them if the checks do not come first."""
+
+    arm: str
+    max_checks: int
+    checks: int = 0
+    deadline: CpuDeadline | None = None
+    over: bool = False  # the deadline passed before the checks ran out
+
+    def checker(self, valid: Callable[[np.ndarray], bool]) -> Callable[[object], bool]:
+        """``valid`` on an OMPL state, counted."""
+
+        def counted(state) -> bool:
+            self.checks += 1
+            return valid(np.array([state[i] for i in range(ARM_DOF)]))
+
+        return counted
+
+    def stop_at(self, limit: int):
+        """OMPL's termination condition: ``limit`` checks made in all, or the deadline passed."""
+        from ompl import base as ob
+
         def done() -> bool:
-            if checks[0] >= limit:
+            if self.checks >= limit:
                 return True
-            if time.process_time() > deadline:
-                over[0] = True
+            if self.deadline.passed():
+                self.over = True
                 return True
             return False
 
         return ob.PlannerTerminationCondition(done)
 
-    def safety() -> None:
-        if over[0]:
+    def raise_if_over(self) -> None:
+        if self.over:
             raise SafetyLimitError(
-                f"RRT-connect for {arm.name} ran past its safety limit of {cpu_limit:g} CPU s after {checks[0]} state "
-                f"checks (budget {max_checks}); the checks decide the path, so it stops rather than return another"
+                f"RRT-connect for {self.arm} ran past its safety limit of {self.deadline.seconds:g} CPU s after "
+                f"{self.checks} state checks (budget {self.max_checks}); the checks decide the path, so it stops "
+                "rather than return another"
             )
-
-    status = setup.solve(stop_at(max_checks))
-    safety()
-    if not setup.haveExactSolutionPath() or "Exact" not in str(status):
-        return None
-    setup.simplifySolution(stop_at(checks[0] + max(1000, max_checks // 4)))  # shortcut + smooth, on checks too
-    safety()
-    solution = setup.getSolutionPath()
-    path = [np.array([solution.getState(k)[i] for i in range(ARM_DOF)]) for k in range(solution.getStateCount())]
-    path = shortcut(path, valid, rng, resolution)
-    # OMPL checked its edges at its own sample points; keep the path only if the plan check's samples pass too
-    return path if path_valid(valid, path, resolution) else None

@@ -32,6 +32,14 @@ def unit_scale(units: str) -> float:
     return UNITS[units]
 
 
+def poses_file(folder: Path, poses: str | Path | None) -> str | Path | None:
+    """The poses file that places the parts: ``poses``, else the folder's ``poses.json`` if it has one (None: the
+    meshes are assembled as they are)."""
+    if poses is None and (folder / "poses.json").is_file():
+        return folder / "poses.json"
+    return poses
+
+
 def read_mesh(path: Path, scale: float, part: str | None = None, repair: bool = False) -> trimesh.Trimesh:
     """Read one mesh (OBJ/STL/PLY) without merging vertices, scaled to metres; must be non-empty and watertight.
 
@@ -144,8 +152,7 @@ def read_meshes(
     if len(set(names)) != len(names):
         raise PlanInputError(f"{folder}: two meshes share a name: {sorted(names)}")
     meshes = {f.stem: read_mesh(f, scale, f.stem, repair) for f in files}
-    if poses is None and (folder / "poses.json").is_file():
-        poses = folder / "poses.json"
+    poses = poses_file(folder, poses)
     placed = read_poses(Path(poses), names, scale) if poses is not None else {}
     for n, m in placed.items():
         meshes[n] = trimesh.Trimesh(

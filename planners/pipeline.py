@@ -21,7 +21,7 @@ from mani_assembly.plans import relpath
 from planners.fixtures import Fixture, FixtureError, layout
 from planners.motion import TRANSIT_CLEARANCE_M, CpuDeadline, seed_ompl
 from planners.motions import MotionPlanner, PlanningError, check_descents, plan_motions
-from planners.part_input import unit_scale
+from planners.part_input import poses_file, unit_scale
 from planners.parts import PartGeom, load_parts
 from planners.problem import N_SPREAD, AssemblyProblem, SearchStats, Step
 from planners.sequence import search_sequence
@@ -97,50 +97,82 @@ def plan_assembly(
     """
     ref_cpu = _reference_cpu_seconds() if reference else None
     clock = _Clock()
-    folder, out = Path(folder), Path(out)
-    name = name or (folder.parent.name if folder.name == "parts" else folder.name)
-    seed_ompl(seed)
-    bar = tqdm(total=5, desc=f"plan {name}", disable=not progress)
+    folder = Path(folder)
+    job = _Job(
+        folder=folder,
+        out=Path(out),
+        name=name or (folder.parent.name if folder.name == "parts" else folder.name),
+        units=units,
+        base=base,
+        seed=seed,
+        budget=budget,
+        time_limit=time_limit,
+        workcell=workcell,
+        progress=progress,
+        poses=poses,
+        repair=repair,
+        clearance=clearance,
+        cache_dir=cache_dir,
+        coacd_seconds=coacd_seconds,
+        gravity_pass=gravity_pass,
+        max_pieces=max_pieces,
+    )
+    return _run_stages(job, clock, ref_cpu)
+
+
+@dataclass(frozen=True)
+class _Job:
+    """What :func:`plan_assembly` was asked to plan, the paths and the name resolved."""
+
+    folder: Path
+    out: Path
+    name: str
+    units: str
+    base: str | None
+    seed: int
+    budget: int
+    time_limit: float
+    workcell: str | Path | None
+    progress: bool
+    poses: str | Path | None
+    repair: bool
+    clearance: float | None
+    cache_dir: Path | None
+    coacd_seconds: float | None
+    gravity_pass: bool
+    max_pieces: int | None
+
+
+def _run_stages(job: _Job, clock: _Clock, ref_cpu: float | None) -> dict[str, Any]:
+    """The five stages, one step of the progress bar each: the parts, the sequence, the fixtures, the motions and
+    the plan folder; returns the summary."""
+    seed_ompl(job.seed)
+    bar = tqdm(total=5, desc=f"plan {job.name}", disable=not job.progress)
     gate: list = []
     with clock.stage("parts", wall=False):
-        parts = load_parts(
-            folder,
-            units,
-            poses=poses,
-            repair=repair,
-            clearance=clearance,
-            cache_dir=cache_dir,
-            report=gate,
-            coacd_seconds=coacd_seconds,
-            max_pieces=max_pieces,
-        )
-    if poses is None and (folder / "poses.json").is_file():
-        poses = folder / "poses.json"
-    part_names = [p.name for p in parts]
-    if base is not None and base not in part_names:
-        raise PlanningError(f"base part {base!r} is not one of: {', '.join(part_names)}")
-    cell = load_workcell(workcell)
+        parts = _load_parts(job, gate)
+    poses = poses_file(job.folder, job.poses)
+    _check_base(job.base, parts)
+    cell = load_workcell(job.workcell)
     _next_stage(bar, "sequence")
     with clock.stage("search"):
-        deadline = CpuDeadline.after(time_limit, start=clock.cpu)  # the parts and the search together
-        problem, steps, attempts = _search_orientations(
-            name, parts, cell, seed, budget, deadline, base=base, gravity_pass=gravity_pass
-        )
+        deadline = CpuDeadline.after(job.time_limit, start=clock.cpu)  # the parts and the search together
+        problem, steps, attempts = _search_orientations(job, parts, cell, deadline)
     _next_stage(bar, "fixtures")
-    root = _root_of(steps, part_names)
+    root = _root_of(steps, [p.name for p in parts])
     fixtures = _fixtures(problem, steps, root)
     _next_stage(bar, "motions")
     with clock.stage("motion"):
         root_grasp = np.linalg.inv(problem.T) @ steps[0].grasp_h_pose
-        motions = _lay_out_and_move(name, problem, steps, root, root_grasp, fixtures, progress)
+        motions = _lay_out_and_move(job.name, problem, steps, root, root_grasp, fixtures, job.progress)
     _next_stage(bar, "writing")
-    summary = _summary(name, parts, problem, steps, root, attempts, motions, gate)
+    summary = _summary(job.name, parts, problem, steps, root, attempts, motions, gate)
     summary |= clock.totals(ref_cpu)  # before writing, so that plan.json records them
     write_plan_folder(
         PlannedAssembly(
-            out=out,
-            name=name,
-            folder=folder,
+            out=job.out,
+            name=job.name,
+            folder=job.folder,
             parts=parts,
             assembly_frame=problem.T,
             steps=steps,
@@ -151,13 +183,13 @@ def plan_assembly(
             setup=motions.setup,
             per_step=motions.per_step,
             summary=summary,
-            seed=seed,
+            seed=job.seed,
             workcell=cell,
-            mesh_scale=unit_scale(units),
+            mesh_scale=unit_scale(job.units),
             optional={
-                "clearance_m": clearance_m(parts, clearance),
-                "poses_file": None if poses is None else relpath(poses, out),
-                "units_in": units,
+                "clearance_m": clearance_m(parts, job.clearance),
+                "poses_file": None if poses is None else relpath(poses, job.out),
+                "units_in": job.units,
                 "transit_clearance_m": TRANSIT_CLEARANCE_M,
             },
         )
@@ -165,6 +197,28 @@ def plan_assembly(
     bar.update(1)
     bar.close()
     return summary
+
+
+def _load_parts(job: _Job, report: list) -> list[PartGeom]:
+    """The job's parts (:func:`planners.parts.load_parts`), the collision gate's numbers per part appended to
+    ``report``."""
+    return load_parts(
+        job.folder,
+        job.units,
+        poses=job.poses,
+        repair=job.repair,
+        clearance=job.clearance,
+        cache_dir=job.cache_dir,
+        report=report,
+        coacd_seconds=job.coacd_seconds,
+        max_pieces=job.max_pieces,
+    )
+
+
+def _check_base(base: str | None, parts: list[PartGeom]) -> None:
+    names = [p.name for p in parts]
+    if base is not None and base not in names:
+        raise PlanningError(f"base part {base!r} is not one of: {', '.join(names)}")
 
 
 def _summary(name: str, parts, problem, steps, root: str, attempts, motions, gate: list) -> dict[str, Any]:
@@ -229,17 +283,9 @@ def _next_stage(bar: tqdm, stage: str) -> None:
 
 
 def _search_orientations(
-    name: str,
-    parts: list[PartGeom],
-    workcell: Workcell,
-    seed: int,
-    budget: int,
-    deadline: CpuDeadline,
-    *,
-    base: str | None,
-    gravity_pass: bool,
+    job: _Job, parts: list[PartGeom], workcell: Workcell, deadline: CpuDeadline
 ) -> tuple[AssemblyProblem, list[Step], list[dict]]:
-    """The sequence search in each orientation in turn until one plans (with ``base`` first, if given): every
+    """The sequence search in each orientation in turn until one plans (with the job's ``base`` first, if given): every
     orientation with :data:`planners.problem.N_GRASPS` grasps per part, then (if none worked) with
     :data:`planners.problem.N_SPREAD` more spread over each part. The first grasps keep their indices, so the
     cached fixtures stay valid. With ``gravity_pass``, a first round allows no upward insertion anywhere in the
@@ -247,12 +293,12 @@ def _search_orientations(
     steps and every attempt; raises :class:`PlanningError` naming the deepest node reached."""
     shared: dict = {}  # hulls, grasps and fixtures do not depend on the orientation: computed once
     part_names = [p.name for p in parts]
-    rounds = [(o, r, 0, False) for o, r in ORIENTATIONS] if gravity_pass else []
+    rounds = [(o, r, 0, False) for o, r in ORIENTATIONS] if job.gravity_pass else []
     rounds += [(o, r, 0, True) for o, r in ORIENTATIONS] + [(o, r, N_SPREAD, True) for o, r in ORIENTATIONS]
     attempts: list[dict] = []
     for orient_name, rot, n_spread, upward in rounds:
-        problem = AssemblyProblem(parts, workcell, rot, seed, shared, n_spread)
-        steps = search_sequence(problem, budget, deadline, allow_upward=upward, base=base)
+        problem = AssemblyProblem(parts, workcell, rot, job.seed, shared, n_spread)
+        steps = search_sequence(problem, job.budget, deadline, allow_upward=upward, base=job.base)
         attempts.append(
             {
                 "orientation": orient_name,
@@ -263,12 +309,12 @@ def _search_orientations(
                 "failure": problem.stats.deepest_failure,
             }
         )
-        if steps is not None and (base is None or _root_of(steps, part_names) == base):
+        if steps is not None and (job.base is None or _root_of(steps, part_names) == job.base):
             return problem, steps, attempts
     best = max(attempts, key=lambda a: a["deepest"])
     f = best["failure"]
     raise PlanningError(
-        f"{name}: no feasible assembly plan. Deepest node: {f.get('depth')} parts removed "
+        f"{job.name}: no feasible assembly plan. Deepest node: {f.get('depth')} parts removed "
         f"({best['orientation']}); there, part {f.get('part')!r} failed the {f.get('check')} check: "
         f"{f.get('detail')}. Tried (orientation, extra grasps, upward insertions allowed): "
         f"{[(a['orientation'], a['extra_grasps'], a['upward_allowed']) for a in attempts]}"
@@ -359,7 +405,7 @@ def _warn_placements(name: str, steps: list[Step], engaged: list[float]) -> None
                 f"{name}: step {k} ({s.part}) engages {e * 1e3:.2f} mm along its insertion path (under "
                 f"{PLACEMENT_M * 1e3:g} mm): a placement, not an insertion",
                 PlanWarning,
-                stacklevel=4,  # the caller of plan_assembly
+                stacklevel=5,  # the caller of plan_assembly
             )
 
 

@@ -63,6 +63,48 @@ class Step:
     stability: dict
 
 
+def _assembly_frame(assembly_pose: np.ndarray, orientation: np.ndarray, parts: list[PartGeom]) -> np.ndarray:
+    """The world pose (4x4) of the CAD frame: ``assembly_pose`` turned by ``orientation`` (3x3, applied to the CAD
+    frame) about the centre of the parts' bounding box."""
+    frame = assembly_pose.copy()
+    frame[:3, :3] = assembly_pose[:3, :3] @ orientation
+    # keep the assembly's lowest point where it would be unrotated, so the table stays out of the way
+    cad_v = np.concatenate([p.vertices for p in parts])
+    centre = 0.5 * (cad_v.min(axis=0) + cad_v.max(axis=0))
+    frame[:3, 3] = assembly_pose[:3, 3] - frame[:3, :3] @ centre
+    return frame
+
+
+def _share_bodies(shared: dict, parts: dict[str, PartGeom]) -> None:
+    """Into ``shared``, once: each part's shrunk convex hulls, its tolerance and its exact-mesh body in the CAD
+    frame (none of them depends on the orientation)."""
+    if "hulls" in shared:
+        return
+    shared["hulls"] = {n: shrunk_hulls(p.pieces) for n, p in parts.items()}
+    shared["tolerance"] = {n: p.tolerance() for n, p in parts.items()}
+    shared["cad_bodies"] = {n: mesh_body(*p.welded(), tolerance=shared["tolerance"][n]) for n, p in parts.items()}
+
+
+def _share_grasps(shared: dict, parts: dict[str, PartGeom], seed: int, n_spread: int) -> None:
+    """Into ``shared``, unless it holds them for ``n_spread`` already: each part's :data:`N_GRASPS` collision-free
+    grasps and ``n_spread`` more (:func:`collision_free_grasps`, part k's drawn from the stream ``seed + k``), the
+    spread ones scored by the depth of the fixture pocket that exposes them."""
+    if shared.get("grasps_spread") == n_spread:
+        return
+    shared["grasps_spread"] = n_spread
+    shared["grasps"] = {
+        n: collision_free_grasps(
+            p.mesh,
+            shared["cad_bodies"][n],
+            np.random.default_rng(seed + k),
+            N_GRASPS,
+            n_spread=n_spread,
+            prefer=lambda g, mesh=p.mesh: fixture_depth(mesh, g),
+        )
+        for k, (n, p) in enumerate(parts.items())
+    }
+
+
 class AssemblyProblem:
     """Parts posed in the world (at the assembly area, in one orientation), with the workcell and grasp sets."""
 
@@ -83,20 +125,10 @@ class AssemblyProblem:
         self.names = [p.name for p in parts]
         self.workcell = workcell
         self.orientation = np.asarray(orientation, dtype=np.float64)  # 3x3 rotation applied to the CAD frame
-        self.T = workcell.assembly_pose.copy()
-        self.T[:3, :3] = workcell.assembly_pose[:3, :3] @ self.orientation
-        # keep the assembly's lowest point where it would be unrotated, so the table stays out of the way
-        cad_v = np.concatenate([p.vertices for p in parts])
-        centre = 0.5 * (cad_v.min(axis=0) + cad_v.max(axis=0))
-        self.T[:3, 3] = workcell.assembly_pose[:3, 3] - self.T[:3, :3] @ centre
+        self.T = _assembly_frame(workcell.assembly_pose, self.orientation, parts)
         self.world_pieces = {n: [p @ self.T[:3, :3].T + self.T[:3, 3] for p in g.pieces] for n, g in self.parts.items()}
         self.world_verts = {n: np.concatenate(v) for n, v in self.world_pieces.items()}
-        if "hulls" not in shared:
-            shared["hulls"] = {n: shrunk_hulls(self.parts[n].pieces) for n in self.names}
-            shared["tolerance"] = {n: self.parts[n].tolerance() for n in self.names}
-            shared["cad_bodies"] = {
-                n: mesh_body(*self.parts[n].welded(), tolerance=shared["tolerance"][n]) for n in self.names
-            }
+        _share_bodies(shared, self.parts)
         self.hulls = shared["hulls"]  # convex pieces: fixtures and parts waiting in them
         self.tolerance = shared["tolerance"]
         # parts against parts: exact meshes (holes stay holes, touching is not colliding)
@@ -108,19 +140,7 @@ class AssemblyProblem:
         self.com = {n: self.T[:3, :3] @ self.parts[n].mesh.center_mass + self.T[:3, 3] for n in self.names}
         self.pcm = use_pcm([p.pieces_source for p in parts])
         self.rng = np.random.default_rng(seed)
-        if shared.get("grasps_spread") != n_spread:
-            shared["grasps_spread"] = n_spread
-            shared["grasps"] = {
-                n: collision_free_grasps(
-                    self.parts[n].mesh,
-                    self.cad_bodies[n],
-                    np.random.default_rng(seed + k),
-                    N_GRASPS,
-                    n_spread=n_spread,
-                    prefer=lambda g, mesh=self.parts[n].mesh: fixture_depth(mesh, g),
-                )
-                for k, n in enumerate(self.names)
-            }
+        _share_grasps(shared, self.parts, seed, n_spread)
         self.grasps = shared["grasps"]
         self.table = workcell.table_body()
         self.inserter: PandaArm = workcell.arms["inserter"]

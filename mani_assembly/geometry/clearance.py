@@ -209,33 +209,11 @@ def contact_clearance(
         if not names:
             out.append(np.asarray(p))
             continue
-        near = [objects[n] for n in names]
-        hs = eq.copy()
-        for f in faces:
-            if _front_hits(verts, eq[f[0]], offset, touch, near):
-                hs[f, 3] += offset
-                report.faces_moved += 1
-        result = _polytope(hs)
-        for _ in range(max_clips):
-            if result is None:
-                break
-            gap = worst_gap([result], {n: objects[n] for n in names})
-            if gap is None or gap.distance >= 0.8 * offset:
-                break
-            mesh = others[gap.neighbour]
-            closest, _, tri = trimesh.proximity.closest_point(mesh, np.asarray([gap.point]))
-            q = closest[0]
-            cuts = []
-            for k in _incident_faces(mesh, q, int(tri[0])):  # keep m . (x - q) >= offset
-                m = np.asarray(mesh.face_normals)[k]
-                cut = np.vstack([hs, [*(-m), float(m @ q) + offset]])
-                kept = _polytope(cut)
-                cuts.append((_volume(kept), -len(cuts), cut, kept))
-            # where the closest place is an edge or a corner of the other part, the face whose plane cuts the least
-            # off the piece (the shaft's side, not its end, for a wedge of a top shell at a stick's bore: the end's
-            # plane cut 90 % of the piece away)
-            _, _, hs, result = max(cuts, key=lambda c: c[:2])
-            report.clips += 1
+        near = {n: objects[n] for n in names}
+        hs, moved = _faces_moved_in(verts, eq, faces, offset, touch, list(near.values()))
+        report.faces_moved += moved
+        result, clips = _clipped(hs, near, others, offset, max_clips)
+        report.clips += clips
         if result is not None and piece_width(result) >= min_width:
             out.append(result)
             continue
@@ -244,8 +222,70 @@ def contact_clearance(
         report.dropped_volume += volume
         if report.largest_drop is None or volume > largest:
             largest = volume
-            report.largest_drop = worst_gap([verts], {n: objects[n] for n in names})
+            report.largest_drop = worst_gap([verts], near)
     return out, report
+
+
+def _faces_moved_in(
+    verts: np.ndarray,
+    eq: np.ndarray,
+    faces: list[np.ndarray],
+    offset: float,
+    touch: float,
+    near: Sequence[fcl.CollisionObject],
+) -> tuple[np.ndarray, int]:
+    """A piece's halfspaces (its face planes ``eq``, :func:`face_planes`) with every face that has one of ``near``
+    in front of it (:func:`_front_hits`) moved inward by ``offset``; and how many faces moved."""
+    hs = eq.copy()
+    moved = 0
+    for f in faces:
+        if _front_hits(verts, eq[f[0]], offset, touch, near):
+            hs[f, 3] += offset
+            moved += 1
+    return hs, moved
+
+
+def _clipped(
+    hs: np.ndarray,
+    near: Mapping[str, fcl.CollisionObject],
+    others: Mapping[str, trimesh.Trimesh],
+    offset: float,
+    max_clips: int,
+) -> tuple[np.ndarray | None, int]:
+    """The piece ``hs`` (halfspaces) as a polytope, cut while it comes closer than ``0.8 x offset`` to one of
+    ``near`` (whose exact mesh in ``others`` meets it at an edge or a corner) by the plane ``offset`` off that mesh's
+    face at the closest place, at most ``max_clips`` times; and the cuts made (None: nothing left)."""
+    result = _polytope(hs)
+    clips = 0
+    for _ in range(max_clips):
+        if result is None:
+            break
+        gap = worst_gap([result], near)
+        if gap is None or gap.distance >= 0.8 * offset:
+            break
+        hs, result = _least_cut(others[gap.neighbour], hs, np.asarray([gap.point]), offset)
+        clips += 1
+    return result, clips
+
+
+def _least_cut(
+    mesh: trimesh.Trimesh, hs: np.ndarray, point: np.ndarray, offset: float
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """``hs`` with the plane ``offset`` off one of the faces of ``mesh`` at its closest place to ``point`` (1x3)
+    added, and the polytope left: of the faces that meet there, the one whose plane cuts the least off."""
+    closest, _, tri = trimesh.proximity.closest_point(mesh, point)
+    q = closest[0]
+    cuts = []
+    for k in _incident_faces(mesh, q, int(tri[0])):  # keep m . (x - q) >= offset
+        m = np.asarray(mesh.face_normals)[k]
+        cut = np.vstack([hs, [*(-m), float(m @ q) + offset]])
+        kept = _polytope(cut)
+        cuts.append((_volume(kept), -len(cuts), cut, kept))
+    # where the closest place is an edge or a corner of the other part, the face whose plane cuts the least
+    # off the piece (the shaft's side, not its end, for a wedge of a top shell at a stick's bore: the end's
+    # plane cut 90 % of the piece away)
+    _, _, hs, kept = max(cuts, key=lambda c: c[:2])
+    return hs, kept
 
 
 def worst_gap(pieces: Sequence[np.ndarray], others: Mapping[str, fcl.CollisionObject]) -> Gap | None:

@@ -148,43 +148,60 @@ def gated_coacd_pieces(
                 f"{name}: CoACD pieces fail the gate ({'; '.join(failures)}); stopped after {spent:.0f} CPU s "
                 f"(limit {time_limit:g} s per part) without trying thresholds {list(thresholds[k:])}. {_ADVICE}"
             )
-        settings = {"v": CACHE_VERSION, "threshold": threshold, "seed": seed}
-        path = cache_dir / f"{_cache_key(decompose, settings)}.json"
-        cached = path.is_file()
-        if cached:
-            pieces = [np.asarray(p, dtype=np.float64) for p in json.loads(path.read_text())["pieces"]]
-        else:
-            try:
-                pieces = coacd_pieces(name, decompose, threshold, seed, volume_tolerance=1.0)  # volume judged below
-            except GeometryError as exc:
-                failures.append(f"threshold {threshold}: {exc}")
-                continue
-            cache_dir.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_suffix(f".{os.getpid()}.tmp")
-            tmp.write_text(json.dumps({"part": name, "settings": settings, "pieces": [p.tolist() for p in pieces]}))
-            tmp.replace(path)
+        try:
+            pieces, cached = _cached_coacd(name, decompose, threshold, seed, cache_dir)
+        except GeometryError as exc:
+            failures.append(f"threshold {threshold}: {exc}")
+            continue
         volume = check_pieces(name, pieces, reference_volume, volume_tolerance=1.0)["volume_error"]
         probe = shrink_by_tolerance(pieces, touch_tolerance) if gap <= 0 else pieces
-        gaps = {o: piece_gap(probe, obj) for o, obj in others.items()}
-        worst = min(gaps, key=gaps.get) if gaps else None
-        min_gap = gaps[worst] if worst else np.inf
+        worst, min_gap = _closest(probe, others)
         ok_gap = worst is None or (min_gap > 0 if gap <= 0 else min_gap >= need)
         if ok_gap and volume <= VOLUME_TOLERANCE:
             report = GateReport(name, threshold, len(pieces), time.process_time() - t0, float(min_gap), volume, k + 1)
             report.cached = cached
             return pieces, report
-        why = []
-        if not ok_gap:
-            from mani_assembly.geometry.clearance import worst_gap
-
-            depth = "overlaps it" if min_gap < 0 else f"keeps only {min_gap * 1e3:.3f} mm"
-            place = worst_gap(probe, {worst: others[worst]})
-            at = f" at {format_point_mm(place.point)}" if place is not None else ""
-            why.append(f"a piece intrudes into {worst!r}{at} ({depth}; needs {max(need, 0) * 1e3:.3f} mm)")
+        why = [] if ok_gap else [_intrusion(probe, others, worst, min_gap, need)]
         if volume > VOLUME_TOLERANCE:
             why.append(f"volume {100 * volume:.1f} % off (tolerance {100 * VOLUME_TOLERANCE:.0f} %)")
         failures.append(f"threshold {threshold} ({len(pieces)} pieces): " + " and ".join(why))
     raise GeometryError(f"{name}: CoACD pieces fail the gate at every threshold ({'; '.join(failures)}). {_ADVICE}")
+
+
+def _cached_coacd(
+    name: str, decompose: trimesh.Trimesh, threshold: float, seed: int, cache_dir: Path
+) -> tuple[list[np.ndarray], bool]:
+    """CoACD's pieces of ``decompose`` at ``threshold`` and ``seed``, and whether they came from ``cache_dir``
+    (else they are made now, volume unjudged, and cached there)."""
+    settings = {"v": CACHE_VERSION, "threshold": threshold, "seed": seed}
+    path = cache_dir / f"{_cache_key(decompose, settings)}.json"
+    if path.is_file():
+        return [np.asarray(p, dtype=np.float64) for p in json.loads(path.read_text())["pieces"]], True
+    pieces = coacd_pieces(name, decompose, threshold, seed, volume_tolerance=1.0)  # volume judged by the gate
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(f".{os.getpid()}.tmp")
+    tmp.write_text(json.dumps({"part": name, "settings": settings, "pieces": [p.tolist() for p in pieces]}))
+    tmp.replace(path)
+    return pieces, False
+
+
+def _closest(probe: list[np.ndarray], others: Mapping[str, fcl.CollisionObject]) -> tuple[str | None, float]:
+    """The other part the pieces come closest to, and their distance to it (None and inf: no others)."""
+    gaps = {o: piece_gap(probe, obj) for o, obj in others.items()}
+    worst = min(gaps, key=gaps.get) if gaps else None
+    return worst, gaps[worst] if worst else np.inf
+
+
+def _intrusion(
+    probe: list[np.ndarray], others: Mapping[str, fcl.CollisionObject], worst: str, min_gap: float, need: float
+) -> str:
+    """Why the pieces fail the gate's gap: the part they come too close to, where, and how close."""
+    from mani_assembly.geometry.clearance import worst_gap
+
+    depth = "overlaps it" if min_gap < 0 else f"keeps only {min_gap * 1e3:.3f} mm"
+    place = worst_gap(probe, {worst: others[worst]})
+    at = f" at {format_point_mm(place.point)}" if place is not None else ""
+    return f"a piece intrudes into {worst!r}{at} ({depth}; needs {max(need, 0) * 1e3:.3f} mm)"
 
 
 _ADVICE = (

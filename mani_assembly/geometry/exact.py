@@ -31,6 +31,7 @@ from mani_assembly.geometry.pieces import pieces_to_manifold
 from mani_assembly.geometry.verify import piece_width
 
 if TYPE_CHECKING:
+    from mani_assembly.geometry.clearance import ClearanceReport, Gap
     from mani_assembly.geometry.coacd import GateReport
 
 MAX_PIECES = 512
@@ -328,23 +329,49 @@ def gated_exact_pieces(
     :class:`GeometryError` naming the part, the neighbour, the place (mm) and the option to change where the pieces
     fail the gate.
     """
-    from mani_assembly.geometry.clearance import contact_clearance, worst_gap
-    from mani_assembly.geometry.coacd import GAP_FRACTION, GateReport, format_point_mm, shrink_by_tolerance
+    from mani_assembly.geometry.clearance import contact_clearance
+    from mani_assembly.geometry.coacd import GateReport
     from mani_assembly.geometry.mesh_bvh import bvh_model
-    from mani_assembly.geometry.verify import check_pieces
 
     t0 = time.process_time()
     pieces, report = exact_pieces(vertices, faces, name, max_pieces)
     exact_objects = {n: fcl.CollisionObject(bvh_model(m.vertices, m.faces)) for n, m in others.items()}
-    done = None
+    done, against = None, touching_others or exact_objects
     if gap > 0:
         pieces, done = contact_clearance(pieces, others, gap, touch_tolerance)
+        against = exact_objects
+    worst = _gated_gap(name, pieces, gap, touch_tolerance, against)
+    volume_error = _gated_volume(name, pieces, reference_volume, lowest_volume, volume_tolerance, done, gap)
+    gate = GateReport(
+        name,
+        None,
+        len(pieces),
+        time.process_time() - t0,
+        float(worst.distance) if worst is not None else float("inf"),
+        volume_error,
+        1,
+        method="exact",
+        note=_exact_note(report, done, gap),
+    )
+    return pieces, gate
+
+
+def _gated_gap(
+    name: str, pieces: list[np.ndarray], gap: float, touch_tolerance: float, others: Mapping[str, fcl.CollisionObject]
+) -> Gap | None:
+    """The pieces' closest approach to ``others``; raises :class:`GeometryError` naming the piece, the neighbour and
+    the place where it is under :data:`~mani_assembly.geometry.coacd.GAP_FRACTION` x ``gap`` (``gap`` > 0), or
+    where the pieces shrunk by ``touch_tolerance`` meet it (``gap`` = 0)."""
+    from mani_assembly.geometry.clearance import worst_gap
+    from mani_assembly.geometry.coacd import GAP_FRACTION, format_point_mm, shrink_by_tolerance
+
+    if gap > 0:
         need = GAP_FRACTION * gap
-        worst = worst_gap(pieces, exact_objects)
+        worst = worst_gap(pieces, others)
         ok = worst is None or worst.distance >= need
     else:
         need = 0.0
-        worst = worst_gap(shrink_by_tolerance(pieces, touch_tolerance), touching_others or exact_objects)
+        worst = worst_gap(shrink_by_tolerance(pieces, touch_tolerance), others)
         ok = worst is None or worst.distance > 0
     if not ok:
         depth = "overlaps it" if worst.distance < 0 else f"keeps only {worst.distance * 1e3:.3f} mm"
@@ -353,6 +380,23 @@ def gated_exact_pieces(
             f"{format_point_mm(worst.point)} in the assembled pose ({depth}; needs {need * 1e3:.3f} mm). "
             + (_THINNER_THAN_CLEARANCE if gap > 0 else _OVERLAP_IN_CAD)
         )
+    return worst
+
+
+def _gated_volume(
+    name: str,
+    pieces: list[np.ndarray],
+    reference_volume: float,
+    lowest_volume: float,
+    volume_tolerance: float,
+    done: ClearanceReport | None,
+    gap: float,
+) -> float:
+    """The pieces' volume error (:func:`~mani_assembly.geometry.verify.check_pieces`); where they do not fill the
+    part, the error names what the clearance (``done``) dropped, if it dropped a piece."""
+    from mani_assembly.geometry.coacd import format_point_mm
+    from mani_assembly.geometry.verify import check_pieces
+
     try:
         numbers = check_pieces(
             name, pieces, reference_volume, volume_tolerance=volume_tolerance, lowest_volume=lowest_volume
@@ -367,18 +411,7 @@ def gated_exact_pieces(
             f"{drop.neighbour!r} at {format_point_mm(drop.point)} in the assembled pose. Plan with a smaller "
             f"--clearance, or thicken the part there"
         ) from exc
-    gate = GateReport(
-        name,
-        None,
-        len(pieces),
-        time.process_time() - t0,
-        float(worst.distance) if worst is not None else float("inf"),
-        float(numbers["volume_error"]),
-        1,
-        method="exact",
-        note=_exact_note(report, done, gap),
-    )
-    return pieces, gate
+    return float(numbers["volume_error"])
 
 
 _THINNER_THAN_CLEARANCE = (

@@ -214,42 +214,13 @@ def write_assembly_assets(
     name = spec.name
     meshes, pieces, report = verify_assembly(spec)
     out = Path(out)
-    (out / "parts").mkdir(parents=True, exist_ok=True)
-    for old in (out / "parts").glob("*.obj"):
-        if old.stem not in meshes:
-            old.unlink()
-    for part, mesh in meshes.items():
-        write_obj(out / "parts" / f"{part}.obj", mesh)
+    _write_part_meshes(out / "parts", meshes)
     meta = {"assembly": name, "clearance_m": clearance_m, "source": "exact (extruded regions)"}
     save_pieces(out / "collision.json", pieces, meta)
     colors = {p.name: p.color for p in spec.parts}
-    manifest = {
-        "schema_version": 1,
-        "assembly": name,
-        "description": spec.description,
-        "units": "m",
-        "clearance_m": clearance_m,
-        "parts": [{"name": p.name, "mesh": f"parts/{p.name}.obj", "color": list(p.color)} for p in spec.parts],
-        "joints": [
-            {"part": j.part, "section": list(j.section), "other": j.other, "insert_along": j.insert_along}
-            for j in spec.joints
-        ],
-        "gate": report,
-        **(extra or {}),
-    }
+    manifest = _manifest(spec, clearance_m, report, extra)
     if lead_in:
-        chamfer_mm = fmb.PRESETS["paper"].chamfer_mm
-        _, lead_in_pieces, lead_in_report = verify_assembly(spec, chamfer_mm)
-        lead_in_file = lead_in_collision_name(chamfer_mm)
-        save_pieces(
-            out / lead_in_file, lead_in_pieces, {**meta, "preset": "paper", "lead_in_chamfer_m": chamfer_mm * 1e-3}
-        )
-        manifest["lead_in"] = {
-            "preset": "paper",
-            "chamfer_m": chamfer_mm * 1e-3,
-            "collision": lead_in_file,
-            "gate": lead_in_report,
-        }
+        manifest["lead_in"] = _write_lead_in_pieces(spec, out, meta)
     (out / "manifest.json").write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n")
     if preview:
         render_preview(out / "preview.png", meshes, colors, name)
@@ -261,6 +232,49 @@ def write_assembly_assets(
         "min_joint_gap_m": min((j["gap_m"] for j in report["joints"]), default=None),
         "overlaps_checked": report["overlaps_checked"],
         "out": str(out),
+    }
+
+
+def _write_part_meshes(folder: Path, meshes: dict[str, trimesh.Trimesh]) -> None:
+    """One OBJ per part in ``folder``, after removing the OBJs of parts the assembly no longer has."""
+    folder.mkdir(parents=True, exist_ok=True)
+    for old in folder.glob("*.obj"):
+        if old.stem not in meshes:
+            old.unlink()
+    for part, mesh in meshes.items():
+        write_obj(folder / f"{part}.obj", mesh)
+
+
+def _manifest(spec: Assembly, clearance_m: float, report: dict[str, Any], extra: dict[str, Any] | None) -> dict:
+    """``manifest.json``: the assembly, its parts' meshes and colours, its joints and the gate's report."""
+    return {
+        "schema_version": 1,
+        "assembly": spec.name,
+        "description": spec.description,
+        "units": "m",
+        "clearance_m": clearance_m,
+        "parts": [{"name": p.name, "mesh": f"parts/{p.name}.obj", "color": list(p.color)} for p in spec.parts],
+        "joints": [
+            {"part": j.part, "section": list(j.section), "other": j.other, "insert_along": j.insert_along}
+            for j in spec.joints
+        ],
+        "gate": report,
+        **(extra or {}),
+    }
+
+
+def _write_lead_in_pieces(spec: Assembly, out: Path, meta: dict[str, Any]) -> dict[str, Any]:
+    """The ``paper`` preset's collision pieces (chamfered lead-ins), verified and written beside ``collision.json``;
+    returns the manifest's ``lead_in``."""
+    chamfer_mm = fmb.PRESETS["paper"].chamfer_mm
+    _, lead_in_pieces, lead_in_report = verify_assembly(spec, chamfer_mm)
+    lead_in_file = lead_in_collision_name(chamfer_mm)
+    save_pieces(out / lead_in_file, lead_in_pieces, {**meta, "preset": "paper", "lead_in_chamfer_m": chamfer_mm * 1e-3})
+    return {
+        "preset": "paper",
+        "chamfer_m": chamfer_mm * 1e-3,
+        "collision": lead_in_file,
+        "gate": lead_in_report,
     }
 
 
