@@ -178,16 +178,16 @@ def _add_demo_options(demo: argparse.ArgumentParser) -> None:
     demo.add_argument("--no-video", action="store_true", help="skip rendering (no Vulkan renderer needed)")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="mani-assembly", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
-
+def _add_assets_parser(sub) -> None:
     assets = sub.add_parser("assets", help="asset generation")
     assets_sub = assets.add_subparsers(dest="assets_command", required=True)
     build = assets_sub.add_parser("build", help="build and verify collision assets into assets/")
     build.add_argument("--set", default="fmb", help="fmb, one assembly name, or all (default: fmb)")
     build.set_defaults(func=_cmd_assets_build)
 
+
+def _add_demo_parsers(sub) -> None:
+    """The three demos: ``demo`` (a whole assembly), ``demo-peg`` and ``demo-steps``."""
     demo = sub.add_parser("demo", help="a whole assembly in one two-arm Assembly-v1 rollout; write mp4 + JSON")
     demo.add_argument("--assembly", default="beams", help="a shipped assembly (default: beams)")
     demo.add_argument("--controller", default="motion_tracking", help=f"one of: {', '.join(POLICY_KINDS)}")
@@ -223,6 +223,8 @@ def build_parser() -> argparse.ArgumentParser:
     steps.add_argument("--height", type=int, default=240)
     steps.set_defaults(func=_cmd_demo_steps)
 
+
+def _add_bench_parser(sub) -> None:
     bench = sub.add_parser("bench", help="control steps/s of FMBPegInsert-v1 vs ManiSkill's PegInsertionSide-v1")
     bench.add_argument("--json", action="store_true", help="print the result as JSON")
     bench.add_argument("--steps", type=int, default=300, help="timed control steps per env and round")
@@ -244,6 +246,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bench.set_defaults(func=_cmd_bench)
 
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="mani-assembly", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    _add_assets_parser(sub)
+    _add_demo_parsers(sub)
+    _add_bench_parser(sub)
     for name, (module, text) in FORWARDED.items():
         p = sub.add_parser(name, help=text, add_help=False)
         p.add_argument("rest", nargs=argparse.REMAINDER)

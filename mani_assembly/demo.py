@@ -68,23 +68,28 @@ def run_assembly_demo(
         "wall_time_s": round(time.perf_counter() - start, 1),
     }
     if video:
-        import imageio.v2 as imageio
-
-        videos = sorted((out_dir / "video").glob("*.mp4"), key=lambda p: p.stat().st_mtime)
-        video_path = out_dir / f"{stem}.mp4"
-        videos[-1].replace(video_path)
-        summary["video"] = str(video_path)
-        reader = imageio.get_reader(video_path)
-        n = reader.count_frames()
-        strip = [reader.get_data(i) for i in (0, n // 3, 2 * n // 3, n - 1)]
-        picture = out_dir / f"{stem}.png"
-        imageio.imwrite(picture, np.concatenate(strip, axis=1))
-        summary["picture"] = str(picture)
-        summary["trajectory"] = str(sorted((out_dir / "video").glob("*.h5"))[-1])
+        summary.update(_keep_assembly_video(out_dir, stem))
     summary_path = out_dir / f"{stem}.json"
     summary["summary"] = str(summary_path)
     summary_path.write_text(json.dumps(summary, indent=2) + "\n")
     return summary
+
+
+def _keep_assembly_video(out_dir: Path, stem: str) -> dict[str, str]:
+    """The rollout's video (the newest ``RecordEpisode`` wrote under ``out_dir/video``) moved to ``out_dir/stem.mp4``,
+    a strip of four of its frames beside it (start, a third, two thirds, end), and the newest trajectory file."""
+    import imageio.v2 as imageio
+
+    videos = sorted((out_dir / "video").glob("*.mp4"), key=lambda p: p.stat().st_mtime)
+    video_path = out_dir / f"{stem}.mp4"
+    videos[-1].replace(video_path)
+    reader = imageio.get_reader(video_path)
+    n = reader.count_frames()
+    strip = [reader.get_data(i) for i in (0, n // 3, 2 * n // 3, n - 1)]
+    picture = out_dir / f"{stem}.png"
+    imageio.imwrite(picture, np.concatenate(strip, axis=1))
+    trajectory = sorted((out_dir / "video").glob("*.h5"))[-1]
+    return {"video": str(video_path), "picture": str(picture), "trajectory": str(trajectory)}
 
 
 def run_demo(
@@ -138,19 +143,24 @@ def run_demo(
         "wall_time_s": round(time.perf_counter() - start, 2),
     }
     if video:
-        import imageio.v2 as imageio
-
-        video_path = out_dir / f"{stem}.mp4"
-        imageio.mimsave(video_path, frames, fps=25, macro_block_size=16)
-        summary["video"] = str(video_path)
-        strip_path = out_dir / f"{stem}.png"  # start, half-way and last frame side by side (the README picture)
-        imageio.imwrite(strip_path, np.concatenate([frames[0], frames[steps // 2], frames[steps]], axis=1))
-        summary["picture"] = str(strip_path)
+        summary.update(_write_peg_video(frames, steps, out_dir, stem))
     summary_path = out_dir / f"{stem}.json"
     summary["summary"] = str(summary_path)
     summary_path.write_text(json.dumps(summary, indent=2) + "\n")
     env.close()
     return summary
+
+
+def _write_peg_video(frames: list[np.ndarray], steps: int, out_dir: Path, stem: str) -> dict[str, str]:
+    """The episode's ``frames`` as ``out_dir/stem.mp4`` (25 fps) and its start, half-way and last frame side by side
+    as ``stem.png`` (the README picture)."""
+    import imageio.v2 as imageio
+
+    video_path = out_dir / f"{stem}.mp4"
+    imageio.mimsave(video_path, frames, fps=25, macro_block_size=16)
+    strip_path = out_dir / f"{stem}.png"
+    imageio.imwrite(strip_path, np.concatenate([frames[0], frames[steps // 2], frames[steps]], axis=1))
+    return {"video": str(video_path), "picture": str(strip_path)}
 
 
 def run_step_pictures(

@@ -79,8 +79,27 @@ def record_task(
         source_desc=f"mani-assembly demos: {controller} on {task}, noise {noise:g} ({noise_mode}), robot {robot}",
     )
     acting = policy.wrap(recorder)  # the recorder sits under a checkpoint's wrapper: it keeps the env's actions
+    seeds = range(seed_start, seed_start + episodes)
+    successes, steps = _record_episodes(acting, policy, recorder, seeds, save_video, bar)
+    recorder.close()
+    return {
+        "task": task,
+        "env_id": env_id,
+        "source": folder.name,
+        "episodes": episodes,
+        "successes": successes,
+        "steps": steps,
+        "trajectory": str(where / f"{TRAJECTORY_NAME}.h5"),
+        "json": str(where / f"{TRAJECTORY_NAME}.json"),
+        "wall_s": round(time.perf_counter() - start, 2),
+    }
+
+
+def _record_episodes(acting, policy, recorder, seeds: range, save_video: bool, bar) -> tuple[int, list[int]]:
+    """An episode of ``policy`` from each seed to its end, each flushed by ``recorder`` (its video too with
+    ``save_video``) and counted on ``bar``; returns the successes and each episode's control steps."""
     successes, steps = 0, []
-    for seed in range(seed_start, seed_start + episodes):
+    for seed in seeds:
         obs, _ = acting.reset(seed=seed)
         policy.reset(seed)
         n = 0
@@ -96,18 +115,7 @@ def record_task(
         steps.append(n)
         if bar is not None:
             bar.update(1)
-    recorder.close()
-    return {
-        "task": task,
-        "env_id": env_id,
-        "source": folder.name,
-        "episodes": episodes,
-        "successes": successes,
-        "steps": steps,
-        "trajectory": str(where / f"{TRAJECTORY_NAME}.h5"),
-        "json": str(where / f"{TRAJECTORY_NAME}.json"),
-        "wall_s": round(time.perf_counter() - start, 2),
-    }
+    return successes, steps
 
 
 def record_suite(

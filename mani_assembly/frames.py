@@ -146,7 +146,22 @@ def insertion_frame(
     ``Pose.create(insertion_frame(...))`` gives a ManiSkill ``Pose`` (in float32). The inputs are validated, which
     costs two host-device synchronisations: build the frame at reset, not every step.
     """
-    goal = _raw(goal_pose)
+    goal, z = _broadcast_goal_and_z(insertion_direction, _raw(goal_pose))
+    goal_rot = quaternion_to_matrix(goal[..., 3:])  # columns: the goal's axes in the world
+    eye = torch.eye(3, dtype=z.dtype, device=z.device)
+    candidates = [goal_rot[..., :, 0], goal_rot[..., :, 1], eye[0].expand_as(z), eye[1].expand_as(z)]
+    if reference_axis is not None:
+        _check_vectors("reference_axis", reference_axis, 3)
+        candidates.insert(0, reference_axis.to(z.dtype).expand_as(z))
+    x = _secondary_axis(z, candidates, degenerate_tol)
+    y = torch.cross(z, x, dim=-1)
+    rot = torch.stack([x, y, z], dim=-1)
+    return torch.cat([goal[..., :3], matrix_to_quaternion(rot)], dim=-1)
+
+
+def _broadcast_goal_and_z(insertion_direction: torch.Tensor, goal: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`insertion_frame`'s inputs checked and broadcast to one batch: the goal ``(B, 7)`` and the frame's z
+    axis, ``-insertion_direction`` normalised ``(B, 3)``."""
     _check_vectors("insertion_direction", insertion_direction, 3)
     _check_vectors("goal_pose", goal, 7)
     (batch,) = torch.broadcast_shapes(insertion_direction.shape[:1], goal.shape[:1])
@@ -161,15 +176,12 @@ def insertion_frame(
             raise ValueError(f"insertion_direction must be a finite non-zero vector; it is not for batch entries {bad}")
         bad = torch.nonzero(bad_goal).flatten().tolist()
         raise ValueError(f"goal_pose quaternion must be a unit quaternion (wxyz); it is not for batch entries {bad}")
-    z = -direction / norm
+    return goal, -direction / norm
 
-    goal_rot = quaternion_to_matrix(goal[..., 3:])  # columns: the goal's axes in the world
-    eye = torch.eye(3, dtype=z.dtype, device=z.device)
-    candidates = [goal_rot[..., :, 0], goal_rot[..., :, 1], eye[0].expand_as(z), eye[1].expand_as(z)]
-    if reference_axis is not None:
-        _check_vectors("reference_axis", reference_axis, 3)
-        candidates.insert(0, reference_axis.to(z.dtype).expand_as(z))
 
+def _secondary_axis(z: torch.Tensor, candidates: list[torch.Tensor], degenerate_tol: float) -> torch.Tensor:
+    """The x axis of :func:`insertion_frame`: the first of ``candidates`` whose projection off ``z`` is not
+    degenerate, made perpendicular to ``z`` and normalised."""
     # Walk the chain from the last candidate to the first, so the first non-degenerate one wins.
     x = torch.zeros_like(z)
     found = torch.zeros_like(z[..., :1], dtype=torch.bool)
@@ -189,10 +201,7 @@ def insertion_frame(
         )
     # A second Gram-Schmidt pass: with a reference close to z the first projection keeps ~eps/sin(angle) of z.
     x = x - (x * z).sum(-1, keepdim=True) * z
-    x = x / torch.linalg.vector_norm(x, dim=-1, keepdim=True)
-    y = torch.cross(z, x, dim=-1)
-    rot = torch.stack([x, y, z], dim=-1)
-    return torch.cat([goal[..., :3], matrix_to_quaternion(rot)], dim=-1)
+    return x / torch.linalg.vector_norm(x, dim=-1, keepdim=True)
 
 
 def world_to_frame_pose(frame: torch.Tensor | Pose, pose_world: torch.Tensor | Pose) -> torch.Tensor:

@@ -117,7 +117,7 @@ def episode_outcomes(
     return outcomes
 
 
-def main(argv: list[str] | None = None) -> int:
+def _build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument(
         "--gains", nargs="+", default=["500:10:tcp", "500:10:tip", "500:3:tip", "500:1:tip", "500:1:tcp", "1000:1:tip"]
@@ -142,7 +142,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=4, help="seeds per peg")
     parser.add_argument("--seed-start", type=int, default=TUNING_SEED_START)
     parser.add_argument("--out", type=Path, default=None)
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _build_parser().parse_args(argv)
     torch.set_num_threads(1)
     seeds = range(args.seed_start, args.seed_start + args.episodes)
     rows = []

@@ -8,7 +8,8 @@ error) and ``misaligned`` (in-hand error of up to 1 mm / 1 deg, drawn per seed).
 - ``success``: the env's success at the end (tip >= 10 mm inside the hole, within 5 mm of its axis);
 - ``full``: the tip within 1 mm of the inserted depth (25 mm);
 - ``penetration``: the deepest point of one body inside the other over the episode (mm), from the exact pieces:
-  peg vertices and edge samples tested against the board's convex pieces and vice versa, in true poses;
+  peg vertices and edge samples tested against the board's convex pieces and vice versa, in true poses
+  (:mod:`~mani_assembly.bench.penetration`);
 - ``jitter``: RMS of the second difference of the tip position over the hold (um per control step, pose
   differences, since PhysX's body velocity is biased under joints);
 - control steps/s of ``env.step`` alone (tracker included, measurement excluded).
@@ -30,10 +31,10 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import torch
-from scipy.spatial import ConvexHull
 from tqdm import tqdm
 
 import mani_assembly.envs  # noqa: F401  (registers the tasks, as `import mani_skill.envs` does)
+from mani_assembly.bench.penetration import PenetrationProbe
 from mani_assembly.cad.fmb import PEG_NAMES
 from mani_assembly.cad.fmb_assets import load_fmb_asset
 from mani_assembly.control.motion_tracking import MotionTracker, MotionTrackerConfig
@@ -43,7 +44,6 @@ from mani_assembly.sim import settings as sim_defaults
 
 CASES = {"aligned": (0.0, 0.0), "misaligned": (0.001, 1.0)}  # in-hand error: metres, degrees (upper bounds)
 BASE_CONTROL_FREQ = 25  # the tracker's speed and the step budgets are given at this rate and scaled to others
-EDGE_SAMPLE_SPACING = 0.002  # m
 SETTLE_STEP = 2e-6  # m per control step: the peg counts as settled below this
 STUCK_STEPS = 12  # control steps (at 25 Hz) ...
 STUCK_PROGRESS = 1e-4  # m: ... over which a jammed peg advances less than this along the hole axis
@@ -84,52 +84,6 @@ class Settings:
                 )
             ),
         )
-
-
-class PenetrationProbe:
-    """Deepest point of the peg inside the board or of the board inside the peg, from their exact convex pieces."""
-
-    def __init__(self, peg_pieces: list[np.ndarray], board_pieces: list[np.ndarray]):
-        self.peg_points = _surface_samples(peg_pieces)
-        self.board_points = _surface_samples(board_pieces)
-        self.peg_planes = [ConvexHull(p).equations for p in peg_pieces]
-        self.board_planes = [ConvexHull(p).equations for p in board_pieces]
-
-    def __call__(self, peg_in_board: np.ndarray) -> float:
-        """Penetration (m) for the peg pose in the board frame, a 4x4 matrix."""
-        rot, trans = peg_in_board[:3, :3], peg_in_board[:3, 3]
-        peg_pts = self.peg_points @ rot.T + trans
-        board_pts = (self.board_points - trans) @ rot
-        return max(_depth_inside(peg_pts, self.board_planes), _depth_inside(board_pts, self.peg_planes))
-
-
-def _surface_samples(pieces: list[np.ndarray]) -> np.ndarray:
-    """Hull vertices plus points every ``EDGE_SAMPLE_SPACING`` along every hull edge."""
-    out = []
-    for piece in pieces:
-        hull = ConvexHull(piece)
-        out.append(piece[hull.vertices])
-        edges = {
-            tuple(sorted((int(a), int(b))))
-            for s in hull.simplices
-            for a, b in ((s[0], s[1]), (s[1], s[2]), (s[2], s[0]))
-        }
-        for a, b in edges:
-            n = int(np.linalg.norm(piece[b] - piece[a]) / EDGE_SAMPLE_SPACING)
-            if n > 0:
-                t = np.linspace(0.0, 1.0, n + 2)[1:-1, None]
-                out.append(piece[a] * (1 - t) + piece[b] * t)
-    return np.unique(np.round(np.concatenate(out), 9), axis=0)
-
-
-def _depth_inside(points: np.ndarray, planes: list[np.ndarray]) -> float:
-    """Largest depth of any point inside any convex piece given by its hull equations (n.x + d <= 0 inside)."""
-    best = 0.0
-    for eq in planes:
-        signed = points @ eq[:, :3].T + eq[:, 3]
-        depth = -signed.max(axis=1)
-        best = max(best, float(depth.max()))
-    return best
 
 
 def run_cell(

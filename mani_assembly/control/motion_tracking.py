@@ -99,34 +99,13 @@ class MotionTracker:
         start, end = path[:, 0, :3], path[:, -1, :3]
         direction = (end - start) / length[:, None].clamp(min=1e-9)
         if self._target_s is None or self._target_s.shape[0] != path.shape[0]:
-            self._target_s = progress.clamp(min=0.0)
-            self._waited = torch.zeros_like(progress, dtype=torch.long)
-            self._last_progress = progress.clone()
-            self._slow_steps = torch.zeros_like(progress, dtype=torch.long)
-            self._complying = torch.zeros_like(progress, dtype=torch.bool)
-            self._pushed = torch.zeros_like(progress, dtype=torch.bool)  # no target commanded yet
+            self._start(progress)
         if cfg.comply_after_stall:
-            # only a target the last command pushed ahead makes a part that lags it stalled: the first call's target
-            # (the part may start behind the path) and one held for the alignment (the part slows as it closes on
-            # it, in free space) were never pushed
-            leading = self._pushed & (self._target_s > progress + cfg.stall_progress)
-            slow = leading & (progress - self._last_progress < cfg.stall_progress)
-            self._slow_steps = torch.where(slow, self._slow_steps + 1, torch.zeros_like(self._slow_steps))
-            self._complying = self._complying | (self._slow_steps >= cfg.stall_steps)
-            self._last_progress = progress.clone()
+            self._count_stall(progress)
         near_end = self._target_s >= length - cfg.final_zone if cfg.final_zone > 0 else torch.zeros_like(length).bool()
         advance = torch.where(near_end, torch.full_like(length, cfg.final_speed), torch.full_like(length, cfg.speed))
         if cfg.align_zone > 0:
-            off = believed.p - start - direction * progress[:, None]
-            turn = quaternion_to_axis_angle(quaternion_multiply(path[:, -1, 3:], quaternion_invert(believed.q)))
-            aligned = (torch.linalg.norm(off, dim=1) <= cfg.align_lateral) & (
-                torch.linalg.norm(turn, dim=1) <= cfg.align_angle
-            )
-            waiting = ~aligned & (self._target_s <= cfg.align_zone) & (self._target_s + advance > cfg.align_zone)
-            self._waited = torch.where(waiting, self._waited + 1, self._waited)
-            waiting = waiting & (self._waited <= cfg.align_patience)
-            advance = torch.where(waiting, (cfg.align_zone - self._target_s).clamp(min=0.0), advance)
-            self._pushed = ~waiting
+            advance = self._wait_for_alignment(advance, believed, start, direction, progress, path[:, -1, 3:])
         else:
             self._pushed = torch.ones_like(self._pushed)
         self._target_s = torch.minimum(self._target_s + advance, progress + cfg.max_lead)
@@ -136,20 +115,7 @@ class MotionTracker:
         reference = env.command_reference()  # the pose actions are deltas of (under admittance: the commanded one)
         if cfg.comply_after_stall:  # in contact: push along the axis from where the part is, let the rest give
             off_line = believed.p - start - direction * progress[:, None]
-            off_line = off_line * (
-                cfg.comply_lateral / torch.linalg.norm(off_line, dim=1, keepdim=True).clamp(min=1e-9)
-            ).clamp(max=1.0)
-            along = target_p + off_line
-            turn = quaternion_to_axis_angle(quaternion_multiply(believed.q, quaternion_invert(target_q)))
-            if cfg.comply_rotation_gain != 1.0:  # the wrist's give this step, taken gain times over
-                give = quaternion_to_axis_angle(quaternion_multiply(believed.q, quaternion_invert(reference.q)))
-                turn = turn + (cfg.comply_rotation_gain - 1.0) * give
-            turn = turn * (cfg.comply_angle / torch.linalg.norm(turn, dim=1, keepdim=True).clamp(min=1e-9)).clamp(
-                max=1.0
-            )
-            comply = self._complying[:, None]
-            target_p = torch.where(comply, along, target_p)
-            target_q = torch.where(comply, quaternion_multiply(axis_angle_to_quaternion(turn), target_q), target_q)
+            target_p, target_q = self._comply(target_p, target_q, off_line, believed.q, reference.q)
         dp = (target_p - reference.p) / env.action_pos_scale
         drot = quaternion_to_axis_angle(quaternion_multiply(target_q, quaternion_invert(reference.q)))
         # translation and rotation each scaled down uniformly when they saturate, keeping their directions
@@ -157,6 +123,61 @@ class MotionTracker:
         dp = dp / dp.abs().amax(dim=1, keepdim=True).clamp(min=1.0)
         dr = dr / dr.abs().amax(dim=1, keepdim=True).clamp(min=1.0)
         return torch.cat([dp, dr], dim=1)
+
+    def _start(self, progress: torch.Tensor) -> None:
+        """A new episode (or batch): the target starts at the believed progress, nothing waited, stalled or pushed."""
+        self._target_s = progress.clamp(min=0.0)
+        self._waited = torch.zeros_like(progress, dtype=torch.long)
+        self._last_progress = progress.clone()
+        self._slow_steps = torch.zeros_like(progress, dtype=torch.long)
+        self._complying = torch.zeros_like(progress, dtype=torch.bool)
+        self._pushed = torch.zeros_like(progress, dtype=torch.bool)  # no target commanded yet
+
+    def _count_stall(self, progress: torch.Tensor) -> None:
+        """Count the slow steps of a pushed target; enough of them in a row switch to the contact mode for good.
+
+        Only a target the last command pushed ahead makes a part that lags it stalled: the first call's target (the
+        part may start behind the path) and one held for the alignment (the part slows as it closes on it, in free
+        space) were never pushed."""
+        cfg = self.config
+        leading = self._pushed & (self._target_s > progress + cfg.stall_progress)
+        slow = leading & (progress - self._last_progress < cfg.stall_progress)
+        self._slow_steps = torch.where(slow, self._slow_steps + 1, torch.zeros_like(self._slow_steps))
+        self._complying = self._complying | (self._slow_steps >= cfg.stall_steps)
+        self._last_progress = progress.clone()
+
+    def _wait_for_alignment(self, advance, believed, start, direction, progress, goal_q) -> torch.Tensor:
+        """``advance`` held at ``align_zone`` while the believed part is off the path's line or orientation (at most
+        ``align_patience`` steps); records which targets were pushed on."""
+        cfg = self.config
+        off = believed.p - start - direction * progress[:, None]
+        turn = quaternion_to_axis_angle(quaternion_multiply(goal_q, quaternion_invert(believed.q)))
+        aligned = (torch.linalg.norm(off, dim=1) <= cfg.align_lateral) & (
+            torch.linalg.norm(turn, dim=1) <= cfg.align_angle
+        )
+        waiting = ~aligned & (self._target_s <= cfg.align_zone) & (self._target_s + advance > cfg.align_zone)
+        self._waited = torch.where(waiting, self._waited + 1, self._waited)
+        waiting = waiting & (self._waited <= cfg.align_patience)
+        self._pushed = ~waiting
+        return torch.where(waiting, (cfg.align_zone - self._target_s).clamp(min=0.0), advance)
+
+    def _comply(self, target_p, target_q, off_line, believed_q, reference_q) -> tuple[torch.Tensor, torch.Tensor]:
+        """The contact mode's target where complying: the believed part's offset ``off_line`` from the path's line and
+        its turn from the target's orientation, each bounded (``comply_lateral``, ``comply_angle``)."""
+        cfg = self.config
+        off_line = off_line * (
+            cfg.comply_lateral / torch.linalg.norm(off_line, dim=1, keepdim=True).clamp(min=1e-9)
+        ).clamp(max=1.0)
+        along = target_p + off_line
+        turn = quaternion_to_axis_angle(quaternion_multiply(believed_q, quaternion_invert(target_q)))
+        if cfg.comply_rotation_gain != 1.0:  # the wrist's give this step, taken gain times over
+            give = quaternion_to_axis_angle(quaternion_multiply(believed_q, quaternion_invert(reference_q)))
+            turn = turn + (cfg.comply_rotation_gain - 1.0) * give
+        turn = turn * (cfg.comply_angle / torch.linalg.norm(turn, dim=1, keepdim=True).clamp(min=1e-9)).clamp(max=1.0)
+        comply = self._complying[:, None]
+        target_p = torch.where(comply, along, target_p)
+        target_q = torch.where(comply, quaternion_multiply(axis_angle_to_quaternion(turn), target_q), target_q)
+        return target_p, target_q
 
 
 def track_until_success(env, max_steps: int = 100, config: MotionTrackerConfig | None = None) -> dict:

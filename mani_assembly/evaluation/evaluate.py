@@ -132,8 +132,8 @@ def _check_arguments(
     return list(tasks or known[suite]), robot or default_robot(suite), recorded_preset
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="mani-assembly evaluate", description=__doc__)
+def _add_protocol_arguments(parser: argparse.ArgumentParser) -> None:
+    """What is evaluated: the policy, the suite, its episodes and seeds, the geometry, the robot and the error."""
     parser.add_argument("--policy", default="motion_tracking", help=f"one of: {', '.join(protocol.POLICY_KINDS)}")
     parser.add_argument("--suite", default="fmb", help="fmb, assemblies, or one assembly (beams, drone, ...)")
     parser.add_argument(
@@ -156,6 +156,10 @@ def main(argv: list[str] | None = None) -> int:
         "--robot", default=None, help="panda, floating_panda_gripper or xarm7 (default: panda for fmb, else floating)"
     )
     parser.add_argument("--noise", type=float, default=1.0, help="fraction of the 4 mm / 4 deg in-hand error")
+
+
+def _add_run_arguments(parser: argparse.ArgumentParser) -> None:
+    """How it runs: the workers and their backend, resuming, the horizon, the tasks, the success and the output."""
     parser.add_argument("--workers", type=int, default=2, help="worker processes (one env each)")
     add_backend_arguments(parser)
     parser.add_argument(
@@ -178,6 +182,27 @@ def main(argv: list[str] | None = None) -> int:
         f"{SEAT_TOLERANCE_M * 1e3:g} mm, as a whole-assembly rollout asks)",
     )
     parser.add_argument("--out", default=None, help="write the results JSON here")
+
+
+def _report(results: dict, args: argparse.Namespace) -> None:
+    """Print the results' row and mean (beside the paper's for the tracker on the pegs); write them to ``--out``."""
+    print(format_row(results))
+    lo, hi = results["mean_ci95"]
+    print(f"mean {results['mean_success']:.3f}, paired-bootstrap 95 % interval [{lo:.3f}, {hi:.3f}]")
+    if args.policy == "motion_tracking" and args.suite == "fmb":
+        paper = sum(PAPER_MOTION_TRACKING.values()) / len(PAPER_MOTION_TRACKING)
+        print(f"paper's motion-tracking row: mean {paper:.2f} (0.54-0.72)")
+    if args.out:
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(results, indent=2) + "\n")
+        print(f"wrote {out}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="mani-assembly evaluate", description=__doc__)
+    _add_protocol_arguments(parser)
+    _add_run_arguments(parser)
     args = parser.parse_args(argv)
     tasks = [t for t in args.tasks.split(",") if t] if args.tasks else None
     try:
@@ -203,15 +228,5 @@ def main(argv: list[str] | None = None) -> int:
         print(f"mani-assembly evaluate: {error}", file=sys.stderr)
         return 2
     results["command"] = "mani-assembly evaluate " + " ".join(argv if argv is not None else sys.argv[1:])
-    print(format_row(results))
-    lo, hi = results["mean_ci95"]
-    print(f"mean {results['mean_success']:.3f}, paired-bootstrap 95 % interval [{lo:.3f}, {hi:.3f}]")
-    if args.policy == "motion_tracking" and args.suite == "fmb":
-        paper = sum(PAPER_MOTION_TRACKING.values()) / len(PAPER_MOTION_TRACKING)
-        print(f"paper's motion-tracking row: mean {paper:.2f} (0.54-0.72)")
-    if args.out:
-        out = Path(args.out)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(results, indent=2) + "\n")
-        print(f"wrote {out}")
+    _report(results, args)
     return 0

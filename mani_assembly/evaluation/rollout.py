@@ -105,9 +105,6 @@ def run_rollouts(
     rebuilds its scene at every reset, so an episode does not depend on the episodes before it in its env, nor the
     document on the split (tests/test_assembly_env.py). ``resume``: a folder keeping each job's episodes as it
     finishes, for a rerun to skip."""
-    size = episodes if episodes_per_job is None else episodes_per_job
-    if size < 1 or episodes < 1:
-        raise ValueError(f"episodes ({episodes}) and episodes_per_job ({episodes_per_job}) must be positive")
     common = dict(
         assembly=assembly,
         plan=None if plan is None else str(plan),
@@ -120,12 +117,7 @@ def run_rollouts(
         preset=preset,
         transit_contacts=transit_contacts,
     )
-    jobs = [
-        {**common, "seed": s, "episodes": min(size, seed + episodes - s), "progress": progress}
-        for s in range(seed, seed + episodes, size)
-    ]
-    if video_dir and len(jobs) > 1:
-        raise ValueError("a video records the episodes of one env: leave episodes_per_job out with video_dir")
+    jobs = _rollout_jobs(common, seed, episodes, episodes_per_job, progress)
     name = assembly or Path(plan or "plan").name
     paths = None if resume is None else [Path(resume) / job_file(f"{name}-{j['seed']}", j, controller) for j in jobs]
     parts = map_jobs(
@@ -142,6 +134,21 @@ def run_rollouts(
     return results_document(
         parts[0]["assembly"], controller, noise, insertion_horizon, records, parts[0]["moving"], noise_mode, preset
     )
+
+
+def _rollout_jobs(common: dict, seed: int, episodes: int, episodes_per_job: int | None, progress: bool) -> list[dict]:
+    """The seeds ``seed .. seed + episodes - 1`` as jobs of ``episodes_per_job`` consecutive seeds (default: one job),
+    each with the ``common`` settings."""
+    size = episodes if episodes_per_job is None else episodes_per_job
+    if size < 1 or episodes < 1:
+        raise ValueError(f"episodes ({episodes}) and episodes_per_job ({episodes_per_job}) must be positive")
+    jobs = [
+        {**common, "seed": s, "episodes": min(size, seed + episodes - s), "progress": progress}
+        for s in range(seed, seed + episodes, size)
+    ]
+    if common["video_dir"] and len(jobs) > 1:
+        raise ValueError("a video records the episodes of one env: leave episodes_per_job out with video_dir")
+    return jobs
 
 
 def _rollout_job(job: dict) -> dict:
@@ -210,25 +217,7 @@ def results_document(
     """The rollout results: episodes, and summary rates with Wilson intervals."""
     n = len(records)
     whole = sum(r["whole_success"] for r in records)
-    steps = []
-    for k, name in enumerate(moving):
-        reached = [r for r in records if r["steps"][k]["success"] is not None]
-        ok = sum(1 for r in reached if r["steps"][k]["success"])
-        reasons: dict[str, int] = {}
-        for r in reached:
-            if not r["steps"][k]["success"]:
-                reasons[r["steps"][k]["reason"]] = reasons.get(r["steps"][k]["reason"], 0) + 1
-        steps.append(
-            {
-                "step": k,
-                "moving": name,
-                "reached": len(reached),
-                "success": ok,
-                "rate": ok / len(reached) if reached else None,
-                "wilson95": list(wilson_interval(ok, len(reached))) if reached else None,
-                "failures": reasons,
-            }
-        )
+    steps = [_step_summary(records, k, name) for k, name in enumerate(moving)]
     rates = [s["rate"] for s in steps]
     return {
         "schema_version": ROLLOUT_SCHEMA_VERSION,
@@ -257,6 +246,25 @@ def results_document(
             "median_wall_s": float(np.median([r["wall_s"] for r in records])) if n else None,
             "median_sim_time_s": float(np.median([r["sim_time_s"] for r in records])) if n else None,
         },
+    }
+
+
+def _step_summary(records: list, k: int, moving: str) -> dict:
+    """Step ``k``'s rate among the episodes that reached it, its Wilson interval and its failures by reason."""
+    reached = [r for r in records if r["steps"][k]["success"] is not None]
+    ok = sum(1 for r in reached if r["steps"][k]["success"])
+    reasons: dict[str, int] = {}
+    for r in reached:
+        if not r["steps"][k]["success"]:
+            reasons[r["steps"][k]["reason"]] = reasons.get(r["steps"][k]["reason"], 0) + 1
+    return {
+        "step": k,
+        "moving": moving,
+        "reached": len(reached),
+        "success": ok,
+        "rate": ok / len(reached) if reached else None,
+        "wilson95": list(wilson_interval(ok, len(reached))) if reached else None,
+        "failures": reasons,
     }
 
 
@@ -314,8 +322,8 @@ def _run_from(args: argparse.Namespace) -> dict:
     )
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="mani-assembly rollout", description=__doc__)
+def _add_protocol_arguments(parser: argparse.ArgumentParser) -> None:
+    """What is rolled out: the assembly or plan, the controller, the episodes, the error, the joints, the limits."""
     where = parser.add_mutually_exclusive_group(required=True)
     where.add_argument("--assembly", help="a shipped assembly: beams, stool, plumber_block, gamepad, toy_car, drone")
     where.add_argument("--plan", help="a plan folder or plan.json (bring your own CAD)")
@@ -344,6 +352,10 @@ def main(argv: list[str] | None = None) -> int:
         help="a contact the plan does not expect while an arm moves (above 10 N): fail the episode with "
         "collision_in_transit (default), or record it in the JSON and go on",
     )
+
+
+def _add_run_arguments(parser: argparse.ArgumentParser) -> None:
+    """How it runs: the video, the jobs, their workers and backend, resuming, the output."""
     parser.add_argument("--video", help="folder for RecordEpisode's mp4 and trajectory (renders: slower)")
     parser.add_argument("--frame-every", type=int, default=FRAME_EVERY, help="control steps per rendered frame")
     parser.add_argument(
@@ -361,6 +373,12 @@ def main(argv: list[str] | None = None) -> int:
         help="keep each job's episodes in DIR as it finishes; run again with the same DIR to skip the jobs done",
     )
     parser.add_argument("--out", help="write the results JSON here")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="mani-assembly rollout", description=__doc__)
+    _add_protocol_arguments(parser)
+    _add_run_arguments(parser)
     args = parser.parse_args(argv)
     try:
         check_policy(args.controller)

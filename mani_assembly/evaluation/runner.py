@@ -132,14 +132,7 @@ def evaluate_task(
     seeds = range(seed_start, seed_start + episodes)
     bar = tqdm(seeds, desc=f"{policy.split(':')[0]} {task}", unit="episode", leave=False, disable=not progress)
     for seed in bar:
-        obs, _ = env.reset(seed=seed)
-        controller.reset(seed)
-        hit = False
-        for _ in range(horizon):
-            obs, _, _, _, info = env.step(controller(env, obs))
-            hit = hit or bool(info["success"][0])
-            if hit and until_success:
-                break
+        hit, info = _run_episode(env, controller, seed, horizon, until_success)
         once += int(hit)
         outcomes.append(int(hit))
         at_end += int(bool(info["success"][0]))
@@ -156,6 +149,20 @@ def evaluate_task(
         "env_horizon_limit": limit,
         "wall_s": time.perf_counter() - start,
     }
+
+
+def _run_episode(env, controller: Controller, seed: int, horizon: int, until_success: bool) -> tuple[bool, dict]:
+    """One episode of ``horizon`` control steps (to its first success with ``until_success``): whether it succeeded
+    at some step, and the last step's ``info``."""
+    obs, _ = env.reset(seed=seed)
+    controller.reset(seed)
+    hit = False
+    for _ in range(horizon):
+        obs, _, _, _, info = env.step(controller(env, obs))
+        hit = hit or bool(info["success"][0])
+        if hit and until_success:
+            break
+    return hit, info
 
 
 def _episode_end(base, info: dict) -> dict:

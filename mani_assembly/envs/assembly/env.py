@@ -15,13 +15,11 @@ from pathlib import Path
 import numpy as np
 import sapien
 import torch
-import trimesh
 from gymnasium import spaces
 from mani_skill.envs.sapien_env import BaseEnv
 from mani_skill.sensors.camera import CameraConfig
 from mani_skill.utils import sapien_utils
 from mani_skill.utils.registration import register_env
-from mani_skill.utils.structs.pose import Pose
 
 from mani_assembly.envs.assembly.operations import (
     OPERATION_RUNS,
@@ -30,23 +28,17 @@ from mani_assembly.envs.assembly.operations import (
     script_time_limit,
     set_insertion_instance,
 )
+from mani_assembly.envs.assembly.parts import PartModels, build_part_actors, lay_in_fixtures
 from mani_assembly.envs.assembly.script import HOLDER, INSERTER, OPEN_FINGER_M, ROLES, Operation, compile_script
 from mani_assembly.envs.assembly.transit import TransitWatch, label_bodies
-from mani_assembly.envs.assembly_step import PART_COLORS
 from mani_assembly.envs.insertion.arms import ArmDriver, gripper_action
 from mani_assembly.envs.insertion.core import ActionConfig, InsertionCore
 from mani_assembly.envs.insertion.env import DEFAULT_ADMITTANCE
 from mani_assembly.envs.insertion.interface import CoreViews
-from mani_assembly.envs.insertion.sampling import (
-    NOISE,
-    episode_rng,
-    quat_from_matrix,
-    random_rotation,
-    random_translation,
-)
-from mani_assembly.frames import matrix_pose, pose_matrix
+from mani_assembly.envs.insertion.sampling import NOISE, episode_rng, random_rotation, random_translation
+from mani_assembly.frames import pose_matrix
 from mani_assembly.plans import load_workcell_spec
-from mani_assembly.plans.steps import part_actor_frames, resolve_step_plan
+from mani_assembly.plans.steps import resolve_step_plan
 from mani_assembly.protocol import (
     ASSEMBLY_PRESET,
     DEFAULT_NOISE_MODE,
@@ -55,23 +47,25 @@ from mani_assembly.protocol import (
     TRANSIT_CONTACTS,
     check_noise_mode,
 )
-from mani_assembly.sim.actors import build_pieces_actor
-from mani_assembly.sim.attach import detach, set_gravity
+from mani_assembly.sim.attach import detach
 from mani_assembly.sim.config import CONTROL_FREQ, SIM_FREQ, contact_sim_config
-from mani_assembly.sim.fixtures import (
-    assembly_sim_config_kwargs,
-    build_workcell,
-    load_fixture_pieces,
-    load_part_pieces,
-    part_actor_pieces,
-)
+from mani_assembly.sim.fixtures import assembly_sim_config_kwargs, build_workcell, load_fixture_pieces, load_part_pieces
 
 ASSEMBLY_VIEW_OFFSET_M = np.array([-0.3, -0.25, 0.18])  # the close-up render camera, from the assembly area's centre
 FAILURE_REASONS = ("grasp_missed", "collision_in_transit", "insertion_stuck", "part_dropped", "timeout")
 
 
-def _pose(m: np.ndarray) -> Pose:
-    return Pose.create(torch.as_tensor(matrix_pose(m), dtype=torch.float32)[None])
+def _check_one_cpu_env(robot_uids, supported: list, kwargs: dict) -> None:
+    """Assembly-v1 drives two Pandas (``supported``) by joint targets, one env per process on the CPU; ``kwargs``, the
+    env's keyword arguments for BaseEnv, get the CPU backend and joint position control where they leave them out."""
+    if tuple(robot_uids) not in [tuple(r) for r in supported]:
+        raise ValueError(f"Assembly-v1: robot_uids {robot_uids!r} is not one of {supported}")
+    if kwargs.get("num_envs", 1) != 1 or kwargs.get("sim_backend", "cpu") not in ("cpu", "physx_cpu", "auto"):
+        raise ValueError("Assembly-v1 runs one env per process on the CPU (num_envs=1, sim_backend='cpu')")
+    kwargs["sim_backend"] = "cpu"
+    kwargs.setdefault("control_mode", "pd_joint_pos")
+    if kwargs["control_mode"] != "pd_joint_pos":
+        raise ValueError(f"Assembly-v1 drives both arms by joint targets; got control_mode={kwargs['control_mode']!r}")
 
 
 @register_env("Assembly-v1", max_episode_steps=20000)
@@ -184,27 +178,13 @@ class AssemblyEnv(CoreViews, BaseEnv):
         self.transit_contacts = transit_contacts
         self.noise_mode = check_noise_mode(noise_mode, "Assembly-v1")
         self.plan = resolve_step_plan(assembly, plan, task_id="Assembly-v1")
-        if tuple(robot_uids) not in [tuple(r) for r in self.SUPPORTED_ROBOTS]:
-            raise ValueError(f"Assembly-v1: robot_uids {robot_uids!r} is not one of {self.SUPPORTED_ROBOTS}")
-        if kwargs.get("num_envs", 1) != 1 or kwargs.get("sim_backend", "cpu") not in ("cpu", "physx_cpu", "auto"):
-            raise ValueError("Assembly-v1 runs one env per process on the CPU (num_envs=1, sim_backend='cpu')")
-        kwargs["sim_backend"] = "cpu"
-        kwargs.setdefault("control_mode", "pd_joint_pos")
-        if kwargs["control_mode"] != "pd_joint_pos":
-            raise ValueError(
-                f"Assembly-v1 drives both arms by joint targets; got control_mode={kwargs['control_mode']!r}"
-            )
+        _check_one_cpu_env(robot_uids, self.SUPPORTED_ROBOTS, kwargs)
         self.workcell = load_workcell_spec(self.plan.workcell)
         self.fixture_pieces = load_fixture_pieces(self.plan)
         self.preset = preset
         self.part_pieces, self.collision_meta = load_part_pieces(self.plan, preset)
         self.assembled_pose = {p.name: pose_matrix(p.assembled_pose) for p in self.plan.parts}  # CAD frames, assembled
-        # what every scene build needs of the parts, computed once (each seeded reset rebuilds the scene): the actor
-        # frames, the pieces in them and the densities that give the plan's masses (289 hulls for the drone); the
-        # visual meshes are read on the first build that renders
-        self.frame_in_cad = part_actor_frames(self.plan, self.part_pieces, preset)
-        self._actor_pieces, self._density = part_actor_pieces(self.plan, self.part_pieces, self.frame_in_cad)
-        self._visual_meshes: dict[str, trimesh.Trimesh] = {}
+        self.part_models = PartModels.load(self.plan, self.part_pieces, preset)
         self.script = compile_script(self.plan)
         self.pose_noise_pos = float(pose_noise_pos)
         self.pose_noise_rot = np.deg2rad(pose_noise_rot_deg)
@@ -264,30 +244,11 @@ class AssemblyEnv(CoreViews, BaseEnv):
 
     def _load_scene(self, options: dict):
         ground, self.table, self.fixtures = build_workcell(self.scene, self.workcell, self.plan, self.fixture_pieces)
-        self.parts = {}
-        for k, part in enumerate(self.plan.parts):
-            self.parts[part.name] = build_pieces_actor(
-                self.scene,
-                f"part_{part.name}",
-                self._actor_pieces[part.name],
-                density=self._density[part.name],
-                color=PART_COLORS[k % len(PART_COLORS)],
-                visual_mesh=self._visual_mesh(part) if self.scene.can_render() else None,
-                initial_pose=sapien.Pose(p=[0.0, 0.0, -2.0]),
-            )
+        self.parts = build_part_actors(self.scene, self.plan, self.part_models)
         finger_links = [[link for link in arm.robot.get_links() if "finger" in link.name] for arm in self.arms]
         self.finger_entities = [frozenset(link._objs[0].entity for link in links) for links in finger_links]
         self.robot_entities = [frozenset(link._objs[0].entity for link in arm.robot.get_links()) for arm in self.arms]
         self._bodies = label_bodies(ground, self.table, self.fixtures, self.parts, self.arms)
-
-    def _visual_mesh(self, part) -> trimesh.Trimesh:
-        """The part's visual mesh in its actor frame, read from disk on the first scene build that renders."""
-        if part.name not in self._visual_meshes:
-            mesh = trimesh.load(part.mesh, force="mesh")
-            mesh.apply_scale(part.mesh_scale)
-            mesh.apply_transform(np.linalg.inv(self.frame_in_cad[part.name]))
-            self._visual_meshes[part.name] = mesh
-        return self._visual_meshes[part.name]
 
     # ------------------------------------------------------------------ episodes
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
@@ -296,22 +257,8 @@ class AssemblyEnv(CoreViews, BaseEnv):
         for arm in self.arms:
             arm.robot.set_qpos(torch.as_tensor(home, dtype=torch.float32)[None])
             arm.robot.set_qvel(torch.zeros((1, 9)))
-        self.rest_pq = {}  # each waiting part's resting position and quaternion, for the transit watch
-        moved = {options.get("miss_grasp")} if options.get("miss_grasp") is not None else set()
-        for fixture in self.plan.fixtures:
-            m = pose_matrix(fixture.part_pose) @ self.frame_in_cad[fixture.part]
-            if fixture.part in moved:  # a forced miss (tests): the part lies in the table's far corner
-                m = m.copy()
-                m[:2, 3] = self.workcell.table_center[:2] + 0.5 * self.workcell.table_size[:2] - 0.15
-                m[2, 3] -= float(fixture.size_m[2]) - fixture.pocket_depth_m
-            self.rest_pq[fixture.part] = (m[:3, 3].copy(), quat_from_matrix(m[:3, :3]))
-            actor = self.parts[fixture.part]
-            set_gravity(actor, True)
-            actor.set_pose(_pose(m))
-            actor.set_linear_velocity(torch.zeros((1, 3)))
-            actor.set_angular_velocity(torch.zeros((1, 3)))
-        if moved - set(self.parts):
-            raise ValueError(f"miss_grasp {sorted(moved)} is not a part of {self.plan.name!r}: {', '.join(self.parts)}")
+        miss_grasp = options.get("miss_grasp")
+        self.rest_pq = lay_in_fixtures(self.parts, self.plan, self.workcell, self.part_models, miss_grasp)
         rng = episode_rng(seed, NOISE)
         self.noise = [
             (random_translation(rng, self.pose_noise_pos), random_rotation(rng, self.pose_noise_rot))

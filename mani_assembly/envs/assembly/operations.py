@@ -271,7 +271,7 @@ def set_insertion_instance(env: BaseEnv, index: int, nominal: bool) -> None:
     the step's error), the measured grasp as the truth."""
     step = env.plan.steps[index]
     spec = step_scene(str(env.plan.path), index, env.preset)
-    held_goal = env.assembled_pose[step.held] @ env.frame_in_cad[step.held]
+    held_goal = env.assembled_pose[step.held] @ env.part_models.frame_in_cad[step.held]
     moving_goal = spec.goal
     if nominal:
         goal = moving_goal
@@ -333,7 +333,7 @@ def weld(env: BaseEnv, step) -> None:
 def final_errors(env: BaseEnv) -> dict[str, dict[str, float]]:
     """Every part's error (mm, deg) against its assembled pose relative to the first part: the carried-over error."""
     first = env.plan.first_part
-    assembled = {name: m @ env.frame_in_cad[name] for name, m in env.assembled_pose.items()}
+    assembled = {name: m @ env.part_models.frame_in_cad[name] for name, m in env.assembled_pose.items()}
     ref_now = pose_matrix(env.parts[first].pose)
     errors = {}
     for name, actor in env.parts.items():

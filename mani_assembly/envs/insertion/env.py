@@ -57,6 +57,25 @@ def _is_gpu(kwargs: dict) -> bool:
     return backend not in ("cpu", "physx_cpu") and (backend != "auto" or kwargs.get("num_envs", 1) > 1)
 
 
+def _check_pre_insertion(sampling: str, distance_range: tuple) -> None:
+    if sampling not in PRE_INSERTION_SAMPLINGS:
+        raise ValueError(f"pre_insertion_sampling {sampling!r} is not one of: {', '.join(PRE_INSERTION_SAMPLINGS)}")
+    if sampling == "log_uniform" and not 0 < distance_range[0] <= distance_range[1]:
+        raise ValueError(f"a log-uniform pre_insertion_range needs 0 < low <= high, got {distance_range}")
+
+
+def _check_control_mode(task_id: str, robot_uids: str, kwargs: dict) -> None:
+    """The tasks act in object space through the one control mode of ``robot_uids`` on this backend: ``kwargs``, the
+    env's keyword arguments for BaseEnv, get it where they leave it out, and may not ask for another."""
+    control_mode = control_mode_for(robot_uids, _is_gpu(kwargs))
+    kwargs.setdefault("control_mode", control_mode)
+    if kwargs["control_mode"] != control_mode:
+        raise ValueError(
+            f"{task_id} acts in object space through {control_mode!r} for {robot_uids}; "
+            f"got control_mode={kwargs['control_mode']!r}"
+        )
+
+
 class InsertionEnv(CoreViews, BaseEnv):
     """Base of the single-insertion tasks (see the module docstring); not registered itself."""
 
@@ -99,15 +118,7 @@ class InsertionEnv(CoreViews, BaseEnv):
         self.pose_noise_pos = float(pose_noise_pos)
         self.pose_noise_rot = np.deg2rad(pose_noise_rot_deg)
         self.pre_insertion_range = tuple(pre_insertion_range)
-        if pre_insertion_sampling not in PRE_INSERTION_SAMPLINGS:
-            raise ValueError(
-                f"pre_insertion_sampling {pre_insertion_sampling!r} is not one of: {', '.join(PRE_INSERTION_SAMPLINGS)}"
-            )
-        if (
-            pre_insertion_sampling == "log_uniform"
-            and not 0 < self.pre_insertion_range[0] <= self.pre_insertion_range[1]
-        ):
-            raise ValueError(f"a log-uniform pre_insertion_range needs 0 < low <= high, got {self.pre_insertion_range}")
+        _check_pre_insertion(pre_insertion_sampling, self.pre_insertion_range)
         self.pre_insertion_sampling = pre_insertion_sampling
         self.action_pos_scale = float(action_pos_scale)
         self.action_rot_scale = float(action_rot_scale)
@@ -117,13 +128,7 @@ class InsertionEnv(CoreViews, BaseEnv):
         self._actions = ActionConfig(self.action_pos_scale, self.action_rot_scale, self.admittance, self.command_lead)
         if self.admittance is not None:  # fail on an unstable admittance before building a scene
             check_admittance_stability(self.admittance, 1.0 / self._control_freq)
-        control_mode = control_mode_for(robot_uids, _is_gpu(kwargs))
-        kwargs.setdefault("control_mode", control_mode)
-        if kwargs["control_mode"] != control_mode:
-            raise ValueError(
-                f"{self.TASK_ID} acts in object space through {control_mode!r} for {robot_uids}; "
-                f"got control_mode={kwargs['control_mode']!r}"
-            )
+        _check_control_mode(self.TASK_ID, robot_uids, kwargs)
         # a reset without a seed draws a new instance, reproducibly from the first seed (ManiSkill's option)
         kwargs.setdefault("enhanced_determinism", True)
         super().__init__(*args, robot_uids=robot_uids, reconfiguration_freq=reconfiguration_freq, **kwargs)
