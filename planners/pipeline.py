@@ -6,7 +6,6 @@ the fixtures and their layout, the arms' motions (:mod:`planners.motions`), and 
 from __future__ import annotations
 
 import time
-import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -16,15 +15,15 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from mani_assembly.geometry.engagement import PLACEMENT_M, engaged_length_exact
 from mani_assembly.plans import relpath
 from planners.fixtures import Fixture, FixtureError, layout
 from planners.motion import TRANSIT_CLEARANCE_M, CpuDeadline, seed_ompl
 from planners.motions import MotionPlanner, PlanningError, check_descents, plan_motions
 from planners.part_input import poses_file, unit_scale
 from planners.parts import PartGeom, load_parts
-from planners.problem import N_SPREAD, AssemblyProblem, SearchStats, Step
+from planners.problem import N_SPREAD, AssemblyProblem, Step
 from planners.sequence import search_sequence
+from planners.summary import plan_summary
 from planners.workcell import Workcell, load_workcell
 from planners.writer import PlannedAssembly, write_plan_folder
 
@@ -55,10 +54,6 @@ ORIENTATIONS = (
     ("on_side_y-", _rot("x", 90)),
 )
 """Orientations tried for the subassembly at the assembly area, in this order (the first that plans is kept)."""
-
-
-class PlanWarning(UserWarning):
-    """A plan that is valid but probably not what was meant (a step that only places its part)."""
 
 
 def plan_assembly(
@@ -166,7 +161,7 @@ def _run_stages(job: _Job, clock: _Clock, ref_cpu: float | None) -> dict[str, An
         root_grasp = np.linalg.inv(problem.T) @ steps[0].grasp_h_pose
         motions = _lay_out_and_move(job.name, problem, steps, root, root_grasp, fixtures, job.progress)
     _next_stage(bar, "writing")
-    summary = _summary(job.name, parts, problem, steps, root, attempts, motions, gate)
+    summary = plan_summary(job.name, parts, problem, steps, root, attempts, motions.record(), gate)
     summary |= clock.totals(ref_cpu)  # before writing, so that plan.json records them
     write_plan_folder(
         PlannedAssembly(
@@ -219,27 +214,6 @@ def _check_base(base: str | None, parts: list[PartGeom]) -> None:
     names = [p.name for p in parts]
     if base is not None and base not in names:
         raise PlanningError(f"base part {base!r} is not one of: {', '.join(names)}")
-
-
-def _summary(name: str, parts, problem, steps, root: str, attempts, motions, gate: list) -> dict[str, Any]:
-    """The plan's ``summary`` but for its timings: the sequence, each step's engagement (a step under
-    :data:`PLACEMENT_M` is a placement, and warned of), the search's and the motions' counts, the collision gate."""
-    engaged = step_engagement(parts, steps, problem.T)
-    _warn_placements(name, steps, engaged)
-    summary = {
-        "assembly": name,
-        "parts": len(parts),
-        "sequence": [root] + [s.part for s in steps],
-        "steps": [
-            {"part": s.part, "engaged_mm": round(e * 1e3, 2), "kind": "insertion" if e >= PLACEMENT_M else "placement"}
-            for s, e in zip(steps, engaged, strict=True)
-        ],
-        **_search_record(attempts, problem.stats),
-        **motions.record(),
-    }
-    if gate:
-        summary["collision_gate"] = _gate_rows(gate)
-    return summary
 
 
 def _reference_cpu_seconds() -> float:
@@ -321,20 +295,6 @@ def _search_orientations(
     )
 
 
-def _search_record(attempts: list[dict], stats: SearchStats) -> dict:
-    """What the summary records of the search: the orientation that planned, the evaluations in all, the counts of
-    the orientation that planned, and every attempt."""
-    return {
-        "orientation": attempts[-1]["orientation"],
-        "upward_insertions_allowed": attempts[-1]["upward_allowed"],
-        "evaluations": sum(a["evaluations"] for a in attempts),
-        "path_checks": stats.path_checks,
-        "stability_sims": stats.stability_sims,
-        "dual_arm_checks": stats.dual_arm_checks,
-        "attempts": attempts,
-    }
-
-
 def _fixtures(problem: AssemblyProblem, steps: list[Step], root: str) -> dict[str, Fixture]:
     """Each part's fixture for the grasp it is picked with: the first part's for the holding grasp, the others' for
     the inserting grasps; the first part first, then the others in assembly order."""
@@ -396,51 +356,6 @@ def _lay_out_and_move(
         except (PlanningError, FixtureError) as exc:
             failures.append(f"layout {variant}{'' if hands else ' (dense)'}: {exc}")
     raise PlanningError(f"{name}: no fixture layout gives plannable motions: " + "; ".join(failures))
-
-
-def _warn_placements(name: str, steps: list[Step], engaged: list[float]) -> None:
-    for k, (s, e) in enumerate(zip(steps, engaged, strict=True)):
-        if e < PLACEMENT_M:
-            warnings.warn(
-                f"{name}: step {k} ({s.part}) engages {e * 1e3:.2f} mm along its insertion path (under "
-                f"{PLACEMENT_M * 1e3:g} mm): a placement, not an insertion",
-                PlanWarning,
-                stacklevel=5,  # the caller of plan_assembly
-            )
-
-
-def _gate_rows(gate: list) -> list[dict]:
-    """The collision gate's report per part (:func:`planners.parts.load_parts`), as the summary records it."""
-    return [
-        {
-            "part": g.part,
-            "method": g.method,
-            "threshold": g.threshold,
-            "pieces": g.pieces,
-            "cpu_seconds": round(g.seconds, 2),
-            "min_gap_m": round(g.min_gap, 7),
-            "volume_error": round(g.volume_error, 4),
-            "tries": g.tries,
-            "cached": g.cached,
-            "note": g.note,
-        }
-        for g in gate
-    ]
-
-
-def step_engagement(parts: list[PartGeom], steps: list[Step], world: np.ndarray) -> list[float]:
-    """How far (m) each step's part travels inside the holes of the parts already assembled, along its insertion
-    path, on the exact meshes (:func:`mani_assembly.geometry.engagement.engaged_length_exact`); ``world``: the pose of
-    the assembled CAD frame."""
-    welded = {p.name: p.welded() for p in parts}
-
-    def posed(name: str) -> tuple[np.ndarray, np.ndarray]:
-        v, f = welded[name]
-        return v @ world[:3, :3].T + world[:3, 3], f
-
-    return [
-        engaged_length_exact(posed(s.part), [posed(n) for n in sorted(s.into)], s.direction, s.length) for s in steps
-    ]
 
 
 def clearance_m(parts: list[PartGeom], clearance: float | None) -> float | None:

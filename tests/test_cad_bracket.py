@@ -16,7 +16,8 @@ from planners.check import check_plan
 from planners.examples import export_bracket
 from planners.part_input import PlanInputError
 from planners.parts import load_parts
-from planners.pipeline import PlanWarning, plan_assembly
+from planners.pipeline import plan_assembly
+from planners.summary import PlanWarning
 
 
 @pytest.fixture(scope="module")

@@ -20,7 +20,7 @@ from mani_assembly.plans import load_plan
 from planners.check import check_plan
 from planners.examples import export_slider, stacked_boxes, write_case
 from planners.parts import load_parts
-from planners.pipeline import step_engagement
+from planners.summary import step_engagement
 
 
 @pytest.fixture(scope="module")
