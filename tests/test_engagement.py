@@ -71,3 +71,27 @@ def test_a_sideways_insertion_is_measured_along_its_own_direction():
     block = _box(10, -20, -20, 40, 20, 20) - _pin(4.0, -50, 50).rotate([0, 90, 0])  # a through bore along x
     pin = _pin(4.0, 0, 30).rotate([0, 90, 0])  # x in [0, 30], going in along +x: 20 mm of it in the bore
     assert _engaged_mm(pin, [block], 40, direction=np.array([1.0, 0.0, 0.0])) == pytest.approx(20.0, abs=0.5)
+
+
+def test_a_gamepad_button_goes_down_into_its_collar():
+    """The gamepad's buttons are insertions: each flange goes 3 mm down into the collar that locates it (they only
+    rested on the plate before, and stood wherever the error left them)."""
+    from mani_assembly.cad.assemblies import get_assembly
+    from mani_assembly.cad.assemblies._common import part_manifold
+
+    spec = get_assembly("gamepad")
+    solids = {p.name: part_manifold(p) for p in spec.parts}
+    engaged = _engaged_mm(solids["button_b"], [solids["bottom_shell"]], 25.0)
+    assert engaged == pytest.approx(3.0, abs=0.3)
+
+
+def test_every_step_of_the_six_shipped_plans_is_an_insertion():
+    import json
+
+    from mani_assembly.cad.assemblies import ASSEMBLY_NAMES
+    from mani_assembly.paths import tasks_dir
+
+    for name in ASSEMBLY_NAMES:
+        steps = json.loads((tasks_dir() / name / "plan.json").read_text())["summary"]["steps"]
+        assert [s["kind"] for s in steps] == ["insertion"] * len(steps), name
+        assert min(s["engaged_mm"] for s in steps) >= 2.0, name
