@@ -95,3 +95,29 @@ def test_every_step_of_the_six_shipped_plans_is_an_insertion():
         steps = json.loads((tasks_dir() / name / "plan.json").read_text())["summary"]["steps"]
         assert [s["kind"] for s in steps] == ["insertion"] * len(steps), name
         assert min(s["engaged_mm"] for s in steps) >= 2.0, name
+
+
+@pytest.mark.slow
+def test_a_step_scene_takes_the_solids_engagement_where_the_pieces_see_too_little(tmp_path):
+    """The gamepad drawn with 1 mm joints: its physics pieces stand more than 1 mm apart in the sticks' and buttons'
+    holes (1.13 mm read there, against 7.70 and 2.81 on the solids), so the scene takes the planner's exact lengths,
+    and a step's success depth is again short of its seat, not past it."""
+    import subprocess
+    import sys
+
+    from mani_assembly.cad.assemblies import family_params, get_assembly, write_assembly_assets
+    from mani_assembly.plans import load_plan
+    from mani_assembly.plans.steps import planned_engagement, step_scene
+
+    spec = get_assembly("gamepad", family_params("gamepad", {"clearance": 1.0}), "gamepad_wide")
+    write_assembly_assets(spec, tmp_path / "cad", 0.001, lead_in=False, preview=False)
+    cmd = [sys.executable, "-m", "mani_assembly.cli", "plan", str(tmp_path / "cad" / "parts"), "--name", "gamepad_wide"]
+    run = subprocess.run([*cmd, "--out", str(tmp_path / "plan"), "--quiet", "--no-task-check"], capture_output=True)
+    assert run.returncode == 0, run.stderr.decode()[-2000:]
+    plan = load_plan(tmp_path / "plan")
+    scenes = {s.moving: step_scene(str(plan.path), k).engaged_m for k, s in enumerate(plan.steps)}
+    exact = {s.moving: planned_engagement(plan, k) for k, s in enumerate(plan.steps)}
+    for part in ("stick_left", "stick_right", "button_a", "button_b"):
+        assert scenes[part] == exact[part] and exact[part] >= 2.5e-3, part
+    assert abs(scenes["top_shell"] - exact["top_shell"]) < 1e-3  # seen by the pieces: their own measure is kept
+    assert scenes["top_shell"] != exact["top_shell"]

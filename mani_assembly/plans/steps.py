@@ -17,6 +17,7 @@ import numpy as np
 from mani_assembly.cad.assemblies import ASSEMBLY_PRESETS, lead_in_collision_name
 from mani_assembly.cad.fmb import PRESETS
 from mani_assembly.geometry import load_pieces, transform_points
+from mani_assembly.geometry.engagement import PLACEMENT_M
 from mani_assembly.geometry.joints import engaged_length, leading_feature_frame
 from mani_assembly.plans.model import Plan
 from mani_assembly.plans.poses import pose_to_matrix
@@ -85,6 +86,9 @@ def step_scene(plan_path: str, index: int, preset: str = "plan") -> StepScene:
     goal = leading_feature_frame(np.concatenate(moving_world), direction)
     max_length = float(np.linalg.norm(step.insertion_path[-1, :3] - step.insertion_path[0, :3]))
     engaged = engaged_length(moving_world, [q for n in step.assembled for q in fixed[n]], direction, max_length)
+    planned = planned_engagement(plan, index)
+    if engaged < PLACEMENT_M and planned is not None and planned >= PLACEMENT_M:
+        engaged = planned
     to_ref = np.linalg.inv(goal)
     return StepScene(
         index=index,
@@ -97,6 +101,22 @@ def step_scene(plan_path: str, index: int, preset: str = "plan") -> StepScene:
         tcp_in_part=to_ref @ mesh_pose[step.moving] @ np.asarray(step.grasp_moving),
         finger_opening_m=float(step.width_moving_m or 0.04),
     )
+
+
+def planned_engagement(plan: Plan, index: int) -> float | None:
+    """Step ``index``'s engagement (m) as the planner measured it on the exact solids (its summary), or None.
+
+    :func:`step_scene` measures on the physics pieces, counting the travel while they stand within 1 mm of the
+    assembled parts: a joint drawn more than about 0.75 mm wider a side than its pin (a clearance hole; the gamepad at
+    ``clearance=1.0``: its sticks 1.13 mm there, 7.70 on the solids) reads near nothing, and the step's success would
+    ask for the seat itself. Where the pieces read under :data:`PLACEMENT_M` and the solids an insertion, the scene
+    takes the solids' length; elsewhere it keeps the pieces', which every measured table used (no step of the six
+    shipped plans or of ``generated-v1``, 315 in all, reads under it)."""
+    steps = (plan.raw.get("summary") or {}).get("steps") or []
+    if index >= len(steps) or steps[index].get("part") != plan.steps[index].moving:
+        return None
+    engaged_mm = steps[index].get("engaged_mm")
+    return None if engaged_mm is None else float(engaged_mm) * 1e-3
 
 
 def part_actor_frames(
