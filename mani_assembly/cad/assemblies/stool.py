@@ -4,6 +4,10 @@ pushed sideways (+x) through two of the legs.
 Order constraints: the stretcher needs both front legs in place, and pins them (they cannot leave before it goes).
 The legs hang from the seat when the stool stands upright, so the planner must turn the assembly over.
 
+The right front leg's cross hole locates the stretcher; the left one's clears it, with two clearances. With one, the
+stretcher, seated 0.6-1.3 mm and 0.6-0.9 deg off in the right leg's 25 mm hole under the 4 mm / 4 deg error, met the
+left leg's hole 80-130 mm further on, and the left leg stalled 1-3 mm in in every rollout.
+
 :class:`Params` gives the family: 3 or 4 legs, how far apart they stand, the leg, peg and stretcher radii, the
 heights and the clearance. The defaults are the shipped assembly.
 """
@@ -87,7 +91,10 @@ def _leg(name: str, x: float, y: float, p: Params) -> Part:
         Prism(disk(x, y, p.peg_radius), "z", p.height, p.height + 15.0),  # peg into the seat
     ]
     if name.startswith("leg_front"):  # a square joint block with a cross hole along x (region in y-z)
-        section = rect(y, z, 2 * r, 2 * r) - bore(y, z, p.stretcher_radius, p.clearance)
+        # the right leg's hole locates the stretcher, the left leg's clears it (two clearances): through two parts,
+        # a bar located by both jams where their placements differ by more than one clearance
+        clearance = 2 * p.clearance if name == "leg_front_left" else p.clearance
+        section = rect(y, z, 2 * r, 2 * r) - bore(y, z, p.stretcher_radius, clearance)
         prisms.insert(1, Prism(section, "x", x - r, x + r))
     else:
         prisms.insert(1, Prism(disk(x, y, r), "z", z - r, z + r))
