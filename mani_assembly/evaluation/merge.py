@@ -15,8 +15,7 @@ import argparse
 import json
 from pathlib import Path
 
-from mani_assembly.evaluation.results import assembly_summaries
-from mani_assembly.evaluation.stats import paired_bootstrap_mean
+from mani_assembly.evaluation.results import assembly_summaries, suite_mean
 from mani_assembly.protocol import STEP_SUCCESS
 
 __all__ = ["merge_results"]
@@ -29,19 +28,19 @@ def merge_results(base: dict, update: dict) -> dict:
     """``base`` with the tasks of ``update`` in place of its own (a new document; neither input is changed). Raises
     ``ValueError`` naming the field where the two are not the same evaluation, or the tasks the base does not have."""
     for key in SAME:
-        if _read(base, key) != _read(update, key):
-            ours, theirs = _read(update, key), _read(base, key)
+        ours, theirs = _read(update, key), _read(base, key)
+        if ours != theirs:
             raise ValueError(f"not the same evaluation: {key} is {ours!r} in the update, {theirs!r} in the base")
     unknown = sorted(set(update["tasks"]) - set(base["tasks"]))
     if unknown:
         raise ValueError(f"the update has tasks the base does not: {unknown}")
     tasks = {name: update["tasks"].get(name, row) for name, row in base["tasks"].items()}
-    _, low, high = paired_bootstrap_mean([r["outcomes"] for r in tasks.values()])
+    mean, interval = suite_mean(tasks)
     merged = {
         **base,
         "tasks": tasks,
-        "mean_success": sum(r["success_rate"] for r in tasks.values()) / len(tasks),
-        "mean_ci95": [low, high],
+        "mean_success": mean,
+        "mean_ci95": interval,
         "merged": [
             *base.get("merged", []),
             {"tasks": list(update["tasks"]), "command": update.get("command"), "created": update.get("created")},

@@ -20,6 +20,7 @@ __all__ = [
     "assembly_summaries",
     "format_row",
     "results_document",
+    "suite_mean",
     "task_cells",
     "verification_seed_start",
 ]
@@ -44,8 +45,7 @@ def results_document(rows: list[dict], run: dict, protocol: dict, wall_time_s: f
     beside the horizon read from the rows."""
     until_success = bool(protocol["until_success"])
     results = {row["task"]: _task_result(row, until_success) for row in rows}
-    mean = sum(r["success_rate"] for r in results.values()) / len(results)
-    _, low, high = paired_bootstrap_mean([r["outcomes"] for r in results.values()])
+    mean, interval = suite_mean(results)
     pose_noise = {key: value * run["noise"] for key, value in POSE_NOISE.items()}
     checkpoint = run["policy"].partition(":")[2] or None
     doc = {
@@ -71,7 +71,7 @@ def results_document(rows: list[dict], run: dict, protocol: dict, wall_time_s: f
         "checkpoint_sha256": file_sha256(checkpoint) if checkpoint else None,
         "training_seed": _training_seed(checkpoint),
         "mean_success": mean,
-        "mean_ci95": [low, high],
+        "mean_ci95": interval,
         "tasks": results,
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "wall_time_s": round(wall_time_s, 1),
@@ -79,6 +79,12 @@ def results_document(rows: list[dict], run: dict, protocol: dict, wall_time_s: f
     if run["suite"] != "fmb":
         doc["assemblies"] = assembly_summaries(results)
     return doc
+
+
+def suite_mean(tasks: dict) -> tuple[float, list[float]]:
+    """The suite's mean success over its tasks' entries and its paired-bootstrap 95 % interval."""
+    _, low, high = paired_bootstrap_mean([r["outcomes"] for r in tasks.values()])
+    return sum(r["success_rate"] for r in tasks.values()) / len(tasks), [low, high]
 
 
 def _task_result(row: dict, until_success: bool) -> dict:
