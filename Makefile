@@ -13,6 +13,7 @@ demo: bootstrap
 
 test: bootstrap
 	.venv/bin/ruff check $(LINTED)
+	@.venv/bin/python -m compileall -q $(LINTED) >/dev/null  # the workers' subprocesses read it (see bootstrap.sh)
 	.venv/bin/python -m pytest -q -n 2 --dist loadfile tests
 
 lint: bootstrap

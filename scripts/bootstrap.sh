@@ -52,9 +52,17 @@ if [ ! -f "$stamp" ] || [ requirements.lock -nt "$stamp" ] || [ pyproject.toml -
   # uv first, its pinned version and hashes taken from the lock's own entry
   awk '/^uv==/{on=1} on&&!/^uv==|^ +--hash/{exit} on' requirements.lock > .venv/uv.lock.txt
   .venv/bin/python -m pip install -q --disable-pip-version-check --require-hashes --no-deps -r .venv/uv.lock.txt
-  .venv/bin/uv pip install -q --python .venv/bin/python --require-hashes -r requirements.lock
+  # --compile-bytecode: every process imports torch and ManiSkill (the suite starts dozens), and where
+  # PYTHONDONTWRITEBYTECODE is set nothing caches them, so each one compiled them again (about 13 s a process here)
+  .venv/bin/uv pip install -q --python .venv/bin/python --require-hashes --compile-bytecode -r requirements.lock
   # the package itself, editable; its build backend (hatchling) is locked too, so no isolated build env
   .venv/bin/uv pip install -q --python .venv/bin/python --no-deps --no-build-isolation -e .
   .venv/bin/python -c "import pytest, ray" || { echo "[bootstrap] requirements.lock lacks the dev or ray extra: make lock" >&2; exit 1; }
-  touch "$stamp"
+  touch "$stamp" .venv/.mani-assembly-bytecode
+fi
+# a venv installed before the bytecode was compiled at install gets it once
+if [ ! -f .venv/.mani-assembly-bytecode ]; then
+  echo "[bootstrap] compiling the installed packages' bytecode"
+  .venv/bin/python -m compileall -q -j 0 .venv/lib/python*/site-packages >/dev/null || true
+  touch .venv/.mani-assembly-bytecode
 fi
