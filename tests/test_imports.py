@@ -82,3 +82,15 @@ def test_envs_are_registered_by_importing_mani_assembly_envs():
     out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=300)
     assert "NOTFOUND" in out.stdout and "FMBPegInsert" in out.stdout, out.stdout + out.stderr[-2000:]
     assert "MADE FMBPegInsert-v1" in out.stdout, out.stdout + out.stderr[-2000:]
+
+
+def test_the_heavy_packages_are_imported_from_bytecode():
+    """The suite starts dozens of interpreters (workers, training runs, CLI calls). Where PYTHONDONTWRITEBYTECODE is
+    set nothing caches a compiled module, so the install compiles them (scripts/bootstrap.sh): without it each
+    interpreter compiled torch and ManiSkill again, about 13 s each here."""
+    import importlib.util
+
+    for name in HEAVY:
+        source = importlib.util.find_spec(name).origin
+        compiled = Path(importlib.util.cache_from_source(source))
+        assert compiled.exists(), f"{name} has no bytecode ({compiled}): run scripts/bootstrap.sh"
