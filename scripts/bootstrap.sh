@@ -4,6 +4,7 @@
 #  2. a virtual environment in .venv
 #  3. the locked dependencies (requirements.lock: the package's and the extras the suite needs, dev and ray) and the
 #     package in editable mode
+#  4. their bytecode, compiled once after each install
 # Usage: scripts/bootstrap.sh   (prints nothing much when everything is already there)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -52,15 +53,17 @@ if [ ! -f "$stamp" ] || [ requirements.lock -nt "$stamp" ] || [ pyproject.toml -
   # uv first, its pinned version and hashes taken from the lock's own entry
   awk '/^uv==/{on=1} on&&!/^uv==|^ +--hash/{exit} on' requirements.lock > .venv/uv.lock.txt
   .venv/bin/python -m pip install -q --disable-pip-version-check --require-hashes --no-deps -r .venv/uv.lock.txt
-  # --compile-bytecode: every process imports torch and ManiSkill (the suite starts dozens), and where
-  # PYTHONDONTWRITEBYTECODE is set nothing caches them, so each one compiled them again (about 13 s a process here)
-  .venv/bin/uv pip install -q --python .venv/bin/python --require-hashes --compile-bytecode -r requirements.lock
+  .venv/bin/uv pip install -q --python .venv/bin/python --require-hashes -r requirements.lock
   # the package itself, editable; its build backend (hatchling) is locked too, so no isolated build env
   .venv/bin/uv pip install -q --python .venv/bin/python --no-deps --no-build-isolation -e .
   .venv/bin/python -c "import pytest, ray" || { echo "[bootstrap] requirements.lock lacks the dev or ray extra: make lock" >&2; exit 1; }
-  touch "$stamp" .venv/.mani-assembly-bytecode
+  touch "$stamp"
+  rm -f .venv/.mani-assembly-bytecode
 fi
-# a venv installed before the bytecode was compiled at install gets it once
+# 4. the installed packages' bytecode, after every install: every process imports torch and ManiSkill (the suite
+#    starts dozens), and where PYTHONDONTWRITEBYTECODE is set nothing caches them, so each one compiled them again
+#    (about 13 s a process here). compileall skips what is compiled already; a few packages ship files that do not
+#    compile (hence || true); tests/test_imports.py checks the heavy ones have their bytecode.
 if [ ! -f .venv/.mani-assembly-bytecode ]; then
   echo "[bootstrap] compiling the installed packages' bytecode"
   .venv/bin/python -m compileall -q -j 0 .venv/lib/python*/site-packages >/dev/null || true
