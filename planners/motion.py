@@ -61,8 +61,11 @@ def required_clearance(
     from both ends, a ramp down to :data:`END_CLEARANCE_FRACTION` of an end's own distance (at most ``clearance``)
     near it."""
 
+    qs = np.asarray(q).tolist()  # seven joints: Python floats cost a third of numpy's small-array calls
+
     def near(end: np.ndarray, at_end: float) -> float:
-        ramp = CLEARANCE_SLOPE_M_PER_RAD * (float(np.abs(q - end).max()) - NEAR_END_RAD)
+        joint_change = max(abs(a - b) for a, b in zip(qs, np.asarray(end).tolist()))
+        ramp = CLEARANCE_SLOPE_M_PER_RAD * (joint_change - NEAR_END_RAD)
         return max(min(END_CLEARANCE_FRACTION * at_end, clearance), ramp)
 
     return min(clearance, near(start, at_start), near(goal, at_goal))

@@ -208,15 +208,27 @@ class AssemblyProblem:
         is wholly clear of them (m, 1 mm beyond)."""
         key = (part, rest, tuple(np.round(direction, 6)))
         if key not in self._path_cache:
-            self.stats.path_checks += 1
             length = removal_length(self.world_verts[part], [q for n in rest for q in self.world_pieces[n]], direction)
             length += 0.001
-            fixed = self.manager(rest)
-            ok, _, queries = sweep_clear(self.bodies[part], fixed, np.eye(4), direction, length, PATH_STEP_M)
-            self.bodies[part].set_pose(np.eye(4))
-            self.stats.path_queries += queries
+            ok = self._path_known(*key)
+            if ok is None:
+                self.stats.path_checks += 1
+                fixed = self.manager(rest)
+                ok, _, queries = sweep_clear(self.bodies[part], fixed, np.eye(4), direction, length, PATH_STEP_M)
+                self.bodies[part].set_pose(np.eye(4))
+                self.stats.path_queries += queries
             self._path_cache[key] = (ok, length)
         return self._path_cache[key]
+
+    def _path_known(self, part: str, rest: frozenset, direction: tuple) -> bool | None:
+        """The path check's answer where an earlier check implies it, else None: a part clear of more parts along a
+        direction is clear of fewer (the search removes parts, so most of its clear paths were checked against a
+        superset first), and a part blocked by fewer is blocked by more. The stool: 12 of 105 sweeps, 2 of their 4.7
+        CPU s; the same plans."""
+        for (p, r, d), (ok, _) in self._path_cache.items():
+            if p == part and d == direction and ((ok and r >= rest) or (not ok and r <= rest)):
+                return ok
+        return None
 
     def stable(self, parts: frozenset, held: str) -> tuple[bool, dict]:
         """The stability check (cached): do ``parts`` stay put with ``held`` held, and how far they settle."""

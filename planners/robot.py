@@ -7,6 +7,7 @@ frame ``panda_hand_tcp`` (z: approach, from the palm to the fingertips; y: the f
 from __future__ import annotations
 
 import importlib.util
+import math
 from functools import lru_cache
 from pathlib import Path
 
@@ -83,6 +84,7 @@ class PandaArm:
         self._placed = list(zip(self.objects, self.link_index, strict=True))
         self._lo = self.lower - 1e-9
         self._hi = self.upper + 1e-9
+        self._lo_list, self._hi_list = self._lo.tolist(), self._hi.tolist()
         self.manager = fcl.DynamicAABBTreeCollisionManager()
         self.manager.registerObjects(self.objects)
         self.manager.setup()
@@ -117,14 +119,15 @@ class PandaArm:
         pin.updateGeometryPlacements(self.world_model, self.world_data, self.geom, self.geom_data, qf)
         placements = self.geom_data.oMg
         for obj, i in self._placed:
-            m = placements[i]
-            obj.setRotation(m.rotation)  # each setter recomputes the object's box: the last one, at the final pose,
-            obj.setTranslation(m.translation)  # is the one the broadphase reads
+            m = placements[i].homogeneous  # one conversion to numpy instead of two (rotation, translation)
+            obj.setRotation(m[:3, :3])  # each setter recomputes the object's box: the last one, at the final pose,
+            obj.setTranslation(m[:3, 3])  # is the one the broadphase reads
         self.manager.update()
         return self
 
     def within_limits(self, q: np.ndarray) -> bool:
-        return bool((q >= self._lo).all() and (q <= self._hi).all())
+        # on Python floats: a fifth of the cost of the numpy comparisons for seven joints
+        return all(lo <= x <= hi for lo, x, hi in zip(self._lo_list, np.asarray(q).tolist(), self._hi_list))
 
     def ik(
         self,
@@ -135,21 +138,25 @@ class PandaArm:
     ) -> np.ndarray | None:
         """Joint angles putting the TCP at ``target`` (world), from the first seed that converges; else None."""
         goal = _se3(self.base_inv @ target)
+        # the loop's arithmetic is numpy's own (np.linalg.norm is sqrt(x.dot(x)), np.clip is maximum then minimum),
+        # spelled out without the wrappers' overhead: the planner runs a few hundred thousand iterations
+        model, data, tcp, lower, upper = self.model, self.data, self.tcp_id, self.lower, self.upper
+        regulariser = damping * np.eye(6)
+        qf = self.full_q(lower)
         for seed in seeds:
-            q = np.clip(np.asarray(seed, dtype=np.float64)[:ARM_DOF], self.lower, self.upper)
+            q = np.minimum(np.maximum(np.asarray(seed, dtype=np.float64)[:ARM_DOF], lower), upper)
             for _ in range(max_iters):
-                qf = self.full_q(q)
-                pin.framesForwardKinematics(self.model, self.data, qf)
-                err = pin.log6(self.data.oMf[self.tcp_id].actInv(goal)).vector
-                if np.linalg.norm(err) < IK_TOL:
+                qf[:ARM_DOF] = q
+                pin.framesForwardKinematics(model, data, qf)
+                err = pin.log6(data.oMf[tcp].actInv(goal)).vector
+                if math.sqrt(err.dot(err)) < IK_TOL:
                     return q
-                jac = pin.computeFrameJacobian(self.model, self.data, qf, self.tcp_id, pin.ReferenceFrame.LOCAL)
-                jac = jac[:, :ARM_DOF]
-                dq = jac.T @ np.linalg.solve(jac @ jac.T + damping * np.eye(6), err)
-                step = np.linalg.norm(dq)
+                jac = pin.computeFrameJacobian(model, data, qf, tcp, pin.ReferenceFrame.LOCAL)[:, :ARM_DOF]
+                dq = jac.T @ np.linalg.solve(jac @ jac.T + regulariser, err)
+                step = math.sqrt(dq.dot(dq))
                 if step > 0.5:
                     dq *= 0.5 / step
-                q = np.clip(q + dq, self.lower, self.upper)
+                q = np.minimum(np.maximum(q + dq, lower), upper)
         return None
 
 

@@ -83,3 +83,31 @@ def test_exact_mesh_rejects_penetration_beyond_the_tolerance():
     (bv, bf), (pv, pf) = _blind_hole_case(sink_mm=0.02)  # 20 um: below the two parts' tolerances (~26 + 19 um)
     fixed = group_manager([mesh_body(bv, bf)])
     assert sweep_clear(mesh_body(pv, pf), fixed, np.eye(4), np.array([0, 0, 1.0]), 0.03, 2e-4)[0]
+
+
+def test_path_checks_implied_by_earlier_ones_give_the_sweeps_answers():
+    """The search asks each part's paths against fewer and fewer parts: a path clear of more parts is clear of fewer,
+    one blocked by fewer is blocked by more, and those answers, taken without a sweep, are the sweeps' own."""
+    from mani_assembly.paths import assets_dir
+    from planners.parts import load_parts
+    from planners.problem import AssemblyProblem
+    from planners.workcell import load_workcell
+
+    parts = load_parts(assets_dir() / "plumber_block" / "parts", "m")
+    shared: dict = {}
+    implied = AssemblyProblem(parts, load_workcell(), np.eye(3), shared=shared)
+    names = frozenset(implied.names)
+    directions = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
+    asked = []
+    for part in sorted(names):
+        others = sorted(names - {part})
+        for rest in (names - {part}, frozenset(others[1:]), frozenset(others[:1]), frozenset()):  # fewer and fewer
+            for d in directions:
+                asked.append((part, rest, d, implied.path_clear(part, rest, d)))
+    swept = AssemblyProblem(parts, load_workcell(), np.eye(3), shared=shared)
+    for part, rest, d, answer in asked:
+        swept._path_cache.clear()  # every answer from its own sweep
+        assert swept.path_clear(part, rest, d) == answer, (part, sorted(rest), d)
+    assert swept.stats.path_checks == len(asked)
+    assert implied.stats.path_checks <= len(asked) - 10  # measured: 44 of the 60 swept
+    assert {ok for *_, (ok, _) in asked} == {True, False}

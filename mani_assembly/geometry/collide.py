@@ -75,14 +75,16 @@ class Body:
         self.manager.registerObjects(self.objects)
         self.manager.setup()
         self.pose = np.eye(4)
+        self._pose_key = self.pose.tobytes()
         self.tolerance = 0.0  # penetration treated as touching, for exact meshes (:func:`mesh_body`)
         self._plain = all(np.array_equal(m, np.eye(4)) for m in self.locals)  # every geometry at the body origin
 
     def set_pose(self, pose: np.ndarray) -> Body:
         pose = np.asarray(pose, dtype=np.float64)
-        if np.array_equal(pose, self.pose):
+        key = pose.tobytes()  # compared as bytes: a twentieth of np.array_equal's cost
+        if key == self._pose_key:
             return self  # already there: the broadphase is up to date
-        self.pose = pose.copy()
+        self.pose, self._pose_key = pose.copy(), key
         tf = _SCRATCH  # filled in place (python-fcl's Transform(R, t) constructor is the slow part); objects copy it
         if self._plain:
             tf.setRotation(self.pose[:3, :3])
