@@ -109,14 +109,16 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     if args.planner:
         from mani_assembly.bench.planner import run_planner_benchmark
 
-        result = run_planner_benchmark()
+        result = run_planner_benchmark(_planner_assemblies(args.assemblies), rounds=args.rounds)
         if args.json:
             print(json.dumps(result, indent=2))
         else:
             for name, row in result["assemblies"].items():
+                rounds = ", ".join(f"{c:.1f}" for c in row["cpu_seconds_rounds"])
                 print(
-                    f"{name:>16}: {row['cpu_seconds']['total']:.1f} CPU s ({row['wall_seconds']:.1f} s wall), "
-                    f"{row['ratio']:.0f} x the reference ({row['reference_cpu_seconds']:.3f} CPU s)"
+                    f"{name:>16}: {row['cpu_seconds']['total']:.1f} CPU s (goal {row['cpu_goal']:g}; rounds {rounds}; "
+                    f"{row['wall_seconds']:.1f} s wall), {row['ratio']:.0f} x the reference "
+                    f"({row['reference_cpu_seconds']:.3f} CPU s)"
                 )
         return 0
     if args.imports:
@@ -224,6 +226,17 @@ def _add_demo_parsers(sub) -> None:
     steps.set_defaults(func=_cmd_demo_steps)
 
 
+def _planner_assemblies(spec: str) -> tuple[str, ...]:
+    """``--assemblies``: comma-separated shipped assembly names, or ``all``."""
+    from mani_assembly.cad.assemblies import ASSEMBLY_NAMES
+
+    names = tuple(ASSEMBLY_NAMES) if spec == "all" else tuple(n.strip() for n in spec.split(",") if n.strip())
+    unknown = [n for n in names if n not in ASSEMBLY_NAMES]
+    if unknown:
+        raise SystemExit(f"--assemblies: unknown {', '.join(unknown)} (the shipped six: {', '.join(ASSEMBLY_NAMES)})")
+    return names
+
+
 def _add_bench_parser(sub) -> None:
     bench = sub.add_parser("bench", help="control steps/s of FMBPegInsert-v1 vs ManiSkill's PegInsertionSide-v1")
     bench.add_argument("--json", action="store_true", help="print the result as JSON")
@@ -235,6 +248,11 @@ def _add_bench_parser(sub) -> None:
     )
     bench.add_argument(
         "--planner", action="store_true", help="planning CPU seconds, as a ratio to a fixed reference workload"
+    )
+    bench.add_argument(
+        "--assemblies",
+        default="plumber_block,drone",
+        help="--planner: the shipped assemblies to plan, comma-separated, or 'all' (default plumber_block,drone)",
     )
     bench.add_argument(
         "--ppo",
