@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import trimesh
-from manifold3d import CrossSection, JoinType, Manifold, Mesh
+from manifold3d import CrossSection, JoinType, Manifold, Mesh, OpType
 
 from mani_assembly.geometry.collide import Body, fcl_convex, group_manager, hulls_body, pieces_body, sweep_clear
 from mani_assembly.geometry.decompose import convex_decomposition_2d, extrude_convex_2d
@@ -35,6 +35,17 @@ MAX_DROP_TURN_DEG = 2.5
 """Half of what ``Assembly-v1`` allows a waiting part (5 deg, then ``part_dropped``): a round leg picked across two
 facets of its 32-gon lay 5.6 deg off its square block's face, settled 2.3 mm (under the 4 mm limit) by rolling onto
 it, and failed the zero-error rollout at its first step (the stool exported with zero clearance)."""
+STEP_M = 0.004
+"""A stepped pocket's floor (:func:`build_fixture` with ``stepped``): squares this wide, each raised to the clearance
+under the part's lowest point over it."""
+STEP_GAP_M = 0.0003
+"""A step of a stepped floor ends this far under the part's lowest point over its square widened by this much: the
+part lifts straight out, and it settles by about this much onto the steps' edges (with the pocket's clearance of
+:data:`FIXTURE_CLEARANCE_M` under a slab turned 45 degrees it settled 3.3-5.9 mm, over the 4 mm limit)."""
+STEP_MERGE_M = 0.00025
+"""Squares of one column of a stepped floor whose heights differ by at most this make one step (the lowest)."""
+MIN_STEP_M = 0.0005
+"""A square of a stepped floor lower than this above the flat floor is left flat."""
 PICK_TCP_ROTATION = np.diag([1.0, -1.0, -1.0])
 """TCP orientation at every pick (world): approach straight down, fingers closing along world y."""
 
@@ -99,13 +110,18 @@ def build_fixture(
     grasp: Grasp,
     hulls: list | None = None,
     outlines: dict | None = None,
+    stepped: bool = False,
 ) -> Fixture:
     """Design and verify the fixture for one part and its planned (inserting or first holding) grasp.
 
     ``hulls``: the part's shrunk collision hulls (:func:`mani_assembly.geometry.collide.shrunk_hulls`), if already
     computed. ``outlines``: a cache (one per part) of the pocket's outline and its convex decomposition by the
     fixture's orientation: grasps that differ only in where along the approach the hand holds (so only in the
-    pocket's depth) share it, and the fixture is the same as built without the cache."""
+    pocket's depth) share it, and the fixture is the same as built without the cache. ``stepped``: where the part
+    fails the drop test in the flat-floored pocket, try again with the pocket's floor stepped up under the part
+    (:func:`_floor_steps`): a part turned so that it stands on an edge (a slab gripped at 45 degrees) slides along a
+    flat floor under its own overhang and tips over (the zero-clearance gamepad's top shell: 23-26 degrees, 35-52 mm
+    in 0.1 s, in every pocket its 45-degree grasps got); on steps that follow its underside it stays."""
     depth = fixture_depth(mesh, grasp)
     if depth is None:
         raise FixtureError(f"{part}: the planned grasp is too close to the part's bottom for a fixture pocket")
@@ -122,14 +138,41 @@ def build_fixture(
             outlines[key] = outline
     else:
         outline = outlines[key]
+    try:
+        return _designed(part, depth, outline, grasp, pieces, hulls, ())
+    except FixtureError as exc:
+        if not stepped or "drop test" not in str(exc):
+            raise
+        steps = _floor_steps(mesh, outline[0], outline[2], FLOOR_M * 1000.0, (FLOOR_M + depth) * 1000.0)
+        if not steps:
+            raise
+        return _designed(part, depth, outline, grasp, pieces, hulls, steps)
+
+
+def _designed(
+    part: str,
+    depth: float,
+    outline: tuple,
+    grasp: Grasp,
+    pieces: list[np.ndarray],
+    hulls: list | None,
+    steps: tuple | list,
+) -> Fixture:
+    """The fixture of :func:`build_fixture` from its pocket's outline (:func:`_pocket_outline`) and ``depth``, with
+    the floor ``steps`` (:func:`_floor_steps`: convex polygons, mm, and the height each rises to) if any; verified
+    (:func:`verify_fixture`)."""
     place, block, hole, (x0, y0, x1, y1), (floor_cells, wall_cells), height = outline
     wall = WALL_M * 1000.0
     top = (FLOOR_M + depth) * 1000.0
     floor = FLOOR_M * 1000.0
     pieces_mm = [extrude_convex_2d(c, 0.0, floor) for c in floor_cells]
     pieces_mm += [extrude_convex_2d(c, floor, top) for c in wall_cells]
+    pieces_mm += [extrude_convex_2d(c, floor, z) for c, z in steps]
     fixture_pieces = [p * 1e-3 for p in pieces_mm]
     solid = Manifold.extrude(block, top) - Manifold.extrude(hole, top - floor + 1.0).translate([0, 0, floor])
+    if len(steps):
+        risers = [Manifold.extrude(CrossSection([c]), z - floor).translate([0, 0, floor]) for c, z in steps]
+        solid = Manifold.batch_boolean([solid, *risers], OpType.Add)
     out = solid.scale([1e-3] * 3).to_mesh()
     fmesh = trimesh.Trimesh(np.asarray(out.vert_properties)[:, :3], np.asarray(out.tri_verts), process=False)
     size = np.array([(x1 - x0 + 2 * wall) * 1e-3, (y1 - y0 + 2 * wall) * 1e-3, top * 1e-3])
@@ -146,6 +189,56 @@ def build_fixture(
     )
     verify_fixture(fixture, pieces, hulls)
     return fixture
+
+
+def _floor_steps(
+    mesh: trimesh.Trimesh, place: np.ndarray, hole: CrossSection, floor: float, top: float
+) -> list[tuple[np.ndarray, float]]:
+    """A stepped floor for the pocket ``hole`` (mm, the fixture frame) under the part placed by ``place``: the
+    pocket's convex cells cut into :data:`STEP_M` squares, each (a convex polygon) with the height it rises to,
+    :data:`STEP_GAP_M` under the part's lowest point over the square widened by that gap (so the part lifts straight
+    out and does not touch it as placed), at most the pocket's ``top``; squares less than :data:`MIN_STEP_M` above
+    the ``floor`` stay flat."""
+    verts = (np.asarray(mesh.vertices) @ place[:3, :3].T + place[:3, 3]) * 1000.0
+    turned = Manifold(Mesh(np.asarray(verts, dtype=np.float32), np.asarray(mesh.faces, dtype=np.uint32)))
+    gap, size = STEP_GAP_M * 1000.0, STEP_M * 1000.0
+    above = float(verts[:, 2].max()) + 1.0
+    x0, y0, x1, y1 = hole.bounds()
+    steps = []
+    for cell in convex_decomposition_2d(hole, tries=4):
+        region = CrossSection([cell])
+        lo, hi = cell.min(axis=0), cell.max(axis=0)
+        rows = range(int(np.floor((lo[1] - y0) / size)), int(np.ceil((hi[1] - y0) / size)))
+        for ix in range(int(np.floor((lo[0] - x0) / size)), int(np.ceil((hi[0] - x0) / size))):
+            column = []  # (row, height) of each square of this column that rises
+            for iy in rows:
+                square = CrossSection.square([size, size]).translate([x0 + ix * size, y0 + iy * size])
+                piece = region ^ square
+                if piece.area() < 1e-3 * size * size:
+                    continue
+                under = turned ^ Manifold.extrude(piece.offset(gap, JoinType.Square), above)
+                if under.is_empty():
+                    continue
+                z = min(float(np.asarray(under.bounding_box())[2]) - gap, top)
+                if z - floor >= MIN_STEP_M * 1000.0:
+                    column.append((iy, z))
+            # neighbouring squares of a column within STEP_MERGE_M of each other make one step (their lowest)
+            runs: list[list[tuple[int, float]]] = []
+            for iy, z in column:
+                run = runs[-1] if runs else None
+                if (
+                    run
+                    and run[-1][0] == iy - 1
+                    and max(max(h for _, h in run), z) - min(min(h for _, h in run), z) <= (STEP_MERGE_M * 1000.0)
+                ):
+                    run.append((iy, z))
+                else:
+                    runs.append([(iy, z)])
+            for run in runs:
+                strip = CrossSection.square([size, size * len(run)]).translate([x0 + ix * size, y0 + run[0][0] * size])
+                for polygon in (region ^ strip).to_polygons():
+                    steps.append((np.asarray(polygon, dtype=np.float64), min(h for _, h in run)))
+    return steps
 
 
 def _pocket_outline(mesh: trimesh.Trimesh, rot: np.ndarray) -> tuple:

@@ -260,24 +260,28 @@ def _search_orientations(
     job: _Job, parts: list[PartGeom], workcell: Workcell, deadline: CpuDeadline
 ) -> tuple[AssemblyProblem, list[Step], list[dict]]:
     """The sequence search in each orientation in turn until one plans (with the job's ``base`` first, if given): every
-    orientation with :data:`planners.problem.N_GRASPS` grasps per part, then (if none worked) with
-    :data:`planners.problem.N_SPREAD` more spread over each part. The first grasps keep their indices, so the
-    cached fixtures stay valid. With ``gravity_pass``, a first round allows no upward insertion anywhere in the
-    sequence; otherwise upward insertions are only tried last at each node. Returns the problem that planned, its
-    steps and every attempt; raises :class:`PlanningError` naming the deepest node reached."""
+    orientation with :data:`planners.problem.N_GRASPS` grasps per part, then (if none worked) again with stepped
+    fixture floors where a flat one fails the drop test (:func:`planners.fixtures.build_fixture`), then with
+    :data:`planners.problem.N_SPREAD` more grasps spread over each part (stepped floors too). The first grasps keep
+    their indices, so the cached fixtures stay valid. With ``gravity_pass``, a first round allows no upward
+    insertion anywhere in the sequence; otherwise upward insertions are only tried last at each node. Returns the
+    problem that planned, its steps and every attempt; raises :class:`PlanningError` naming the deepest node
+    reached."""
     shared: dict = {}  # hulls, grasps and fixtures do not depend on the orientation: computed once
     part_names = [p.name for p in parts]
-    rounds = [(o, r, 0, False) for o, r in ORIENTATIONS] if job.gravity_pass else []
-    rounds += [(o, r, 0, True) for o, r in ORIENTATIONS] + [(o, r, N_SPREAD, True) for o, r in ORIENTATIONS]
+    rounds = [(o, r, 0, False, False) for o, r in ORIENTATIONS] if job.gravity_pass else []
+    rounds += [(o, r, 0, True, False) for o, r in ORIENTATIONS] + [(o, r, 0, True, True) for o, r in ORIENTATIONS]
+    rounds += [(o, r, N_SPREAD, True, True) for o, r in ORIENTATIONS]
     attempts: list[dict] = []
-    for orient_name, rot, n_spread, upward in rounds:
-        problem = AssemblyProblem(parts, workcell, rot, job.seed, shared, n_spread)
+    for orient_name, rot, n_spread, upward, stepped in rounds:
+        problem = AssemblyProblem(parts, workcell, rot, job.seed, shared, n_spread, stepped_fixtures=stepped)
         steps = search_sequence(problem, job.budget, deadline, allow_upward=upward, base=job.base)
         attempts.append(
             {
                 "orientation": orient_name,
                 "extra_grasps": n_spread,
                 "upward_allowed": upward,
+                **({"stepped_fixtures": True} if stepped else {}),
                 "evaluations": problem.stats.evaluations,
                 "deepest": problem.stats.deepest,
                 "failure": problem.stats.deepest_failure,
@@ -292,6 +296,7 @@ def _search_orientations(
         f"({best['orientation']}); there, part {f.get('part')!r} failed the {f.get('check')} check: "
         f"{f.get('detail')}. Tried (orientation, extra grasps, upward insertions allowed): "
         f"{[(a['orientation'], a['extra_grasps'], a['upward_allowed']) for a in attempts]}"
+        f" (the last {len(ORIENTATIONS) * 2} with stepped fixture floors where a flat one fails the drop test)"
     )
 
 

@@ -116,10 +116,13 @@ class AssemblyProblem:
         seed: int = 0,
         shared: dict | None = None,
         n_spread: int = 0,
+        stepped_fixtures: bool = False,
     ):
         """``shared``: a dict kept across the orientations tried for one assembly; what does not depend on the
         orientation (shrunk collision hulls, grasp sets, CAD-frame bodies, fixtures) is computed once into it.
-        ``n_spread``: grasps per part kept beyond the first :data:`N_GRASPS`, spread over the whole part."""
+        ``n_spread``: grasps per part kept beyond the first :data:`N_GRASPS`, spread over the whole part.
+        ``stepped_fixtures``: where a part fails the drop test in its flat-floored pocket, try a stepped floor
+        (:func:`planners.fixtures.build_fixture`)."""
         shared = {} if shared is None else shared
         self.parts = {p.name: p for p in parts}
         self.names = [p.name for p in parts]
@@ -151,24 +154,34 @@ class AssemblyProblem:
         self._fixtures: dict = shared.setdefault("fixtures", {})  # CAD frame: the same in every orientation
         self._fixture_depth: dict = shared.setdefault("fixture_depth", {})
         self._outlines: dict = shared.setdefault("fixture_outlines", {})  # per part: pocket outlines by orientation
+        self.stepped_fixtures = stepped_fixtures
 
     def fixture(self, part: str, k: int) -> Fixture | None:
-        """The verified fixture for grasp ``k`` on ``part`` (cached), or None if none holds it stably."""
-        key = (part, k)
+        """The verified fixture for grasp ``k`` on ``part`` (cached), or None if none holds it stably: the
+        flat-floored one, else (``stepped_fixtures``) the stepped one."""
+        flat = (part, k)
+        if flat not in self._fixtures:
+            self._fixtures[flat] = self._build_fixture(part, k, stepped=False)
+        if self._fixtures[flat] is not None or not self.stepped_fixtures:
+            return self._fixtures[flat]
+        key = (part, k, "stepped")
         if key not in self._fixtures:
-            g = self.grasps[part][k]
-            try:
-                self._fixtures[key] = build_fixture(
-                    part,
-                    self.parts[part].mesh,
-                    self.parts[part].pieces,
-                    g,
-                    hulls=self.hulls[part],
-                    outlines=self._outlines.setdefault(part, {}),
-                )
-            except FixtureError:
-                self._fixtures[key] = None
+            self._fixtures[key] = self._build_fixture(part, k, stepped=True)
         return self._fixtures[key]
+
+    def _build_fixture(self, part: str, k: int, stepped: bool) -> Fixture | None:
+        try:
+            return build_fixture(
+                part,
+                self.parts[part].mesh,
+                self.parts[part].pieces,
+                self.grasps[part][k],
+                hulls=self.hulls[part],
+                outlines=self._outlines.setdefault(part, {}),
+                stepped=stepped,
+            )
+        except FixtureError:
+            return None
 
     def depth(self, part: str, k: int) -> float | None:
         """Fixture pocket depth for grasp ``k`` on ``part`` (cached; None: no fixture can expose this grasp)."""
