@@ -38,7 +38,17 @@ from mani_assembly.sim.settings import CONTACT_OFFSET, SIM_FREQ
 
 CONTACT_OFFSET_PER_CLEARANCE = 0.4  # contact offset (m) per metre of clearance: 0.2 mm at 0.5 mm
 """Contact offset (m) per metre of joint clearance: a rim passing a rim at the clearance gets a ghost contact when
-the pair's contact distance (twice the offset) exceeds the gap (docs/physics.md)."""
+the pair's contact distance (twice the offset) exceeds the gap (docs/physics.md). Right where the other parts stand
+at their planned poses (``AssemblyStep-v1``): the gap is the clearance."""
+STACKED_CONTACT_OFFSET_PER_CLEARANCE = 0.25  # 0.125 mm at 0.5 mm: a contact distance of half the clearance
+"""The same, where the other parts stand where they seated (``Assembly-v1``): a part through two or more of them meets
+the clearance less their seat offsets, and the contact distance is kept to half the clearance, the other half left
+to those offsets. At 0.4 the touching-faces plumber block's bolt_right (issue 26), 0.09 mm off the base hole's axis,
+passed a sliver of the cap's hole rim 0.315 mm apart (FCL on the cooked hulls; the cap had seated 0.2 mm off that
+axis), inside the 0.4 mm contact distance: PhysX (PCM off) gave the bolt's tip a face contact on the sliver's top face
+(normal along the axis, separation -0.014 mm, 5.6 N), the bolt stopped 0.85 mm deep and the tracker's contact mode
+walked it 6 mm aside, on every seed. The slider's base (its whole rollout, tests/test_real_cad.py) enters its pins
+0.5 mm off their axes and completes at 0.25-0.4, not at 0.15-0.2."""
 PART_DENSITY = 1200.0  # kg/m^3, printed plastic: the plan's ``mass_kg``
 FIXTURE_COLOR = (0.82, 0.82, 0.78)
 TABLE_COLOR = (0.55, 0.45, 0.35)
@@ -93,14 +103,16 @@ def part_actor_pieces(
     return pieces, density
 
 
-def assembly_sim_config_kwargs(meta: dict[str, Any]) -> dict[str, Any]:
+def assembly_sim_config_kwargs(meta: dict[str, Any], stacked: bool = False) -> dict[str, Any]:
     """The contact settings that depend on a plan's physics pieces, for :func:`mani_assembly.sim.config.
     contact_sim_config`: the contact offset stays below half the clearance the pieces keep (no ghost rim contacts),
     and PCM is on only where the pieces say so or are not exact prisms (PCM on for CoACD hulls, which can miss
-    contact without it; off for exact prisms, docs/physics.md)."""
+    contact without it; off for exact prisms, docs/physics.md). ``stacked``: the parts stand where they seated, not
+    at their planned poses (``Assembly-v1``), and the offset is :data:`STACKED_CONTACT_OFFSET_PER_CLEARANCE`'s."""
     pcm = bool(meta["pcm"]) if "pcm" in meta else not str(meta.get("source", "")).startswith("exact")
     clearance = float(meta.get("clearance_m") or DEFAULT_CLEARANCE_M)
-    return {"contact_offset": min(CONTACT_OFFSET, CONTACT_OFFSET_PER_CLEARANCE * clearance), "enable_pcm": pcm}
+    per_clearance = STACKED_CONTACT_OFFSET_PER_CLEARANCE if stacked else CONTACT_OFFSET_PER_CLEARANCE
+    return {"contact_offset": min(CONTACT_OFFSET, per_clearance * clearance), "enable_pcm": pcm}
 
 
 def build_fixture_actor(
@@ -190,12 +202,13 @@ def _cpu_scene(sim_config: SimConfig) -> ManiSkillScene:
 
 def fixture_rest_drift(plan: Plan, part: str, seconds: float = 2.0) -> float:
     """PhysX: how far (m) the part, dropped into its fixture at its rest pose, moves in ``seconds`` under gravity,
-    with the contact settings of the assembly env (:func:`assembly_sim_config_kwargs` at :data:`SIM_FREQ`): the
+    with the contact settings of ``Assembly-v1`` (:func:`assembly_sim_config_kwargs`, stacked, at :data:`SIM_FREQ`): the
     largest displacement of any of its piece vertices from the start, over the whole run. The fixture is static on
     a ground plane at the table top (z = 0); the part is dynamic at 1200 kg/m^3."""
     groups, meta = load_part_pieces(plan)
     fixture = plan.fixture(part)
-    scene = _cpu_scene(contact_sim_config(sim_freq=SIM_FREQ, control_freq=SIM_FREQ, **assembly_sim_config_kwargs(meta)))
+    config = contact_sim_config(sim_freq=SIM_FREQ, control_freq=SIM_FREQ, **assembly_sim_config_kwargs(meta, True))
+    scene = _cpu_scene(config)
     build_ground(scene, altitude=0.0)
     build_fixture_actor(scene, f"fixture_{part}", load_fixture_pieces(plan)[part], fixture.stl, fixture.pose)
     start = pose_to_matrix(fixture.part_pose)

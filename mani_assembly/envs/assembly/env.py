@@ -214,9 +214,9 @@ class AssemblyEnv(CoreViews, BaseEnv):
     # ------------------------------------------------------------------ configuration
     @property
     def _default_sim_config(self):
-        return contact_sim_config(
-            sim_freq=SIM_FREQ, control_freq=CONTROL_FREQ, **assembly_sim_config_kwargs(self.collision_meta)
-        )
+        # stacked: the parts stand where they seated, and a joint through several meets their offsets
+        contact = assembly_sim_config_kwargs(self.collision_meta, stacked=True)
+        return contact_sim_config(sim_freq=SIM_FREQ, control_freq=CONTROL_FREQ, **contact)
 
     @property
     def _default_sensor_configs(self):
