@@ -1,10 +1,11 @@
 """``mani-assembly plan check``: re-verify a plan from its files alone.
 
 Checks, in order, and stops at the first failure with the step named: the parts (meshes and collision pieces agree),
-the sequence (every part placed once, each step's subassembly is what came before), each step's stability (SAPIEN),
-its straight-line insertion path (FCL sweep), IK consistency (FK of the planned joints reaches the planned TCP
-poses), every joint-space path (collision-free against table, fixtures, parts and the other arm, within limits),
-and every fixture (drop test and straight lift).
+the sequence (every part placed once, each step's subassembly is what came before), each step's stability (SAPIEN:
+the held subassembly stays put and settles at most 2 mm across the insertion direction where the step's part meets
+it), its straight-line insertion path (FCL sweep), IK consistency (FK of the planned joints reaches the planned TCP
+poses), every joint-space path (collision-free against table, fixtures, parts and the other arm, within limits), and
+every fixture (drop test and straight lift).
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ from planners.fixtures import Fixture, verify_fixture
 from planners.motion import path_states, required_clearance
 from planners.problem import PATH_STEP_M
 from planners.robot import PandaArm
-from planners.stability import simulate_held
+from planners.stability import MAX_MATE_DRIFT_M, mate_drift, simulate_held
 from planners.state_check import mover_pairs
 from planners.workcell import load_workcell
 
@@ -270,6 +271,12 @@ def _check_step(
         res = simulate_held({n: world_pieces[n] for n in sorted(assembled)}, step.held)
         if not res.stable:
             raise PlanCheckError(f"{where}: the subassembly held by {step.held!r} is not stable ({res.worst} moves)")
+        drift, mate = mate_drift(world_pieces, world_pieces[step.moving], step.insertion_direction, res.settled)
+        if drift > MAX_MATE_DRIFT_M:
+            raise PlanCheckError(
+                f"{where}: the subassembly held by {step.held!r} settles {drift * 1e3:.1f} mm across the insertion "
+                f"direction where {step.moving!r} meets {mate!r} (at most {MAX_MATE_DRIFT_M * 1e3:.1f} mm)"
+            )
         report.add("stability")
     path = [pose_to_matrix(p) for p in step.insertion_path]
     d = step.insertion_direction

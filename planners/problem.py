@@ -3,8 +3,9 @@ assembly area in one orientation, their exact-mesh bodies, grasp sets and fixtur
 and the two checks that need no arm. The **path check**: an FCL sweep of the part's exact mesh against the others'
 exact meshes, conservative advancement with blind steps of :data:`PATH_STEP_M`; touching and sliding allowed,
 penetration deeper than the two parts' size-scaled tolerances is not (:mod:`mani_assembly.geometry.mesh_bvh`). The
-**stability check**: the remaining parts, held by the holding arm's grasp on one of them, stay put in SAPIEN. The
-dual-arm check is :mod:`planners.dual_arm`.
+**stability check**: the remaining parts, held by the holding arm's grasp on one of them, stay put in SAPIEN, and
+settle at most :data:`planners.stability.MAX_MATE_DRIFT_M` across the insertion direction where the removed part
+meets them (:meth:`AssemblyProblem.mate_drift`). The dual-arm check is :mod:`planners.dual_arm`.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from planners.fixtures import Fixture, FixtureError, build_fixture, fixture_dept
 from planners.grasps import Grasp, collision_free_grasps
 from planners.parts import PartGeom
 from planners.robot import PandaArm
-from planners.stability import simulate_held, use_pcm
+from planners.stability import mate_drift, simulate_held, use_pcm
 from planners.workcell import Workcell
 
 PATH_STEP_M = 0.0002
@@ -151,6 +152,7 @@ class AssemblyProblem:
         self.stats = SearchStats()
         self._path_cache: dict = {}
         self._stab_cache: dict = {}
+        self._settled: dict = {}  # (parts, held) -> each free part's settling motion
         self._fixtures: dict = shared.setdefault("fixtures", {})  # CAD frame: the same in every orientation
         self._fixture_depth: dict = shared.setdefault("fixture_depth", {})
         self._outlines: dict = shared.setdefault("fixture_outlines", {})  # per part: pocket outlines by orientation
@@ -256,4 +258,13 @@ class AssemblyProblem:
                 if not res.stable:
                     info["falls"] = res.worst
                 self._stab_cache[key] = (res.stable, info)
+                self._settled[key] = res.settled
         return self._stab_cache[key]
+
+    def mate_drift(self, part: str, parts: frozenset, held: str, direction) -> tuple[float, str | None]:
+        """How far ``parts`` held by ``held`` settle (:meth:`stable`, run first) across ``direction`` where ``part``
+        meets them at its assembled pose (:func:`planners.stability.mate_drift`)."""
+        settled = self._settled.get((parts, held))
+        if not settled:
+            return 0.0, None
+        return mate_drift(self.world_pieces, self.world_pieces[part], direction, settled)

@@ -18,6 +18,7 @@ import numpy as np
 from planners.dual_arm import DualArmCheck, GraspPair
 from planners.motion import CpuDeadline, SafetyLimitError
 from planners.problem import AssemblyProblem, Step
+from planners.stability import MAX_MATE_DRIFT_M
 
 APPROACH_M = 0.02
 """The pre-insertion pose is this far beyond the point where the part is wholly clear of the subassembly."""
@@ -138,6 +139,11 @@ class _Search:
                 stable, info = self.problem.stable(rest, held)
                 if not stable:
                     self._fail(depth, part, "stability", f"held by {held}, {info.get('falls')} falls")
+                    continue
+                drift, mate = self.problem.mate_drift(part, rest, held, removal)
+                if drift > MAX_MATE_DRIFT_M:
+                    detail = f"held by {held}, {mate} settles {drift * 1e3:.1f} mm across where {part} meets it"
+                    self._fail(depth, part, "stability", detail)
                     continue
                 prefer = (prev.held, self.problem.grasps[prev.held].index(prev.grasp_h)) if prev else None
                 banned: set[int] = set()

@@ -4,6 +4,10 @@ The held part is kinematic (the gripper's grasp is taken as rigid), every other 
 convex pieces, cooked at 100x so PhysX does not move their vertices. Parts settle within their joint play; a part
 that is not held by geometry and friction falls. "Stays put" means: every vertex moved at most
 :data:`MAX_SETTLE_M` in total and at most :data:`MAX_LATE_MOTION_M` over the last part of the simulation.
+
+A subassembly that stays put can still settle away from where the next part mates with it: :func:`mate_drift` measures
+how far the settled parts moved, across the insertion direction, where the moving part meets them (at most
+:data:`MAX_MATE_DRIFT_M`).
 """
 
 from __future__ import annotations
@@ -27,6 +31,13 @@ MAX_SETTLE_M = 0.01
 MAX_LATE_MOTION_M = 0.0005
 SIM_SECONDS = 0.4
 LATE_SECONDS = 0.15
+# the settled subassembly's drift across the insertion direction where the moving part meets it. Measured (issue 26):
+# the exported stool's stretcher, hanging in leg_front_left's 0.5 mm-clearance bore, drifts 4.57 mm at the far end
+# that leg_front_right goes onto, whose bore rim then lands on the stretcher's end face (its whole rollout stuck at
+# 1.6 mm deep); the drone's arms, drifting 1.15-1.21 mm where the props go on, assemble whole (shipped and exported);
+# the toy car's wheels 0.54 mm, every other shipped step 0.18 mm or less
+MAX_MATE_DRIFT_M = 0.002
+MATE_REACH_M = 0.001  # a settled part's vertices within this of the moving part's bounding box are at the mate
 
 
 @dataclass(frozen=True)
@@ -35,6 +46,7 @@ class StabilityResult:
     displacement_m: dict[str, float]  # largest vertex displacement per free part over the whole simulation
     late_motion_m: dict[str, float]  # and over the last LATE_SECONDS
     turned_deg: dict[str, float] = field(default_factory=dict)  # how far each free part turned, start to end
+    settled: dict[str, np.ndarray] = field(default_factory=dict)  # each free part's motion (4x4, world), start to end
 
     @property
     def worst(self) -> str | None:
@@ -113,13 +125,41 @@ def simulate_held(
         scene.step()
         if k == max(0, late - 1):
             mid_pose = {n: entities[n].pose.to_transformation_matrix() for n in corners}
-    disp, late_motion, turned = {}, {}, {}
+    disp, late_motion, turned, settled = {}, {}, {}, {}
     for name, verts in corners.items():
-        end = entities[name].pose.to_transformation_matrix()
+        end = settled[name] = entities[name].pose.to_transformation_matrix()
         turned[name] = float(np.degrees(rotation_angle(end)))
         moved = verts @ end[:3, :3].T + end[:3, 3]
         mid = verts @ mid_pose[name][:3, :3].T + mid_pose[name][:3, 3]
         disp[name] = float(np.linalg.norm(moved - verts, axis=1).max())
         late_motion[name] = float(np.linalg.norm(moved - mid, axis=1).max())
     result = StabilityResult(True, disp, late_motion)
-    return StabilityResult(result.worst is None, disp, late_motion, turned)
+    return StabilityResult(result.worst is None, disp, late_motion, turned, settled)
+
+
+def mate_drift(
+    pieces: Mapping[str, Sequence[np.ndarray]],
+    moving: Sequence[np.ndarray],
+    direction: Sequence[float],
+    settled: Mapping[str, np.ndarray],
+) -> tuple[float, str | None]:
+    """How far the settled free parts moved across ``direction`` (the insertion direction) where the moving part meets
+    them: over each part's vertices within :data:`MATE_REACH_M` of the moving part's bounding box (``moving``: its
+    pieces at its assembled pose; everything in the world frame of :func:`simulate_held`, ``settled`` its
+    :attr:`StabilityResult.settled`). Returns the largest drift (m) and the part that drifts it (None if none is
+    near)."""
+    box = np.concatenate([np.asarray(q, dtype=np.float64) for q in moving])
+    lo, hi = box.min(axis=0) - MATE_REACH_M, box.max(axis=0) + MATE_REACH_M
+    d = np.asarray(direction, dtype=np.float64)
+    d = d / np.linalg.norm(d)
+    worst, who = 0.0, None
+    for name, motion in settled.items():
+        v = np.concatenate([np.asarray(q, dtype=np.float64) for q in pieces[name]])
+        v = v[np.all((v >= lo) & (v <= hi), axis=1)]
+        if not len(v):
+            continue
+        dv = v @ motion[:3, :3].T + motion[:3, 3] - v
+        across = float(np.linalg.norm(dv - np.outer(dv @ d, d), axis=1).max())
+        if across > worst:
+            worst, who = across, name
+    return worst, who
