@@ -54,6 +54,11 @@ class FixtureError(ValueError):
     pass
 
 
+class DropTestError(FixtureError):
+    """The part moves or turns too far in its fixture's drop test: a stepped floor may hold it (:func:`build_fixture`
+    with ``stepped``)."""
+
+
 @dataclass
 class Fixture:
     part: str
@@ -117,9 +122,9 @@ def build_fixture(
     ``hulls``: the part's shrunk collision hulls (:func:`mani_assembly.geometry.collide.shrunk_hulls`), if already
     computed. ``outlines``: a cache (one per part) of the pocket's outline and its convex decomposition by the
     fixture's orientation: grasps that differ only in where along the approach the hand holds (so only in the
-    pocket's depth) share it, and the fixture is the same as built without the cache. ``stepped``: where the part
-    fails the drop test in the flat-floored pocket, try again with the pocket's floor stepped up under the part
-    (:func:`_floor_steps`): a part turned so that it stands on an edge (a slab gripped at 45 degrees) slides along a
+    pocket's depth) share it, and the fixture is the same as built without the cache. ``stepped``: the pocket's floor
+    stepped up under the part (:func:`_floor_steps`), for a part that fails the flat floor's drop test
+    (:class:`DropTestError`): a part turned so that it stands on an edge (a slab gripped at 45 degrees) slides along a
     flat floor under its own overhang and tips over (the zero-clearance gamepad's top shell: 23-26 degrees, 35-52 mm
     in 0.1 s, in every pocket its 45-degree grasps got); on steps that follow its underside it stays."""
     depth = fixture_depth(mesh, grasp)
@@ -138,15 +143,10 @@ def build_fixture(
             outlines[key] = outline
     else:
         outline = outlines[key]
-    try:
-        return _designed(part, depth, outline, grasp, pieces, hulls, ())
-    except FixtureError as exc:
-        if not stepped or "drop test" not in str(exc):
-            raise
-        steps = _floor_steps(mesh, outline[0], outline[2], FLOOR_M * 1000.0, (FLOOR_M + depth) * 1000.0)
-        if not steps:
-            raise
-        return _designed(part, depth, outline, grasp, pieces, hulls, steps)
+    steps = _floor_steps(mesh, outline[0], outline[2], FLOOR_M * 1000.0, (FLOOR_M + depth) * 1000.0) if stepped else []
+    if stepped and not steps:
+        raise FixtureError(f"{part}: no square of the pocket's floor rises under the part (a stepped floor is flat)")
+    return _designed(part, depth, outline, grasp, pieces, hulls, steps)
 
 
 def _designed(
@@ -270,12 +270,12 @@ def verify_fixture(fixture: Fixture, part_pieces: list[np.ndarray], hulls: list 
     result = simulate_held({"fixture": fixture.pieces, "part": placed}, "fixture", seconds=0.5)
     fixture.drop_settle_m = result.displacement_m["part"]
     if fixture.drop_settle_m > MAX_DROP_SETTLE_M or result.late_motion_m["part"] > 0.0005:
-        raise FixtureError(
+        raise DropTestError(
             f"{fixture.part}: part moves {fixture.drop_settle_m * 1e3:.1f} mm in its fixture (drop test, limit "
             f"{MAX_DROP_SETTLE_M * 1e3:.1f} mm)"
         )
     if result.turned_deg["part"] > MAX_DROP_TURN_DEG:
-        raise FixtureError(
+        raise DropTestError(
             f"{fixture.part}: part turns {result.turned_deg['part']:.1f} deg in its fixture (drop test, limit "
             f"{MAX_DROP_TURN_DEG:g} deg)"
         )

@@ -16,7 +16,7 @@ import fcl
 import numpy as np
 
 from mani_assembly.geometry.collide import group_manager, mesh_body, removal_length, shrunk_hulls, sweep_clear
-from planners.fixtures import Fixture, FixtureError, build_fixture, fixture_depth
+from planners.fixtures import DropTestError, Fixture, FixtureError, build_fixture, fixture_depth
 from planners.grasps import Grasp, collision_free_grasps
 from planners.parts import PartGeom
 from planners.robot import PandaArm
@@ -160,30 +160,32 @@ class AssemblyProblem:
 
     def fixture(self, part: str, k: int) -> Fixture | None:
         """The verified fixture for grasp ``k`` on ``part`` (cached), or None if none holds it stably: the
-        flat-floored one, else (``stepped_fixtures``) the stepped one."""
-        flat = (part, k)
-        if flat not in self._fixtures:
-            self._fixtures[flat] = self._build_fixture(part, k, stepped=False)
-        if self._fixtures[flat] is not None or not self.stepped_fixtures:
-            return self._fixtures[flat]
-        key = (part, k, "stepped")
-        if key not in self._fixtures:
-            self._fixtures[key] = self._build_fixture(part, k, stepped=True)
-        return self._fixtures[key]
+        flat-floored one, else (``stepped_fixtures``, where the part failed the flat one's drop test) the stepped
+        one."""
+        flat = self._built(part, k, stepped=False)
+        if self.stepped_fixtures and isinstance(flat, DropTestError):
+            stepped = self._built(part, k, stepped=True)
+            return stepped if isinstance(stepped, Fixture) else None
+        return flat if isinstance(flat, Fixture) else None
 
-    def _build_fixture(self, part: str, k: int, stepped: bool) -> Fixture | None:
-        try:
-            return build_fixture(
-                part,
-                self.parts[part].mesh,
-                self.parts[part].pieces,
-                self.grasps[part][k],
-                hulls=self.hulls[part],
-                outlines=self._outlines.setdefault(part, {}),
-                stepped=stepped,
-            )
-        except FixtureError:
-            return None
+    def _built(self, part: str, k: int, stepped: bool) -> Fixture | FixtureError:
+        """The fixture for grasp ``k`` on ``part`` with a flat or a stepped floor (cached), or the error that refused
+        it (a drop test's decides whether the stepped one is tried)."""
+        key = (part, k, "stepped") if stepped else (part, k)
+        if key not in self._fixtures:
+            try:
+                self._fixtures[key] = build_fixture(
+                    part,
+                    self.parts[part].mesh,
+                    self.parts[part].pieces,
+                    self.grasps[part][k],
+                    hulls=self.hulls[part],
+                    outlines=self._outlines.setdefault(part, {}),
+                    stepped=stepped,
+                )
+            except FixtureError as exc:
+                self._fixtures[key] = exc.with_traceback(None)  # the error alone: its frames hold the meshes
+        return self._fixtures[key]
 
     def depth(self, part: str, k: int) -> float | None:
         """Fixture pocket depth for grasp ``k`` on ``part`` (cached; None: no fixture can expose this grasp)."""

@@ -207,7 +207,8 @@ def fixture_rest_drift(plan: Plan, part: str, seconds: float = 2.0) -> float:
     a ground plane at the table top (z = 0); the part is dynamic at 1200 kg/m^3."""
     groups, meta = load_part_pieces(plan)
     fixture = plan.fixture(part)
-    config = contact_sim_config(sim_freq=SIM_FREQ, control_freq=SIM_FREQ, **assembly_sim_config_kwargs(meta, True))
+    contact = assembly_sim_config_kwargs(meta, stacked=True)
+    config = contact_sim_config(sim_freq=SIM_FREQ, control_freq=SIM_FREQ, **contact)
     scene = _cpu_scene(config)
     build_ground(scene, altitude=0.0)
     build_fixture_actor(scene, f"fixture_{part}", load_fixture_pieces(plan)[part], fixture.stl, fixture.pose)
