@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from mani_assembly.geometry import check_pieces, load_pieces
+from mani_assembly.geometry import check_pieces, load_pieces, pieces_use_pcm
 from mani_assembly.geometry.collide import (
     Body,
     collides,
@@ -112,12 +112,13 @@ def plan_file(name_or_path: str | Path) -> Path:
     return resolve_plan_path(name_or_path)
 
 
-def _check_parts(plan: Plan, report: CheckReport) -> dict[str, list[np.ndarray]]:
+def _check_parts(plan: Plan, report: CheckReport) -> tuple[dict[str, list[np.ndarray]], bool]:
     """Each part's collision pieces against its mesh (volume, within the clearance where the plan keeps one) and its
-    assembled pose against the assembly frame; returns the pieces per part (CAD frame)."""
+    assembled pose against the assembly frame; returns the pieces per part (CAD frame), and whether their physics
+    runs with PCM (the pieces file's own setting, as the env and the planner's stability check take it)."""
     if plan.collision is None:
         raise PlanCheckError(f"{plan.path}: no collision pieces file ('collision')")
-    groups, _ = load_pieces(plan.collision)
+    groups, meta = load_pieces(plan.collision)
     cad_pieces = {}
     for p in plan.parts:
         mesh = trimesh.load(p.mesh, force="mesh", process=False)
@@ -142,7 +143,7 @@ def _check_parts(plan: Plan, report: CheckReport) -> dict[str, list[np.ndarray]]
             raise PlanCheckError(f"part {p.name!r}: assembled_pose differs from assembly_frame")
         cad_pieces[p.name] = groups[p.name]
         report.add("parts")
-    return cad_pieces
+    return cad_pieces, pieces_use_pcm(meta)
 
 
 @dataclass
@@ -260,6 +261,7 @@ def _check_step(
     exact: ExactParts,
     world_pieces: dict[str, list[np.ndarray]],
     stability: bool,
+    pcm: bool,
     report: CheckReport,
 ) -> None:
     """One step: the held sub-assembly's stability, the straight insertion path (from ``insertion_length_m`` back
@@ -268,7 +270,7 @@ def _check_step(
     T = plan.assembly_frame
     assembled = list(step.assembled)
     if stability and len(assembled) > 1:
-        res = simulate_held({n: world_pieces[n] for n in sorted(assembled)}, step.held)
+        res = simulate_held({n: world_pieces[n] for n in sorted(assembled)}, step.held, pcm=pcm)
         if not res.stable:
             raise PlanCheckError(f"{where}: the subassembly held by {step.held!r} is not stable ({res.worst} moves)")
         drift, mate = mate_drift(world_pieces, world_pieces[step.moving], step.insertion_direction, res.settled)
@@ -316,7 +318,7 @@ def check_plan(name_or_path: str | Path, stability: bool = True, fixtures: bool 
     workcell = load_workcell(plan.workcell)
     arms: dict[str, PandaArm] = workcell.arms
     T = plan.assembly_frame
-    cad_pieces = _check_parts(plan, report)
+    cad_pieces, pcm = _check_parts(plan, report)
     world_pieces = {n: [q @ T[:3, :3].T + T[:3, 3] for q in v] for n, v in cad_pieces.items()}
     # part against part (insertion paths, carried parts, assembled parts as obstacles): the exact meshes, as planned
     exact = planning_bodies(plan, {p.name: p for p in plan.parts}, T)
@@ -328,7 +330,7 @@ def check_plan(name_or_path: str | Path, stability: bool = True, fixtures: bool 
         report.add("joint paths")
     for k, step in enumerate(plan.steps):
         where = f"step {k} ({step.moving})"
-        _check_step(where, step, plan, arms, exact, world_pieces, stability, report)
+        _check_step(where, step, plan, arms, exact, world_pieces, stability, pcm, report)
         for seg in step.segments:
             check_segment(where, seg, step.grasp_moving if seg.arm == "inserter" else step.grasp_held)
             report.add("joint paths")

@@ -10,6 +10,7 @@ from mani_assembly.geometry.pieces import (
     load_pieces,
     pieces_to_manifold,
     pieces_to_trimesh,
+    pieces_use_pcm,
     save_pieces,
     transform_points,
 )
@@ -32,6 +33,7 @@ __all__ = [
     "min_distance",
     "pieces_to_manifold",
     "pieces_to_trimesh",
+    "pieces_use_pcm",
     "save_pieces",
     "transform_points",
 ]

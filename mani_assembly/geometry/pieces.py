@@ -81,3 +81,10 @@ def load_pieces(path: str | Path) -> tuple[dict[str, list[np.ndarray]], dict[str
         )
     groups = {name: [np.asarray(p, dtype=np.float64) for p in pieces] for name, pieces in doc["groups"].items()}
     return groups, doc["meta"]
+
+
+def pieces_use_pcm(meta: dict[str, Any]) -> bool:
+    """Whether the physics of a pieces file's bodies runs with PCM: its ``meta["pcm"]``, or for files written before
+    that key, on unless the pieces are exact prisms (``source`` starting with "exact"; PCM on for CoACD hulls, which
+    can miss contact without it, off for exact prisms: docs/physics.md)."""
+    return bool(meta["pcm"]) if "pcm" in meta else not str(meta.get("source", "")).startswith("exact")

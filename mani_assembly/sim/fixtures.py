@@ -28,7 +28,7 @@ from mani_skill.utils.building.ground import build_ground
 from mani_skill.utils.structs.types import SimConfig
 
 from mani_assembly.cad import DEFAULT_CLEARANCE_M
-from mani_assembly.geometry import load_pieces, transform_points
+from mani_assembly.geometry import load_pieces, pieces_use_pcm, transform_points
 from mani_assembly.geometry.collide import Body, distance, fcl_convex, group_manager, pieces_body, sweep_clear
 from mani_assembly.plans import Plan, pose_to_matrix
 from mani_assembly.plans.steps import collision_path, fixture_collision_path
@@ -109,7 +109,7 @@ def assembly_sim_config_kwargs(meta: dict[str, Any], stacked: bool = False) -> d
     and PCM is on only where the pieces say so or are not exact prisms (PCM on for CoACD hulls, which can miss
     contact without it; off for exact prisms, docs/physics.md). ``stacked``: the parts stand where they seated, not
     at their planned poses (``Assembly-v1``), and the offset is :data:`STACKED_CONTACT_OFFSET_PER_CLEARANCE`'s."""
-    pcm = bool(meta["pcm"]) if "pcm" in meta else not str(meta.get("source", "")).startswith("exact")
+    pcm = pieces_use_pcm(meta)
     clearance = float(meta.get("clearance_m") or DEFAULT_CLEARANCE_M)
     per_clearance = STACKED_CONTACT_OFFSET_PER_CLEARANCE if stacked else CONTACT_OFFSET_PER_CLEARANCE
     return {"contact_offset": min(CONTACT_OFFSET, per_clearance * clearance), "enable_pcm": pcm}
