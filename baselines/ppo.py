@@ -21,7 +21,9 @@ Fine-tuning on the assemblies (issue 25, the paper's "a little amount of data fr
 ``--task assembly_steps --assemblies beams stool ... --success seat --init-from <checkpoint>`` trains one policy on
 every step of the listed assemblies (``AssemblyStep-v1``, a uniformly drawn step per episode), to the full seat,
 starting from a peg generalist's weights and observation statistics (a fresh optimizer and curriculum). The
-assemblies left out are the held-out ones.
+assemblies left out are the held-out ones. ``--task assembly_rollouts --success seat`` fine-tunes in the test
+scenario itself: whole ``Assembly-v1`` rollouts (two Pandas, the errors carried from step to step), each insertion an
+episode (``AssemblyRollouts``), on seeds apart from the evaluation's.
 
 Throughput: ``--measure-env-sps-steps N`` first steps the same vector env N times with random actions (env-only
 steps/s), then logs ``charts/sps_ratio`` = training steps/s (rollout and update) / env-only steps/s next to
@@ -46,6 +48,7 @@ from torch import nn, optim
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 from training_envs import (  # a sibling: baselines/ is on the path when ppo.py runs
+    AssemblyRollouts,
     AssemblyStepMix,
     NumpyEnv,
     assembly_steps,
@@ -63,7 +66,7 @@ from mani_assembly.protocol import (
     suite_presets,
 )
 
-TASKS = ("fmb", "assembly_steps")
+TASKS = ("fmb", "assembly_steps", "assembly_rollouts")
 STEP_SAMPLINGS = ("uniform", "failures")
 
 
@@ -74,17 +77,20 @@ class Args:
     robot: str = "floating_panda_gripper"
     """embodiment used for training (the policy acts in object space, so it transfers to other arms)"""
     task: str = "fmb"
-    """what to train on: fmb (FMBPegInsert-v1, the pegs) or assembly_steps (AssemblyStep-v1, every step of
-    --assemblies, one drawn per episode: fine-tuning on the assemblies)"""
+    """what to train on: fmb (FMBPegInsert-v1, the pegs), assembly_steps (AssemblyStep-v1, every step of
+    --assemblies, one drawn per episode: fine-tuning on the assemblies) or assembly_rollouts (Assembly-v1, whole
+    rollouts of --assemblies on two Pandas, each insertion an episode: fine-tuning in the rollout itself)"""
     peg: str = "all"
     """fmb: an FMB peg name, or all for the generalist"""
     assemblies: tuple[str, ...] = ASSEMBLY_NAMES
-    """assembly_steps: the assemblies whose steps are trained on (the rest are held out)"""
+    """assembly_steps, assembly_rollouts: the assemblies trained on (the rest are held out)"""
     success: str = "1cm"
-    """assembly_steps: the step's success, 1cm (Table 2's) or seat (the full depth, as a whole rollout asks)"""
+    """assembly_steps: the step's success, 1cm (Table 2's) or seat (the full depth, as a whole rollout asks);
+    assembly_rollouts: seat (the rollout's own)"""
     step_sampling: str = "uniform"
     """assembly_steps: how each episode's step is drawn, uniform or failures (in proportion to the step's failure
-    rate over its last 20 episodes in that env worker, at least 0.1: the steps that fail get the practice)"""
+    rate over its last 20 episodes in that env worker, at least 0.1: the steps that fail get the practice);
+    assembly_rollouts: how each new rollout's assembly is drawn, the same way over its whole-rollout failures"""
     init_from: str | None = None
     """start from this checkpoint's weights and observation statistics (a policy of baselines/checkpoints, or a
     run's checkpoint), with a fresh optimizer and curriculum: fine-tuning. Its obs and action sizes must match"""
@@ -160,6 +166,10 @@ class Args:
     net's small errors into a full-size gradient, and 64 such steps per update walk an untrained policy away from the
     rare successes it had (baselines/README.md, "Why two sparse seeds of three never learned"). No effect when every
     step is rewarded"""
+    value_warmup_updates: int = 0
+    """the first this many updates of a run train the value function only (the policy as it started): fine-tuning
+    on a new task (--init-from) starts with a value net fitted to the old one, whose advantages would move a good
+    policy in directions that mean nothing there"""
     curriculum_step: float = 0.1
     """equiv_guided: raise of the reset lower bound per curriculum level"""
     curriculum_threshold: float = 0.8
@@ -207,6 +217,16 @@ def make_env(args: Args, rank: int):
             noise_mode=args.noise_mode,
             obs_mode="none",  # the wrappers build the observation
         )
+        if args.task == "assembly_rollouts":
+
+            def make_rollout(assembly: str) -> gym.Env:
+                kwargs = dict(assembly=assembly, preset=training_preset(args), noise_mode=args.noise_mode)
+                return wrapper(gym.make("Assembly-v1", **kwargs, insertion_horizon=args.max_episode_steps))
+
+            rollouts = AssemblyRollouts(make_rollout, tuple(args.assemblies), args.step_sampling)
+            env = NumpyEnv(rollouts, False, args.max_episode_steps)
+            env.action_space.seed(args.seed + rank)
+            return env
         if args.task == "assembly_steps":
 
             def make_step(assembly: str, step: int) -> gym.Env:
@@ -271,13 +291,16 @@ def main(args: Args) -> Path:
             raise ValueError(f"--assemblies {' '.join(unknown)!r}: each one of {', '.join(ASSEMBLY_NAMES)}")
         if args.step_sampling not in STEP_SAMPLINGS:
             raise ValueError(f"--step-sampling {args.step_sampling!r} is not one of: {', '.join(STEP_SAMPLINGS)}")
+        if args.task == "assembly_rollouts" and args.success != "seat":
+            raise ValueError("--task assembly_rollouts: an Assembly-v1 insertion succeeds seated; pass --success seat")
         if args.success not in STEP_SUCCESS_MODES:
             raise ValueError(f"--success {args.success!r} is not one of: {', '.join(STEP_SUCCESS_MODES)}")
     if args.resume and args.run_name is None:
         raise ValueError("--resume needs --run-name of the run to continue")
     torch.set_num_threads(args.torch_threads)
     torch.distributions.Distribution.set_default_validate_args(False)  # per-step argument checks: learner time
-    env_id = "FMBPegInsert-v1" if fmb else "AssemblyStep-v1"
+    env_id = {"fmb": "FMBPegInsert-v1", "assembly_steps": "AssemblyStep-v1", "assembly_rollouts": "Assembly-v1"}
+    env_id = env_id[args.task]
     run_name = args.run_name or f"{env_id}__{args.variant}__{args.seed}__{int(time.time())}"
     run_dir = Path(args.runs_dir) / run_name
     ckpt_path = run_dir / "checkpoints" / "last.pt"
@@ -389,7 +412,7 @@ def main(args: Args) -> Path:
         b_obs, b_act = obs_buf.reshape(-1, obs_dim), act_buf.reshape(-1, act_dim)
         b_logp, b_adv, b_ret = logp_buf.reshape(-1), advantages.reshape(-1), returns.reshape(-1)
         indices = np.arange(batch_size)
-        policy_step = rollout_rewarded or not args.policy_step_needs_reward
+        policy_step = (rollout_rewarded or not args.policy_step_needs_reward) and update > args.value_warmup_updates
         for _ in range(args.update_epochs):
             np.random.shuffle(indices)
             for start in range(0, batch_size, minibatch_size):
@@ -415,7 +438,7 @@ def main(args: Args) -> Path:
         update_time += time.perf_counter() - tick
 
         episode_successes = (episode_successes + finished)[-100:]
-        if args.variant == "equiv_guided" and finished:
+        if args.variant == "equiv_guided" and args.task != "assembly_rollouts" and finished:  # no guided resets there
             level = curriculum.lower_bound
             if curriculum.update(finished) != level:
                 envs.call("set_lower_bound", curriculum.lower_bound)

@@ -1,7 +1,8 @@
 """The envs PPO trains on, as gymnasium's vector envs want them: one ManiSkill task as a plain numpy env with the
 curriculum's reset bound (:class:`NumpyEnv`), every step of several assemblies as one env (:class:`AssemblyStepMix`),
-and the env-only throughput that training's is compared with (:func:`measure_env_sps`). ``baselines/ppo.py`` builds
-them (its ``make_env``); nothing here knows the algorithm."""
+the insertions of whole assembly rollouts as episodes (:class:`AssemblyRollouts`), and the env-only throughput that
+training's is compared with (:func:`measure_env_sps`). ``baselines/ppo.py`` builds them (its ``make_env``); nothing
+here knows the algorithm."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import time
 
 import gymnasium as gym
 import numpy as np
+import torch
 
 
 class NumpyEnv(gym.Wrapper):
@@ -89,6 +91,96 @@ class AssemblyStepMix(gym.Env):
     def close(self):
         for env in self.envs.values():
             env.close()
+
+
+class AssemblyRollouts(gym.Env):
+    """The insertions of whole ``Assembly-v1`` rollouts as episodes (in one worker process): fine-tuning in the test
+    scenario itself, the paper's "little amount of data from the test scenario".
+
+    An episode is one insertion of a running rollout. The script between insertions (motions, grasps, welds,
+    regrasps) runs inside ``reset``, its actions ignored as the env ignores them there. A seated insertion ends its
+    episode with reward 1 and the rollout goes on, so the next episode starts from the sub-assembly as the policy's own
+    seats left it: the parts welded where they stood, the holding arm giving under the load. ``AssemblyStep-v1``, with
+    the other parts at their planned poses on a fixed base, has neither. An insertion still short of its seat at the
+    horizon ends the rollout (the episode is truncated, a time limit, not terminated), and so does any other failure;
+    the next reset starts a new rollout. Its assembly is drawn uniformly, or (``sampling="failures"``) in proportion to
+    the assembly's whole-rollout failures over its last ``window`` rollouts here (at least ``floor``; 1 before its
+    first). Its seed is drawn at or above :data:`ROLLOUT_SEED_BASE`, apart from the evaluation's seeds. Each
+    assembly's env is built on first use and kept. Observations, rewards and ``info["success"]`` come as the
+    ManiSkill envs give them (batch of one), for :class:`NumpyEnv`."""
+
+    def __init__(self, make_rollout, assemblies: tuple[str, ...], sampling: str = "uniform", window: int = 20):
+        self.make_rollout, self.assemblies, self.sampling = make_rollout, tuple(assemblies), sampling
+        self.window, self.floor = window, 0.1
+        self.envs: dict = {}
+        self.outcomes: dict[str, list[bool]] = {name: [] for name in self.assemblies}
+        first = self._env(self.assemblies[0])
+        self.single_observation_space = self.observation_space = first.single_observation_space
+        self.single_action_space = self.action_space = first.single_action_space
+        self.rng, self.current, self.step_index = np.random.default_rng(0), None, -1
+
+    def _env(self, assembly: str) -> gym.Env:
+        if assembly not in self.envs:
+            self.envs[assembly] = self.make_rollout(assembly)
+        return self.envs[assembly]
+
+    def weights(self) -> np.ndarray:
+        """The draw's probability of each assembly."""
+        if self.sampling == "uniform":
+            return np.full(len(self.assemblies), 1.0 / len(self.assemblies))
+        fail = [1.0 - float(np.mean(o)) if o else 1.0 for o in (self.outcomes[a] for a in self.assemblies)]
+        w = np.maximum(np.asarray(fail), self.floor)
+        return w / w.sum()
+
+    def _end_rollout(self) -> None:
+        if self.current is not None:
+            base = self._env(self.current).unwrapped
+            self.outcomes[self.current] = (self.outcomes[self.current] + [base.whole_success])[-self.window :]
+        self.current = None
+
+    def _start_rollout(self) -> None:
+        self.current = self.assemblies[int(self.rng.choice(len(self.assemblies), p=self.weights()))]
+        self._env(self.current).reset(seed=ROLLOUT_SEED_BASE + int(self.rng.integers(2**30)))
+
+    def reset(self, *, seed=None, options=None):
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+            self._end_rollout()
+        if self.current is not None and self._env(self.current).unwrapped.inserting:
+            self._end_rollout()  # an episode cut short by the trainer's own horizon: this rollout cannot go on
+        while True:
+            if self.current is None:
+                self._start_rollout()
+            env = self._env(self.current)
+            base = env.unwrapped
+            while not base.inserting:  # the script up to the next insertion, or to the rollout's end
+                _, _, terminated, truncated, _ = env.step(torch.zeros((1, 6)))
+                if bool(terminated[0]) or bool(truncated[0]):
+                    break
+            if base.inserting:
+                env._on_reset()  # the insertion frame of this insertion, as the rollout's controller gets it
+                self.step_index = int(base.current_step)
+                return env.observation(), {}
+            self._end_rollout()
+
+    def step(self, action):
+        env = self._env(self.current)
+        base = env.unwrapped
+        obs, _, terminated, truncated, info = env.step(torch.as_tensor(action, dtype=torch.float32).reshape(1, 6))
+        seated = base.step_results[self.step_index]["success"] is True
+        ended = not base.inserting or bool(terminated[0]) or bool(truncated[0])
+        if ended and not seated:
+            self._end_rollout()
+        info = {**info, "success": torch.tensor([seated])}
+        return obs, torch.tensor([float(seated)]), torch.tensor([seated]), torch.tensor([ended and not seated]), info
+
+    def close(self):
+        for env in self.envs.values():
+            env.close()
+
+
+ROLLOUT_SEED_BASE = 1_000_000
+"""The training rollouts' seeds start here, apart from the evaluation's (``rollout --seed 0``: 0-19)."""
 
 
 def assembly_steps(assemblies: tuple[str, ...]) -> list[tuple[str, int]]:

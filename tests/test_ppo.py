@@ -34,7 +34,7 @@ def _scalars(run_dir: Path, tag: str) -> list[tuple[int, float]]:
 
 def test_tiny_training_run_writes_a_weights_only_checkpoint(tmp_path):
     cmd = [sys.executable, str(PPO), "--variant", "equiv_guided", "--total-timesteps", "128", "--checkpoint-every", "1"]
-    cmd += ["--measure-env-sps-steps", "8", "--no-policy-step-needs-reward"]
+    cmd += ["--measure-env-sps-steps", "8", "--no-policy-step-needs-reward", "--value-warmup-updates", "1"]
     done = subprocess.run(
         cmd + TINY + ["--runs-dir", str(tmp_path), "--run-name", "smoke"],
         cwd=REPO,
@@ -54,10 +54,11 @@ def test_tiny_training_run_writes_a_weights_only_checkpoint(tmp_path):
     assert list(config["pre_insertion_mm"]) == [1.0, 100.0] and config["pre_insertion_sampling"] == "log_uniform"
     assert checkpoint["resumed_at"] == []
     # with the policy step on reward-free rollouts (the old rule), normalized value noise moves the policy anyway
-    assert config["policy_step_needs_reward"] is False
+    assert config["policy_step_needs_reward"] is False and config["value_warmup_updates"] == 1
     assert config["init_log_std"] == -2.0
     assert not torch.equal(checkpoint["model"]["actor_logstd"], torch.full((1, 6), -2.0))
-    assert [v for _, v in _scalars(tmp_path / "smoke", "losses/policy_step")] == [1.0, 1.0]
+    # the first update trains the value net alone (--value-warmup-updates 1), the second the policy too
+    assert [v for _, v in _scalars(tmp_path / "smoke", "losses/policy_step")] == [0.0, 1.0]
     # throughput: env-only steps/s of the same vector env, training steps/s, their ratio, logged and written
     throughput = json.loads((tmp_path / "smoke" / "throughput.json").read_text())
     assert throughput["env_sps"] > 0 and throughput["ppo_sps"] > 0 and throughput["steps_timed"] == 128
@@ -232,4 +233,60 @@ def test_failure_weighted_step_sampling_practises_the_steps_that_fail():
         env.reset(seed=seed)
         drawn.append(mix.current[1])
     assert 20 <= drawn.count(2) <= 40, drawn  # 77 % expected
+    env.close()
+
+
+def test_assembly_rollouts_make_each_insertion_of_a_whole_rollout_an_episode():
+    """--task assembly_rollouts: each episode is one insertion of a running Assembly-v1 rollout. A seated insertion
+    ends its episode (reward 1, terminated) and the next reset goes on in the same rollout, at the next step, with the
+    script between them run inside the reset; past the last step a new rollout starts, on a seed apart from the
+    evaluation's; an insertion short of its seat at the horizon ends the rollout, truncated (a time limit)."""
+    import gymnasium as gym
+
+    import mani_assembly.envs  # noqa: F401  (registers the tasks)
+    from mani_assembly.control.motion_tracking import MotionTracker
+    from mani_assembly.evaluation.rollout import assembly_tracking
+    from mani_assembly.wrappers import EquivariantWrapper
+
+    _ppo_module()  # baselines/ on the path
+    from training_envs import ROLLOUT_SEED_BASE, AssemblyRollouts
+
+    horizon = {"value": 100}
+
+    def make_rollout(assembly):  # zero error: the tracker seats every step (docs/assembly.md)
+        kwargs = dict(pose_noise_pos=0.0, pose_noise_rot_deg=0.0)
+        env = gym.make("Assembly-v1", assembly=assembly, insertion_horizon=horizon["value"], **kwargs)
+        return EquivariantWrapper(env)
+
+    env = AssemblyRollouts(make_rollout, ("plumber_block",))
+    wrapped = env.envs["plumber_block"]
+    base = wrapped.unwrapped
+    n_steps = len(base.plan.steps)
+    tracker = MotionTracker(assembly_tracking())
+    env.reset(seed=0)
+    assert base._episode_seed is not None and int(base._episode_seed[0]) >= ROLLOUT_SEED_BASE
+    for k in range(n_steps):
+        assert base.inserting and env.step_index == k
+        tracker.reset(k)
+        for _ in range(100):
+            action = wrapped.to_wrapper_action(tracker(base))
+            _, reward, terminated, truncated, info = env.step(action)
+            if bool(terminated[0]) or bool(truncated[0]):
+                break
+        assert bool(terminated[0]) and not bool(truncated[0]) and float(reward[0]) == 1.0, (k, base.report())
+        assert bool(info["success"][0]) and base.step_results[k]["success"] is True
+        env.reset()
+    # the last seat: the script ran to its end inside that reset (a whole success), and a new rollout started
+    assert env.outcomes["plumber_block"] == [True] and env.step_index == 0
+    assert all(r["success"] is None for r in base.step_results)
+    env.close()
+    horizon["value"] = 3
+    env = AssemblyRollouts(make_rollout, ("plumber_block",))
+    env.reset(seed=1)
+    for _ in range(3):  # holding still: no seat within the horizon
+        _, reward, terminated, truncated, info = env.step(np.zeros(6, dtype=np.float32))
+    assert bool(truncated[0]) and not bool(terminated[0]) and float(reward[0]) == 0.0
+    assert not bool(info["success"][0]) and env.outcomes["plumber_block"] == [False] and env.current is None
+    env.reset()
+    assert env.step_index == 0 and env.envs["plumber_block"].unwrapped.inserting
     env.close()
