@@ -9,7 +9,7 @@ bootstrap:
 demo: bootstrap
 	.venv/bin/mani-assembly demo
 	.venv/bin/mani-assembly demo --assembly plumber_block --noise 1 --seed 2 \
-		--controller ppo:baselines/checkpoints/assembly_finetune/equiv_guided_seat.pt
+		--controller ppo:baselines/checkpoints/assembly_finetune/equiv_guided_seat3.pt
 
 test: bootstrap
 	.venv/bin/ruff check $(LINTED)
