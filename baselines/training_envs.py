@@ -45,6 +45,17 @@ class NumpyEnv(gym.Wrapper):
         return obs[0].cpu().numpy(), float(reward[0]), bool(terminated[0]), truncated, {"success": success}
 
 
+def draw_weights(outcomes: list[list[bool]], sampling: str, floor: float) -> np.ndarray:
+    """The probability of drawing each of several choices (steps, assemblies) from their recent outcomes: equal
+    (``sampling="uniform"``), or (``"failures"``) in proportion to each one's failure rate (at least ``floor``; 1 for
+    one not yet tried), so that what fails gets the practice."""
+    if sampling == "uniform":
+        return np.full(len(outcomes), 1.0 / len(outcomes))
+    fail = [1.0 - float(np.mean(o)) if o else 1.0 for o in outcomes]
+    w = np.maximum(np.asarray(fail), floor)
+    return w / w.sum()
+
+
 class AssemblyStepMix(gym.Env):
     """Every step of several assemblies as one env (in one worker process): each episode runs a step drawn uniformly,
     or (``sampling="failures"``) in proportion to how often the step failed over its last ``window`` episodes here
@@ -68,11 +79,7 @@ class AssemblyStepMix(gym.Env):
 
     def weights(self) -> np.ndarray:
         """The draw's probability of each step."""
-        if self.sampling == "uniform":
-            return np.full(len(self.steps), 1.0 / len(self.steps))
-        fail = [1.0 - float(np.mean(o)) if o else 1.0 for o in (self.outcomes[s] for s in self.steps)]
-        w = np.maximum(np.asarray(fail), self.floor)
-        return w / w.sum()
+        return draw_weights([self.outcomes[s] for s in self.steps], self.sampling, self.floor)
 
     def reset(self, *, seed=None, options=None):
         if self.ran:  # the episode that ends here: its outcome, for the failure-weighted draw
@@ -126,11 +133,7 @@ class AssemblyRollouts(gym.Env):
 
     def weights(self) -> np.ndarray:
         """The draw's probability of each assembly."""
-        if self.sampling == "uniform":
-            return np.full(len(self.assemblies), 1.0 / len(self.assemblies))
-        fail = [1.0 - float(np.mean(o)) if o else 1.0 for o in (self.outcomes[a] for a in self.assemblies)]
-        w = np.maximum(np.asarray(fail), self.floor)
-        return w / w.sum()
+        return draw_weights([self.outcomes[a] for a in self.assemblies], self.sampling, self.floor)
 
     def _end_rollout(self) -> None:
         if self.current is not None:
