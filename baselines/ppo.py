@@ -66,7 +66,9 @@ from mani_assembly.protocol import (
     suite_presets,
 )
 
-TASKS = ("fmb", "assembly_steps", "assembly_rollouts")
+TASK_ENVS = {"fmb": "FMBPegInsert-v1", "assembly_steps": "AssemblyStep-v1", "assembly_rollouts": "Assembly-v1"}
+"""Each ``--task`` and the ManiSkill env it trains on."""
+TASKS = tuple(TASK_ENVS)
 STEP_SAMPLINGS = ("uniform", "failures")
 
 
@@ -299,8 +301,7 @@ def main(args: Args) -> Path:
         raise ValueError("--resume needs --run-name of the run to continue")
     torch.set_num_threads(args.torch_threads)
     torch.distributions.Distribution.set_default_validate_args(False)  # per-step argument checks: learner time
-    env_id = {"fmb": "FMBPegInsert-v1", "assembly_steps": "AssemblyStep-v1", "assembly_rollouts": "Assembly-v1"}
-    env_id = env_id[args.task]
+    env_id = TASK_ENVS[args.task]
     run_name = args.run_name or f"{env_id}__{args.variant}__{args.seed}__{int(time.time())}"
     run_dir = Path(args.runs_dir) / run_name
     ckpt_path = run_dir / "checkpoints" / "last.pt"

@@ -251,14 +251,13 @@ def test_assembly_rollouts_make_each_insertion_of_a_whole_rollout_an_episode():
     _ppo_module()  # baselines/ on the path
     from training_envs import ROLLOUT_SEED_BASE, AssemblyRollouts
 
-    horizon = {"value": 100}
+    def plumber_block_rollouts(horizon: int) -> AssemblyRollouts:  # zero error: the tracker seats every step
+        kwargs = dict(pose_noise_pos=0.0, pose_noise_rot_deg=0.0, insertion_horizon=horizon)
+        return AssemblyRollouts(
+            lambda a: EquivariantWrapper(gym.make("Assembly-v1", assembly=a, **kwargs)), ("plumber_block",)
+        )
 
-    def make_rollout(assembly):  # zero error: the tracker seats every step (docs/assembly.md)
-        kwargs = dict(pose_noise_pos=0.0, pose_noise_rot_deg=0.0)
-        env = gym.make("Assembly-v1", assembly=assembly, insertion_horizon=horizon["value"], **kwargs)
-        return EquivariantWrapper(env)
-
-    env = AssemblyRollouts(make_rollout, ("plumber_block",))
+    env = plumber_block_rollouts(100)
     wrapped = env.envs["plumber_block"]
     base = wrapped.unwrapped
     n_steps = len(base.plan.steps)
@@ -280,8 +279,7 @@ def test_assembly_rollouts_make_each_insertion_of_a_whole_rollout_an_episode():
     assert env.outcomes["plumber_block"] == [True] and env.step_index == 0
     assert all(r["success"] is None for r in base.step_results)
     env.close()
-    horizon["value"] = 3
-    env = AssemblyRollouts(make_rollout, ("plumber_block",))
+    env = plumber_block_rollouts(3)
     env.reset(seed=1)
     for _ in range(3):  # holding still: no seat within the horizon
         _, reward, terminated, truncated, info = env.step(np.zeros(6, dtype=np.float32))
