@@ -81,6 +81,19 @@ def matrix_pose(m: np.ndarray) -> np.ndarray:
     return np.concatenate([m[:3, 3], matrix_to_quaternion(torch.as_tensor(m[:3, :3], dtype=torch.float64)).numpy()])
 
 
+def mean_pose(matrices: list[np.ndarray]) -> np.ndarray:
+    """The mean of rigid 4x4 transforms: the mean translation, and the rotation nearest the mean rotation matrix
+    (its chordal L2 mean, through the SVD); one transform comes back as it is."""
+    if len(matrices) == 1:
+        return np.asarray(matrices[0], dtype=np.float64)
+    stack = np.asarray(matrices, dtype=np.float64)
+    u, _, vt = np.linalg.svd(stack[:, :3, :3].sum(axis=0))
+    out = np.eye(4)
+    out[:3, :3] = u @ np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))]) @ vt
+    out[:3, 3] = stack[:, :3, 3].mean(axis=0)
+    return out
+
+
 def _raw(pose: torch.Tensor | Pose) -> torch.Tensor:
     """A pose as a ``(B, 7)`` tensor (``Pose.create`` would downcast float64, so it is not used here)."""
     raw = pose.raw_pose if isinstance(pose, Pose) else pose

@@ -90,7 +90,9 @@ class _InsertionWrapper(gym.Wrapper):
 
 
 class EquivariantWrapper(_InsertionWrapper):
-    """Observations and actions in the insertion frame (see the module docstring)."""
+    """Observations and actions in the insertion frame (see the module docstring). The frame is built at reset, and
+    again at every observation where the env's goal moves during an insertion (``goal_moves``: ``Assembly-v1``'s
+    joint moves with the sub-assembly), so the part is always observed against the goal it is measured against."""
 
     obs_dim = 15
 
@@ -100,6 +102,8 @@ class EquivariantWrapper(_InsertionWrapper):
 
     def observation(self) -> torch.Tensor:
         base = self.base
+        if getattr(base, "goal_moves", False):
+            self._on_reset()
         pose = world_to_frame_pose(self.frame, base.observed_held_pose())
         twist = world_to_frame_twist(self.frame, base.held_part_velocity())
         return torch.cat([_pose_features(pose), twist], dim=1).float()

@@ -17,7 +17,7 @@ from mani_skill.utils.structs.pose import Pose
 import mani_assembly.envs  # noqa: F401
 from mani_assembly.control.motion_tracking import MotionTracker
 from mani_assembly.envs.assembly.operations import OPERATION_RUNS
-from mani_assembly.envs.assembly.script import compile_script, interpolate_joints, joint_targets
+from mani_assembly.envs.assembly.script import REHOLD, compile_script, interpolate_joints, joint_targets
 from mani_assembly.envs.insertion.interface import InsertionTask
 from mani_assembly.evaluation.rollout import assembly_tracking, results_document
 from mani_assembly.paths import tasks_dir
@@ -46,7 +46,9 @@ def test_script_follows_the_plan(assembly):
     plan = load_plan(assembly)
     script = compile_script(plan)
     moves = [op for op in script if op.kind == "move"]
-    assert len(moves) == len(plan.setup) + sum(1 for s in plan.steps for seg in s.segments if seg.kind != "insert")
+    regrasps = sum(1 for s in plan.steps for seg in s.segments if (seg.arm, seg.kind) == ("holder", "approach"))
+    planned = len(plan.setup) + sum(1 for s in plan.steps for seg in s.segments if seg.kind != "insert")
+    assert len(moves) == planned + regrasps and sum(op.segment == REHOLD for op in moves) == regrasps
     assert [op.part for op in script if op.kind == "insert"] == [s.moving for s in plan.steps]
     carrying = {"inserter": None, "holder": None}
     for op in script:  # every move carries what its plan segment says: the grasps and releases in between are right

@@ -350,3 +350,22 @@ def test_runs_on_other_devices_when_available() -> None:
     gpu = world_to_frame_pose(insertion_frame(d.cuda(), goal.cuda()), obj.cuda())
     assert gpu.device.type == "cuda"
     _assert_same_pose(gpu.cpu(), cpu, atol=1e-9)
+
+
+def test_mean_pose_is_the_mean_translation_and_the_nearest_rotation() -> None:
+    import numpy as np
+
+    from mani_assembly.frames import mean_pose
+
+    def about_z(angle: float, x: float) -> np.ndarray:
+        m = np.eye(4)
+        m[:2, :2] = [[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]]
+        m[0, 3] = x
+        return m
+
+    np.testing.assert_allclose(mean_pose([about_z(0.1, 0.002), about_z(-0.1, -0.002)]), np.eye(4), atol=1e-12)
+    mean = mean_pose([about_z(0.0, 0.0), about_z(0.2, 0.003), about_z(0.4, 0.006)])
+    np.testing.assert_allclose(mean, about_z(0.2, 0.003), atol=1e-12)
+    assert np.isclose(np.linalg.det(mean[:3, :3]), 1.0)
+    one = about_z(0.3, 0.01)
+    assert np.array_equal(mean_pose([one]), one)

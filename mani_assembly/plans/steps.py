@@ -17,8 +17,9 @@ import numpy as np
 from mani_assembly.cad.assemblies import ASSEMBLY_PRESETS, lead_in_collision_name
 from mani_assembly.cad.fmb import PRESETS
 from mani_assembly.geometry import load_pieces, transform_points
+from mani_assembly.geometry.collide import farther_than
 from mani_assembly.geometry.engagement import PLACEMENT_M
-from mani_assembly.geometry.joints import engaged_length, leading_feature_frame
+from mani_assembly.geometry.joints import convex_manager, engaged_length, leading_feature_frame
 from mani_assembly.plans.model import Plan
 from mani_assembly.plans.poses import pose_to_matrix
 from mani_assembly.plans.read import load_plan, resolve_plan_path, shipped_plans
@@ -101,6 +102,31 @@ def step_scene(plan_path: str, index: int, preset: str = "plan") -> StepScene:
         tcp_in_part=to_ref @ mesh_pose[step.moving] @ np.asarray(step.grasp_moving),
         finger_opening_m=float(step.width_moving_m or 0.04),
     )
+
+
+MATE_GAP_M = 0.0015
+"""How close an assembled part comes to the moving part, assembled, to be one it mates with: the joints' clearance
+(0.5 mm a side in the shipped plans) and a margin."""
+
+
+def mating_parts(moving: list[np.ndarray], fixed: dict[str, list[np.ndarray]], gap: float = MATE_GAP_M) -> tuple:
+    """The names in ``fixed`` (assembled parts' convex pieces, one frame) within ``gap`` of the ``moving`` part's
+    pieces (the same frame, assembled), in ``fixed``'s order: the parts whose joints the moving part goes into."""
+    mover = convex_manager(moving)
+    return tuple(name for name, pieces in fixed.items() if not farther_than(mover, convex_manager(pieces), gap))
+
+
+@lru_cache(maxsize=64)
+def step_anchors(plan_path: str, index: int, preset: str = "plan") -> tuple[str, ...]:
+    """The parts that locate step ``index``'s joint in a sub-assembly whose parts stand off their plan: the step's
+    held part when the moving part meets it (or meets nothing), else the parts it meets (:func:`mating_parts`, on
+    the scene's pieces, assembled): the two posts of a top beam held by its base beam, the arm a drone's prop goes
+    on. Measured on the whole rollouts: every mate at once, equally, moved the plumber block's cap (its base and the
+    shaft) off its base's holes, 11 of 20 against 17."""
+    scene = step_scene(plan_path, index, preset)
+    held = load_plan(plan_path).steps[index].held
+    mates = mating_parts([transform_points(p, scene.goal) for p in scene.part_pieces], scene.fixed_pieces)
+    return mates if mates and held not in mates else (held,)
 
 
 def planned_engagement(plan: Plan, index: int) -> float | None:

@@ -86,7 +86,9 @@ class AssemblyEnv(CoreViews, BaseEnv):
       gravity acts on the part and on the sub-assembly it joins unless ``carried_gravity=False``). Fingers that close
       without touching both sides fail the episode with ``grasp_missed``. The holding arm takes the first part and
       holds the growing sub-assembly; a part that is inserted is welded to the sub-assembly where it stands (grasps
-      and welds: locks 100 times stiffer in rotation than the step tasks', ``operations.LOCK_ROT_STIFFNESS``);
+      and welds: locks 100 times stiffer in rotation than the step tasks', ``operations.LOCK_ROT_STIFFNESS``). When
+      the holding arm regrasps, its approach goes to the plan's grasp on the part where the part is, which the seated
+      errors have moved from the plan (``regrasp_at_part``);
     - **pose error**, drawn per step (up to ``pose_noise_pos`` 4 mm and ``pose_noise_rot_deg`` 4 deg, in the tool
       frame, as in the step task), where ``noise_mode`` puts it: ``"in_hand"`` (default, the benchmark's), once the
       part has been lifted out of its fixture its grasp is shifted by the error, and the controller knows the grasp as
@@ -97,7 +99,10 @@ class AssemblyEnv(CoreViews, BaseEnv):
       error;
     - **insertions** (the plan's ``insert`` segments) are the user's: ``env.step(action)`` takes an object delta pose
       ``[-1, 1]^6`` in the world frame, exactly as ``AssemblyStep-v1``; actions are ignored in every other operation
-      (``env.inserting`` says when they count). The goal moves with the held part. An insertion succeeds when the part
+      (``env.inserting`` says when they count). The goal is where the held part says it is or, for a part that does not
+      meet the held part, where the parts it meets (within 1.5 mm, assembled) say it is, the mean of their goals
+      (``plans.steps.step_anchors``: the top beam between its two posts); it moves with the sub-assembly
+      (``goal_moves``). An insertion succeeds when the part
       is seated: its joint frame within 0.3 mm of the full engaged depth, 2 mm of the axis and 10 deg of its
       assembled orientation; after ``insertion_horizon`` control steps without that it fails with
       ``insertion_stuck``;
@@ -161,6 +166,7 @@ class AssemblyEnv(CoreViews, BaseEnv):
         command_lead: float = 0.01,
         follow_held: bool = True,
         wide_regrasp: bool = True,
+        regrasp_at_part: bool = True,
         transit_contacts: str = TRANSIT_CONTACTS,
         carried_gravity: bool = True,
         **kwargs,
@@ -170,9 +176,12 @@ class AssemblyEnv(CoreViews, BaseEnv):
         ``insertion_horizon``: control steps per insertion; ``follow_held``: the insertion's joint moves with the held
         part at every control step (False: it stays where it was at the start); ``wide_regrasp``: the holding arm
         opens each finger to at least ``protocol.REGRASP_OPEN_M`` when it regrasps (False: the plan's opening, which
-        the sub-assembly's offset in the inserting hand can close); ``noise_mode``, ``transit_contacts``
-        (``"fail"``, or ``"record"`` in :meth:`report` and go on) and ``carried_gravity`` (False: a part is
-        weightless from its grasp on, as in the tables measured before 2026-12-24): see the class docstring."""
+        the sub-assembly's offset in the inserting hand can close); ``regrasp_at_part``: the holding arm's regrasp
+        approach goes to the planned grasp on the part where the part is, and the arm then brings the sub-assembly
+        back to its planned pose (False: the approach at the plan's joints, where the part was planned to be);
+        ``noise_mode``, ``transit_contacts`` (``"fail"``, or ``"record"`` in :meth:`report` and go on) and
+        ``carried_gravity`` (False: a part is weightless from its grasp on, as in the tables measured before
+        2026-12-24): see the class docstring."""
         if transit_contacts not in TRANSIT_CONTACT_MODES:
             raise ValueError(f"transit_contacts {transit_contacts!r} is not one of: {', '.join(TRANSIT_CONTACT_MODES)}")
         self.transit_contacts = transit_contacts
@@ -191,6 +200,7 @@ class AssemblyEnv(CoreViews, BaseEnv):
         self.insertion_horizon = int(insertion_horizon)
         self.follow_held = bool(follow_held)
         self.wide_regrasp = bool(wide_regrasp)
+        self.regrasp_at_part = bool(regrasp_at_part)
         self.carried_gravity = bool(carried_gravity)
         self.time_limit = script_time_limit(self.script, self.insertion_horizon)
         self.action_pos_scale, self.action_rot_scale = float(action_pos_scale), float(action_rot_scale)
@@ -240,6 +250,7 @@ class AssemblyEnv(CoreViews, BaseEnv):
         super()._load_agent(options, poses)
         self.arms = [self.agent.agents[INSERTER], self.agent.agents[HOLDER]]
         self.inserter_driver = ArmDriver(self.arms[INSERTER], "panda", self.device, False)
+        self.holder_driver = ArmDriver(self.arms[HOLDER], "panda", self.device, False)
         self.insertion = InsertionCore(1, self.device, self._actions, CONTROL_FREQ, SIM_FREQ, self.noise_mode)
 
     def _load_scene(self, options: dict):
@@ -292,6 +303,11 @@ class AssemblyEnv(CoreViews, BaseEnv):
     @property
     def operation(self) -> Operation | None:
         return self.script[self.op_index] if self.op_index < len(self.script) else None
+
+    @property
+    def goal_moves(self) -> bool:
+        """Whether the insertion's goal moves during an insertion (with the sub-assembly: ``follow_held``)."""
+        return self.follow_held
 
     @property
     def inserting(self) -> bool:

@@ -5,7 +5,8 @@ carries. What happens *between* segments is implied: when an arm's carried part 
 part and close on the new one. :func:`compile_script` makes those events explicit, so that the env only executes a
 flat list of operations:
 
-- ``move``: follow a segment's joint path (interpolated, joint position control);
+- ``move``: follow a segment's joint path (interpolated, joint position control); after a regrasp, once the inserting
+  arm has let go, the holding arm moves back to its planned grasp joints (``rehold``);
 - ``grasp``: close the fingers on a part, check that both fingers touch it, then hold it rigidly;
 - ``release``: open the fingers and let go;
 - ``insert``: the insertion, run by the user's controller through the insertion core (the plan's own ``insert``
@@ -26,6 +27,10 @@ from mani_assembly.plans import Plan
 OPEN_FINGER_M = 0.04  # each finger's opening when an arm lets go at the end (the Panda's full stroke)
 ROLES = ("inserter", "holder")  # an operation's arm; the env's agent order: robot_uids[0] inserts, [1] holds
 INSERTER, HOLDER = 0, 1
+REHOLD = "rehold"
+"""The move compiled after a regrasp, once the inserting arm has let go: the holding arm back at its planned grasp
+joints (the regrasp approach's last waypoint), which takes the sub-assembly to its planned pose when the approach
+was made where the part was (``Assembly-v1(regrasp_at_part=True)``), and is still otherwise."""
 
 
 @dataclass(frozen=True)
@@ -67,6 +72,7 @@ def compile_script(plan: Plan) -> list[Operation]:
         carry(seg.arm, seg.carrying, seg.finger_opening_m, -1)
         script.append(Operation("move", seg.arm, -1, seg.kind, seg.q, seg.carrying, seg.finger_opening_m))
     for step in plan.steps:
+        regrasp = next((seg for seg in step.segments if seg.arm == "holder" and seg.kind == "approach"), None)
         for seg in step.segments:
             if seg.arm == "inserter":
                 carry("holder", step.held, OPEN_FINGER_M, step.index)
@@ -75,6 +81,8 @@ def compile_script(plan: Plan) -> list[Operation]:
                 continue
             carry(seg.arm, seg.carrying, seg.finger_opening_m, step.index)
             script.append(Operation("move", seg.arm, step.index, seg.kind, seg.q, seg.carrying, seg.finger_opening_m))
+            if regrasp is not None and seg.arm == "inserter" and seg.kind == "release":
+                script.append(Operation("move", "holder", step.index, REHOLD, regrasp.q[-1:], step.held))
     last = plan.steps[-1].index
     carry("inserter", None, OPEN_FINGER_M, last)
     script.append(Operation("retreat", "inserter", last))
@@ -118,6 +126,7 @@ __all__ = [
     "HOLDER",
     "INSERTER",
     "OPEN_FINGER_M",
+    "REHOLD",
     "ROLES",
     "Operation",
     "compile_script",
