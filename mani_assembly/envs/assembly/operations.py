@@ -18,7 +18,7 @@ import trimesh
 from mani_skill.envs.sapien_env import BaseEnv
 from mani_skill.utils.structs.pose import Pose
 
-from mani_assembly.envs.assembly.script import INSERTER, REHOLD, ROLES, Operation, joint_targets
+from mani_assembly.envs.assembly.script import HOLDER, INSERTER, REHOLD, ROLES, Operation, joint_targets
 from mani_assembly.envs.assembly_step import SUCCESS_ANGLE_DEG, SUCCESS_LATERAL
 from mani_assembly.envs.insertion.arms import GRIPPER_LOW
 from mani_assembly.frames import matrix_pose, mean_pose, pose_matrix
@@ -48,8 +48,6 @@ under gravity, with 1e4, PhysX let the chain hand - part - sub-assembly turn: th
 their seats by step 3, its hub hung from the inserting hand while the holding arm regrasped, and the next insertion
 stalled 4-6 mm off the axis (0/20 at zero error); with 1e6 the welds stay within 0.01 deg."""
 FINGER_EASE_M = 0.003  # each finger backs off this much once the grasp is locked
-MOVED_WITH_THE_SUBASSEMBLY = (("holder", "approach"),)
-"""The plan segments made where the sub-assembly is (``regrasp_at_part``): a step's holder approach (a regrasp)."""
 
 
 def script_time_limit(script: list[Operation], insertion_horizon: int) -> int:
@@ -97,12 +95,13 @@ class Move(OperationRun):
     def start(self) -> None:
         env, op = self.env, self.op
         max_step = CONTACT_STEP if op.segment in SLOW_SEGMENTS else TRANSIT_STEP
+        holder_in_step = op.step >= 0 and op.arm == "holder"
         q = op.q
-        if env.regrasp_at_part and op.step >= 0 and (op.arm, op.segment) in MOVED_WITH_THE_SUBASSEMBLY:
+        if env.regrasp_at_part and holder_in_step and op.segment == "approach":
             q = moved_with_the_subassembly(env, op)
         self.follow(*joint_targets(q, max_step, start=env.q_target[self.arm]))
         if env.carried[self.arm] is None:  # empty-handed: the plan's opening, or wider to regrasp (wide_regrasp)
-            regrasp = env.wide_regrasp and op.step >= 0 and op.arm == "holder"
+            regrasp = env.wide_regrasp and holder_in_step
             env.finger_target[self.arm] = max(REGRASP_OPEN_M, op.finger_opening_m) if regrasp else op.finger_opening_m
 
     def follow(self, targets: np.ndarray, corners=()) -> None:
@@ -270,26 +269,24 @@ OPERATION_RUNS: dict[str, type[OperationRun]] = {
 """The state class of each operation kind of :class:`~mani_assembly.envs.assembly.script.Operation`."""
 
 
-def subassembly_offset(env: BaseEnv, index: int) -> np.ndarray:
-    """The rigid motion (4x4, world) from where the plan has step ``index``'s held part, at the assembly, to where
-    it really is: what the seated errors and the arms' sag under the sub-assembly's weight have moved it by."""
-    held = env.plan.steps[index].held
-    now = pose_matrix(env.parts[held].pose) @ np.linalg.inv(env.part_models.frame_in_cad[held])
-    return now @ np.linalg.inv(env.assembled_pose[held])
+def part_offset(env: BaseEnv, part: str) -> np.ndarray:
+    """The rigid motion (4x4, world) from where the plan has ``part``, assembled, to where it really is: what the
+    seated errors and the arms' sag under the sub-assembly's weight have moved it by."""
+    planned = env.assembled_pose[part] @ env.part_models.frame_in_cad[part]
+    return pose_matrix(env.parts[part].pose) @ np.linalg.inv(planned)
 
 
 def moved_with_the_subassembly(env: BaseEnv, op: Operation) -> np.ndarray:
-    """``op``'s joint path with every waypoint's tool pose carried by :func:`subassembly_offset`, solved back to
-    joints from the planned ones: a motion onto the sub-assembly made where the sub-assembly is (the holding arm's
-    regrasp approach, ``regrasp_at_part``; the ``rehold`` move then takes the sub-assembly to its planned pose).
+    """The holding arm's regrasp approach ``op`` with every waypoint's tool pose carried by the :func:`part_offset`
+    of the step's held part, solved back to joints from the planned ones: the approach made where the sub-assembly is
+    (``regrasp_at_part``; the ``rehold`` move then takes the sub-assembly to its planned pose).
 
     Without it, the stool's stretcher, a rod through two legs, seated 1-2 mm deeper than planned, the regrasp at the
     plan's joints closed on it 1-2 mm off along the rod, and the next leg, seated, met the holding fingers (9 of 20
     rollouts stalled there)."""
-    arm = ROLES.index(op.arm)
     ik = env.holder_driver.ik
-    base = pose_matrix(env.arms[arm].robot.pose)
-    local = np.linalg.inv(base) @ subassembly_offset(env, op.step) @ base
+    base = pose_matrix(env.arms[HOLDER].robot.pose)
+    local = np.linalg.inv(base) @ part_offset(env, env.plan.steps[op.step].held) @ base
     q = np.array(op.q, dtype=np.float64)
     for k in range(len(q)):
         q[k] = ik.solve(local @ ik.fk(q[k]), q[k]).q
@@ -307,11 +304,8 @@ def set_insertion_instance(env: BaseEnv, index: int, nominal: bool) -> None:
     if nominal:
         goal = moving_goal
     else:  # where each anchor says the joint is, averaged (a top beam on two posts: between them)
-        goals = []
-        for anchor in step_anchors(str(env.plan.path), index, env.preset):
-            planned = env.assembled_pose[anchor] @ env.part_models.frame_in_cad[anchor]
-            goals.append(pose_matrix(env.parts[anchor].pose) @ np.linalg.inv(planned) @ moving_goal)
-        goal = mean_pose(goals)
+        anchors = step_anchors(str(env.plan.path), index, env.preset)
+        goal = mean_pose([part_offset(env, anchor) @ moving_goal for anchor in anchors])
     engaged = spec.engaged_m
     pre = max(0.005, float(step.insertion_length_m) - engaged)
     f32 = dict(dtype=torch.float32, device=env.device)
